@@ -1,0 +1,125 @@
+"""The conventional force assist (Kuiper et al.; paper section III, eq. 11-13).
+
+The robot's position is predicted L_p ahead along the currently commanded arc.  Every
+obstacle within D_p of that predicted position and within +-alpha of the predicted direction
+of travel pushes back with K_p * L_p * (D_p - ds_i) (eq. 11); the forces add up (eq. 12) and
+oppose forward motion; no angular force (eq. 13).
+
+Interpretations (docs/interpretation.md):
+
+* Obstacles are clusters of scan points, split where consecutive points (in beam order) are
+  farther apart than ``cluster_gap``; ds_i is the distance from the predicted position to the
+  closest point of cluster i.  Summing over raw points would make the force grow with the
+  LRF's angular resolution.
+* theta_pp_i is the angle between the predicted direction of travel (the tangent of the arc
+  at the predicted position) and the direction from the predicted position to that closest
+  point: obstacles behind the predicted position do not push.
+* Only while the commanded v > 0 ("only when the mobile robot tends to move toward
+  obstacles"); reversing or turning on the spot gets no force.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from daemon.params import param
+
+from .output import AssistOutput
+from .ttc import as_points, time_to_collision
+
+STRAIGHT_CURVATURE = 1e-9  # 1/m; below it sin(k L)/k is evaluated as its limit L
+
+
+@dataclass(frozen=True)
+class ConventionalParams:
+    """Table 2, conventional-method rows."""
+
+    L_p: float = param(0.7, unit="m", lo=0.0, doc="prediction distance along the commanded arc (= R_th)")
+    K_p: float = param(5.0, unit="N/m^2", lo=0.0, doc="force gain of eq. 11 (K_p*L_p*D_p = 2.45 N per obstacle at most)")
+    D_p: float = param(0.7, unit="m", lo=0.0, lo_open=True, doc="detection distance of obstacles")
+    alpha: float = param(math.pi / 2, unit="rad", lo=0.0, hi=math.pi, doc="detection angle around the predicted direction")
+    cluster_gap: float = param(0.15, unit="m", lo=0.0, lo_open=True, doc="consecutive scan points farther apart start a new obstacle")
+
+
+def predicted_pose(v: float, omega: float, distance: float) -> tuple[float, float, float]:
+    """Pose (x, y, heading) after travelling ``distance`` along the arc of curvature omega/v."""
+    k = omega / v
+    if abs(k) < STRAIGHT_CURVATURE:
+        return distance, 0.0, 0.0
+    heading = k * distance
+    return math.sin(heading) / k, (1.0 - math.cos(heading)) / k, heading
+
+
+def cluster_starts(points: np.ndarray, gap: float) -> np.ndarray:
+    """Indices where a new obstacle starts, for points in beam order."""
+    if points.shape[0] == 0:
+        return np.zeros(0, dtype=int)
+    jumps = np.linalg.norm(np.diff(points, axis=0), axis=1) > gap
+    return np.concatenate(([0], np.flatnonzero(jumps) + 1))
+
+
+def obstacle_forces(points: np.ndarray, v: float, omega: float, p: ConventionalParams) -> np.ndarray:
+    """Eq. 11 for every obstacle (cluster): f_i >= 0, shape (n,)."""
+    if not v > 0.0 or points.shape[0] == 0:
+        return np.zeros(0)
+    px, py, heading = predicted_pose(v, omega, p.L_p)
+    rel = points - (px, py)
+    ds = np.hypot(rel[:, 0], rel[:, 1])
+    starts = cluster_starts(points, p.cluster_gap)
+    cluster_of = np.cumsum(np.isin(np.arange(points.shape[0]), starts)) - 1
+    ds_min = np.minimum.reduceat(ds, starts)
+    # Closest point of each cluster: the first point whose ds equals its cluster's minimum.
+    is_closest = ds == ds_min[cluster_of]
+    closest = np.zeros(starts.shape[0], dtype=int)
+    closest[cluster_of[is_closest][::-1]] = np.flatnonzero(is_closest)[::-1]
+    bearing = np.arctan2(rel[closest, 1], rel[closest, 0]) - heading
+    theta_pp = np.abs(np.mod(bearing + math.pi, 2.0 * math.pi) - math.pi)
+    active = (ds_min <= p.D_p) & (theta_pp <= p.alpha)
+    return np.where(active, p.K_p * p.L_p * (p.D_p - ds_min), 0.0)
+
+
+class ConventionalAssist:
+    """Conventional assist; :meth:`step` takes the COMMANDED velocities (the paper's
+    "current input direction of the control device").  Stateless apart from its parameters."""
+
+    def __init__(self, *, half_width: float = 0.19, length: float = 0.0, f_max: float = math.inf,
+                 omega_th: float = 0.01, **params):
+        self.half_width = float(half_width)
+        self.length = float(length)
+        self.f_max = float(f_max)
+        self.omega_th = float(omega_th)
+        self.params = ConventionalParams(**params)
+        self.case = 0
+
+    def update_params(self, params: ConventionalParams) -> None:
+        self.params = params
+
+    def reset(self) -> None:
+        self.case = 0
+
+    def step(self, points, v: float, omega: float, dt: float) -> AssistOutput:
+        pts = as_points(points)
+        ttc = time_to_collision(pts, v, omega, half_width=self.half_width, omega_th=self.omega_th, length=self.length)
+        total = float(obstacle_forces(pts, v, omega, self.params).sum())  # eq. 12
+        f_v = -min(total, self.f_max)  # opposes forward motion
+        self.case = 2 if total > 0.0 else 0
+        return AssistOutput(f_v, 0.0, self.case, ttc)  # eq. 13: f_omega = 0
+
+
+class NoAssist:
+    """No force at all; reports the TTC of the current motion for comparison."""
+
+    def __init__(self, *, half_width: float = 0.19, length: float = 0.0, omega_th: float = 0.01, **_ignored):
+        self.half_width, self.length, self.omega_th = float(half_width), float(length), float(omega_th)
+        self.case = 0
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, points, v: float, omega: float, dt: float) -> AssistOutput:
+        ttc = time_to_collision(as_points(points), v, omega, half_width=self.half_width, omega_th=self.omega_th,
+                                length=self.length)
+        return AssistOutput(0.0, 0.0, 0, ttc)

@@ -1,0 +1,97 @@
+"""The conventional assist (eq. 11-13) with obstacles as clusters of scan points."""
+
+import math
+
+import numpy as np
+import pytest
+
+from daemon.assist import ConventionalAssist, NoAssist
+from daemon.assist.conventional import cluster_starts, predicted_pose
+import scenes
+
+DT = 0.025
+
+
+def beam_scan(obstacle_fn, resolution_deg, fov_deg=270.0):
+    """Points of a simulated LRF at the robot centre: beam angles every resolution_deg."""
+    angles = np.deg2rad(np.arange(-fov_deg / 2, fov_deg / 2 + 1e-9, resolution_deg))
+    ranges = obstacle_fn(angles)
+    keep = np.isfinite(ranges)
+    return np.column_stack([ranges[keep] * np.cos(angles[keep]), ranges[keep] * np.sin(angles[keep])])
+
+
+def wall_at(distance):
+    """Ranges to a wall x = distance, 4 m wide (|y| <= 2)."""
+    def fn(angles):
+        with np.errstate(divide="ignore"):
+            r = distance / np.cos(angles)
+        y = r * np.sin(angles)
+        return np.where((np.cos(angles) > 0) & (np.abs(y) <= 2.0), r, np.inf)
+    return fn
+
+
+@pytest.mark.parametrize("d", [0.75, 0.9, 1.1, 1.3, 1.39])
+def test_force_is_eq_11_for_a_wall_ahead(d):
+    # predicted position 0.7 m ahead; wall at d: ds = d - 0.7; f = K_p L_p (D_p - ds)
+    out = ConventionalAssist().step(scenes.scene(scenes.segment(d, -2, d, 2, spacing=0.005)), 0.4, 0.0, DT)
+    assert out.f_v == pytest.approx(-5.0 * 0.7 * (0.7 - (d - 0.7)), abs=1e-9)
+    assert out.f_omega == 0.0 and out.case == 2
+
+
+def test_force_grows_with_penetration_depth():
+    forces = [ConventionalAssist().step(scenes.scene(scenes.segment(d, -2, d, 2)), 0.4, 0.0, DT).f_v
+              for d in np.linspace(1.45, 0.75, 15)]
+    assert forces[0] == 0.0  # out of D_p: no force
+    assert all(b < a for a, b in zip(forces[1:], forces[2:]))  # more negative as it nears
+
+
+@pytest.mark.parametrize("d", [0.8, 1.0, 1.2])
+def test_force_does_not_depend_on_lrf_resolution(d):
+    coarse = ConventionalAssist().step(beam_scan(wall_at(d), 0.5), 0.4, 0.1, DT).f_v
+    fine = ConventionalAssist().step(beam_scan(wall_at(d), 0.25), 0.4, 0.1, DT).f_v
+    assert coarse < 0.0
+    assert fine == pytest.approx(coarse, rel=0.01)
+
+
+def test_two_separate_obstacles_add_up():
+    one = scenes.scene(scenes.segment(1.0, 0.3, 1.0, 0.5))
+    two = scenes.scene(scenes.segment(1.0, 0.3, 1.0, 0.5), scenes.segment(1.0, -0.5, 1.0, -0.3))
+    f1 = ConventionalAssist().step(one, 0.4, 0.0, DT).f_v
+    f2 = ConventionalAssist().step(two, 0.4, 0.0, DT).f_v
+    assert f1 < 0 and f2 == pytest.approx(2 * f1)
+
+
+def test_clusters_split_at_range_jumps():
+    pts = scenes.scene(scenes.segment(1, 0, 1, 1, spacing=0.05), scenes.segment(3, 1, 3, 2, spacing=0.05))
+    assert list(cluster_starts(pts, 0.15)) == [0, 21]
+
+
+@pytest.mark.parametrize("v", [0.0, -0.2])
+def test_no_force_unless_moving_forward(v):
+    out = ConventionalAssist().step(scenes.scene(scenes.segment(0.8, -1, 0.8, 1)), v, 0.0, DT)
+    assert out.f_v == 0.0 and out.case == 0
+
+
+def test_obstacle_behind_the_predicted_position_does_not_push():
+    # a point 0.5 m behind the predicted position (at x = 0.2), outside the +-alpha cone
+    out = ConventionalAssist().step(np.array([[0.2, 0.0]]), 0.4, 0.0, DT)
+    assert out.f_v == 0.0
+
+
+def test_prediction_follows_the_commanded_arc():
+    x, y, heading = predicted_pose(0.4, 0.4, 0.7)  # radius 1 m, left
+    assert (x, y, heading) == pytest.approx((math.sin(0.7), 1 - math.cos(0.7), 0.7))
+    # an obstacle at the predicted point of a left arc pushes; mirrored to the right, it does not
+    pt = np.array([[x + 0.1 * math.cos(0.7), y + 0.1 * math.sin(0.7)]])
+    assert ConventionalAssist().step(pt, 0.4, 0.4, DT).f_v == pytest.approx(-5 * 0.7 * 0.6)
+    assert ConventionalAssist().step(pt * [1, -1], 0.4, 0.4, DT).f_v == 0.0
+
+
+def test_force_saturates_at_device_limit():
+    many = scenes.scene(*[scenes.segment(0.8 + 0.3 * k, -2, 0.8 + 0.3 * k, 2) for k in range(3)])
+    assert ConventionalAssist(f_max=1.0).step(many, 0.4, 0.0, DT).f_v == -1.0
+
+
+def test_no_assist_reports_ttc_and_no_force():
+    out = NoAssist().step(scenes.scene(scenes.segment(2.0, -1, 2.0, 1)), 0.5, 0.0, DT)
+    assert (out.f_v, out.f_omega, out.case) == (0.0, 0.0, 0) and out.ttc == pytest.approx(4.0)
