@@ -109,7 +109,12 @@ def check(obj: Any, section: str = "") -> None:
         coerce_value(f, getattr(obj, f.name), prefix + f.name)
     post = getattr(obj, "validate", None)
     if callable(post):
-        post()
+        try:
+            post()
+        except ParamError as err:
+            if prefix and not err.key.startswith(prefix):
+                raise ParamError(prefix + err.key, err.message) from None
+            raise
 
 
 def describe(cls: type) -> list[dict[str, Any]]:

@@ -1,0 +1,133 @@
+"""``ttc-assist``: the command line.
+
+Every command takes ``--config FILE`` (default: $TTC_ASSIST_CONFIG, else the built-in
+defaults, which equal the shipped config.toml) and ``--set section.key=value`` (repeatable).
+Errors are one line on stderr: exit 2 for bad configuration or input, 1 for a failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from daemon import config as config_mod
+
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit status 2."""
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", default=os.environ.get("TTC_ASSIST_CONFIG"),
+                        help="configuration file (TOML); default: $TTC_ASSIST_CONFIG or built-in defaults")
+    parser.add_argument("--set", dest="overrides", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                        help="override one configuration key (repeatable)")
+
+
+def cmd_config(args, cfg) -> int:
+    """Print the effective configuration (TOML, or JSON with --json)."""
+    if args.json:
+        print(json.dumps(cfg.to_dict(), indent=2, default=str))
+    else:
+        print(f"# effective configuration from {cfg.source}")
+        print(config_mod.to_toml(cfg, with_doc=not args.bare))
+    return 0
+
+
+def cmd_ttc(args, cfg) -> int:
+    """TTC, case and forces for the scene in a JSON scenario file."""
+    from daemon.scenario import ScenarioError, evaluate, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario, cfg)
+    except ScenarioError as err:
+        raise UsageError(str(err)) from None
+    print(json.dumps(evaluate(scenario, cfg), indent=2))
+    return 0
+
+
+def cmd_replay(args, cfg) -> int:
+    """Run the proposed and conventional assists over a recorded laser log."""
+    from daemon import replay
+    from daemon.laws import make_assist
+
+    try:
+        scans = replay.read_carmen(args.log)
+    except replay.LogError as err:
+        raise UsageError(str(err)) from None
+    rows = replay.replay(scans, lambda m: make_assist(cfg, m))
+    summary = replay.summarise(rows, t_th=cfg.proposed.T_th)
+    summary["log"] = args.log
+    if args.csv:
+        replay.write_csv(rows, args.csv)
+        summary["csv"] = args.csv
+    print(json.dumps(summary, indent=2) if args.json else format_replay(summary))
+    return 0
+
+
+def format_replay(s: dict) -> str:
+    lines = [f"{s['log']}: {s['scans']} scans over {s['duration_s']:.0f} s"]
+    for m, r in s["methods"].items():
+        share = r["time_share_case"]
+        t = r["ttc"]
+        lines.append(
+            f"  {m:<12} case 0/1/2 {100 * share['0']:5.1f} / {100 * share['1']:5.1f} / {100 * share['2']:5.1f} % of time"
+            f" | TTC p10/p50/p90 {t['p10']:.1f} / {t['p50']:.1f} / {t['p90']:.1f} s, below T_th {100 * t['below_T_th_share']:.1f} %"
+            f" | peak |f_v| {r['peak_abs_f_v']:.2f} N, |f_omega| {r['peak_abs_f_omega']:.2f} N")
+    if "csv" in s:
+        lines.append(f"  timeline written to {s['csv']}")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ttc-assist", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("config", help=cmd_config.__doc__)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--bare", action="store_true", help="no unit/doc comments")
+    _common(p)
+    p.set_defaults(func=cmd_config)
+
+    p = sub.add_parser("ttc", help=cmd_ttc.__doc__)
+    p.add_argument("--scenario", required=True, metavar="FILE", help="JSON scene: v, omega, points or scan")
+    _common(p)
+    p.set_defaults(func=cmd_ttc)
+
+    p = sub.add_parser("replay", help=cmd_replay.__doc__)
+    p.add_argument("log", help="CARMEN log (.log or .log.gz)")
+    p.add_argument("--csv", metavar="FILE", help="write the per-scan timeline")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    _common(p)
+    p.set_defaults(func=cmd_replay)
+
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = config_mod.load(args.config, args.overrides)
+        return args.func(args, cfg)
+    except (config_mod.ConfigError, UsageError) as err:
+        print(f"ttc-assist: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as err:  # one clear line, never a traceback; TTC_ASSIST_DEBUG=1 shows it
+        if os.environ.get("TTC_ASSIST_DEBUG"):
+            raise
+        print(f"ttc-assist: error: {type(err).__name__}: {err}", file=sys.stderr)
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,240 @@
+"""Configuration: one schema assembled from the parameter dataclasses, loaded from TOML.
+
+Each section of ``config.toml`` is one frozen dataclass whose fields are declared once with
+:func:`daemon.params.param` (type, default, unit, bounds).  Loading validates types, ranges
+and unknown keys; every error names the key and the file.  ``--set section.key=value``
+overrides any key.  ``config.toml`` at the top of the repository is generated from this
+schema (``ttc-assist config --defaults``) and a test keeps the two equal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from daemon.assist import ConventionalParams, ProposedParams
+from daemon.params import ParamError, build, describe, param
+from device_sim.params import DeviceParams, OperatorParams
+from robot_sim.params import LrfParams, RobotParams
+
+
+class ConfigError(Exception):
+    """A configuration problem: one line naming the file and the key."""
+
+    def __init__(self, source: str, key: str, message: str):
+        super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
+        self.source, self.key, self.message = source, key, message
+
+
+@dataclass(frozen=True)
+class SystemParams:
+    namespace: str = param("ttc/robot0", doc="prefix of every Zenoh key of this system")
+    log_level: str = param("info", choices=("debug", "info", "warning", "error"), doc="log verbosity")
+
+
+@dataclass(frozen=True)
+class AssistParams:
+    method: str = param("proposed", choices=("proposed", "conventional", "none"), doc="force assist law")
+    poll_hz: float = param(200.0, unit="Hz", lo=10.0, hi=2000.0, doc="how often the assist looks for a new scan")
+
+
+@dataclass(frozen=True)
+class ZenohParams:
+    mode: str = param("peer", choices=("peer", "client", "router"), doc="zenoh session mode")
+    listen: list = param([], doc="endpoints this process listens on (empty: derived from port_base)")
+    connect: list = param([], doc="endpoints this process connects to (empty: derived from port_base)")
+    port_base: int = param(7447, unit="", lo=1024, hi=65000, doc="loopback ports port_base..+2 for device, robot, assist")
+    multicast_scouting: bool = param(False, doc="multicast discovery (off: a robot must not find strangers)")
+
+
+@dataclass(frozen=True)
+class TimeoutParams:
+    cmd_vel: float = param(0.2, unit="s", lo=0.0, lo_open=True, doc="robot stops when no cmd_vel arrived for this long")
+    force: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="device ramps the assist force to zero after this")
+    scan: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="assist goes stale and commands zero force after this")
+    force_ramp: float = param(0.2, unit="s", lo=0.0, doc="time over which a stale assist force is ramped to zero")
+
+
+@dataclass(frozen=True)
+class LinkLatency:
+    delay_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="fixed one-way delay added by the bus")
+    jitter_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="extra delay, uniform in [0, jitter]")
+    loss: float = param(0.0, unit="", lo=0.0, hi=1.0, doc="probability that a message is dropped")
+
+
+LINKS = ("device/cmd_vel", "device/state", "robot/odom", "robot/scan", "assist/force")
+
+
+@dataclass(frozen=True)
+class LatencyParams:
+    """Per-link injection; TOML tables ``[latency."robot/scan"]`` and so on."""
+
+    links: dict = param({}, doc="link name -> LinkLatency")
+
+    def of(self, link: str) -> LinkLatency:
+        return self.links.get(link, LinkLatency())
+
+
+SECTIONS: dict[str, type] = {
+    "system": SystemParams,
+    "robot": RobotParams,
+    "lrf": LrfParams,
+    "device": DeviceParams,
+    "operator": OperatorParams,
+    "assist": AssistParams,
+    "proposed": ProposedParams,
+    "conventional": ConventionalParams,
+    "zenoh": ZenohParams,
+    "timeouts": TimeoutParams,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    system: SystemParams
+    robot: RobotParams
+    lrf: LrfParams
+    device: DeviceParams
+    operator: OperatorParams
+    assist: AssistParams
+    proposed: ProposedParams
+    conventional: ConventionalParams
+    zenoh: ZenohParams
+    timeouts: TimeoutParams
+    latency: LatencyParams
+    source: str = "defaults"
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        out = {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+        out["latency"] = {link: dataclasses.asdict(v) for link, v in self.latency.links.items()}
+        return out
+
+    def replace(self, section: str, **changes) -> "Config":
+        """A new Config with ``section``'s fields changed (validated)."""
+        values = {**dataclasses.asdict(getattr(self, section)), **changes}
+        return dataclasses.replace(self, **{section: build(SECTIONS[section], values, section)})
+
+
+def _build_latency(raw: Any) -> LatencyParams:
+    if not isinstance(raw, dict):
+        raise ParamError("latency", "must be a table of links")
+    links = {link: LinkLatency() for link in LINKS}
+    for link, values in raw.items():
+        if link not in LINKS:
+            raise ParamError(f"latency.{link}", f"unknown link (known: {', '.join(LINKS)})")
+        if not isinstance(values, dict):
+            raise ParamError(f"latency.{link}", "must be a table with delay_ms, jitter_ms, loss")
+        links[link] = build(LinkLatency, values, f'latency."{link}"')
+    return LatencyParams(links=links)
+
+
+def from_dict(raw: dict[str, Any], source: str = "<dict>") -> Config:
+    """Validate a parsed TOML document into a Config; raise ConfigError naming the key."""
+    try:
+        for name in raw:
+            if name not in SECTIONS and name != "latency":
+                raise ParamError(name, f"unknown section (known: {', '.join([*SECTIONS, 'latency'])})")
+        sections = {}
+        for name, cls in SECTIONS.items():
+            values = raw.get(name, {})
+            if not isinstance(values, dict):
+                raise ParamError(name, "must be a table")
+            sections[name] = build(cls, values, name)
+        latency = _build_latency(raw.get("latency", {}))
+    except ParamError as err:
+        raise ConfigError(source, err.key, err.message) from None
+    return Config(**sections, latency=latency, source=source)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``section.key=value`` (value in TOML syntax; bare words are strings)."""
+    if "=" not in text:
+        raise ConfigError("--set", text, "expected section.key=value")
+    dotted, value_text = (s.strip() for s in text.split("=", 1))
+    path = _split_key(dotted)
+    if len(path) < 2:
+        raise ConfigError("--set", dotted, "expected section.key=value")
+    try:
+        value = tomllib.loads(f"v = {value_text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = value_text
+    return path, value
+
+
+def _split_key(dotted: str) -> list[str]:
+    """Split ``latency.robot/scan.delay_ms`` or ``latency."robot/scan".delay_ms``."""
+    if dotted.startswith("latency."):
+        rest = dotted[len("latency."):]
+        link, _, key = rest.rpartition(".")
+        return ["latency", link.strip('"'), key] if link else ["latency", rest]
+    return dotted.split(".")
+
+
+def apply_override(raw: dict[str, Any], path: list[str], value: Any) -> None:
+    node = raw
+    for part in path[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError("--set", ".".join(path), f"{part} is not a table")
+    node[path[-1]] = value
+
+
+def load(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
+    """Load ``path`` (None: defaults only), apply ``--set`` overrides, validate."""
+    raw: dict[str, Any] = {}
+    source = "defaults"
+    if path is not None:
+        source = str(path)
+        try:
+            raw = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ConfigError(source, "", "file not found") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(source, "", f"not valid TOML: {err}") from None
+        except OSError as err:
+            raise ConfigError(source, "", f"cannot read: {err.strerror}") from None
+    for text in overrides:
+        apply_override(raw, *parse_override(text))
+    if overrides:
+        source += " + --set"
+    return from_dict(raw, source)
+
+
+# --- TOML output (tomllib only reads) -------------------------------------------------------
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, (int,)):
+        return str(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return json.dumps(value)
+
+
+def _table(lines: list[str], header: str, cls: type, values: dict[str, Any], with_doc: bool) -> None:
+    lines.append(f"[{header}]")
+    for row in describe(cls):
+        line = f"{row['name']} = {_toml_value(values[row['name']])}"
+        if with_doc:
+            unit = f"[{row['unit']}] " if row.get("unit") else ""
+            line = f"{line:<40} # {unit}{row.get('doc', '')}".rstrip()
+        lines.append(line)
+    lines.append("")
+
+
+def to_toml(config: Config, with_doc: bool = True) -> str:
+    lines: list[str] = []
+    data = config.to_dict()
+    for name, cls in SECTIONS.items():
+        _table(lines, name, cls, data[name], with_doc)
+    for link in LINKS:
+        _table(lines, f'latency."{link}"', LinkLatency, data["latency"].get(link, dataclasses.asdict(LinkLatency())), with_doc)
+    return "\n".join(lines)

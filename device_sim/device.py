@@ -1,0 +1,223 @@
+"""The two-axis haptic control device: plant + encoder + DOB + RFOB + force controller.
+
+Axis 1 → translational velocity (eq. 7, force command f_v), axis 2 → angular velocity
+(eq. 8, force command f_ω).  One :meth:`HapticDevice.step` is one control tick:
+
+1. the world advances by ``dt`` with the current computed at the previous tick (held) and the
+   operator's hand pulling toward ``x_des``;
+2. the encoders are read, the pseudo-derivative gives the velocities;
+3. DOB and RFOB update with the current that acted over the interval;
+4. force control (eq. 9-10 + virtual damping) gives ``ẍ_ref``; acceleration control
+   ``I = (M_n·ẍ_ref + f̂_dis)/K_tn``, saturated at ±I_max, is the current for the next interval;
+5. eq. 7-8 give the velocity commands from the measured positions.
+
+Lifecycle: :meth:`configure` resets plant and estimators, seeding them from the first encoder
+measurement (motor off); :meth:`activate` starts force control without a bump and fades the
+force command in over ``ramp_s``;
+:meth:`deactivate` switches the motor current off (zero force) at once.  While inactive the
+plant, encoders, velocity filters and observers keep running (the operator can still move the
+handle and its position/velocity/force estimates stay valid) but no current flows.  The
+velocity commands are always computed; whoever publishes them gates on ``active``.
+
+Time is always an argument (``dt``); nothing here reads a clock.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from daemon.params import ParamError, check
+
+from .force_control import ForceController
+from .hand import Hand
+from .observers import DisturbanceObserver, ReactionForceObserver
+from .params import DeviceParams, OperatorParams
+from .plant import Encoder, LinearMotorAxis, PseudoDerivative
+from .velocity_command import VelocityCommandGenerator
+
+__all__ = ["DeviceOutput", "HapticDevice"]
+
+
+def _check_coupled(p: DeviceParams, o: OperatorParams) -> None:
+    """The simulated plant with the hand attached must stay stable at the 1/rate_hz sub-step."""
+    h = 1.0 / p.rate_hz
+    w = math.sqrt((p.end_stop_stiffness + o.K_h) / p.M)
+    if w * h > 1.0:
+        raise ParamError("operator.K_h", f"sqrt((k_stop + K_h)/M)/rate_hz = {w * h:.3g} > 1: hand "
+                         "too stiff for the plant's integration step")
+    c = p.coulomb_friction / p.friction_v_eps + p.viscous_friction + p.end_stop_damping + o.B_h
+    if c * h / p.M > 1.0:
+        raise ParamError("operator.B_h", f"damping·h/M = {c * h / p.M:.3g} > 1: hand damping too "
+                         "high for the plant's integration step")
+
+
+class DeviceOutput(NamedTuple):
+    """What one tick of the device reports (SI units)."""
+
+    x1: float          #: measured (encoder) position of axis 1, m
+    x2: float          #: measured position of axis 2, m
+    dx1: float         #: pseudo-derivative velocity of axis 1, m/s
+    dx2: float         #: velocity of axis 2, m/s
+    f_hand1: float     #: true hand force on axis 1 (simulation truth), N
+    f_hand2: float     #: true hand force on axis 2, N
+    f_op_hat1: float   #: RFOB operator-force estimate −f̂_ext of axis 1, N
+    f_op_hat2: float   #: operator-force estimate of axis 2, N
+    f_cmd1: float      #: force command actually applied on axis 1 (saturated, faded in), N
+    f_cmd2: float      #: force command actually applied on axis 2, N
+    v_cmd: float       #: eq. 7, m/s
+    omega_cmd: float   #: eq. 8, rad/s
+    active: bool       #: force control running (False: motor current off)
+
+
+class HapticDevice:
+    """Simulated two-axis linear-motor control device with force assist.
+
+    ``V_max``/``Omega_max`` are the robot's Table 1 maxima used by eq. 7-8 (they belong to the
+    robot section of the configuration, not to :class:`DeviceParams`).
+    """
+
+    __slots__ = ("params", "operator", "plant1", "plant2", "encoder", "vel1", "vel2",
+                 "dob1", "dob2", "rfob1", "rfob2", "force", "vcmd", "hand",
+                 "active", "current1", "current2", "t_active", "ramp_s", "_K_h", "_B_h")
+
+    def __init__(self, params: DeviceParams | None = None, operator: OperatorParams | None = None,
+                 *, V_max: float, Omega_max: float):
+        p = params if params is not None else DeviceParams()
+        o = operator if operator is not None else OperatorParams()
+        check(p, "device")
+        check(o, "operator")
+        _check_coupled(p, o)
+        self.params = p
+        self.operator = o
+        self.plant1 = LinearMotorAxis(p)
+        self.plant2 = LinearMotorAxis(p)
+        self.encoder = Encoder(p.encoder_resolution)
+        self.vel1 = PseudoDerivative(p.g_vel)
+        self.vel2 = PseudoDerivative(p.g_vel)
+        self.dob1 = DisturbanceObserver(p.g_dob, p.M_n, p.K_tn)
+        self.dob2 = DisturbanceObserver(p.g_dob, p.M_n, p.K_tn)
+        fc = (p.fric_comp_coulomb, p.fric_comp_viscous, p.fric_comp_v_eps)
+        self.rfob1 = ReactionForceObserver(p.g_rfob, p.M_n, p.K_tn, *fc)
+        self.rfob2 = ReactionForceObserver(p.g_rfob, p.M_n, p.K_tn, *fc)
+        self.force = ForceController(p)
+        self.vcmd = VelocityCommandGenerator(V_max, Omega_max, p.L_max)
+        self.hand = Hand(o)
+        self._K_h = o.K_h
+        self._B_h = o.B_h
+        self.ramp_s = p.ramp_s
+        self.configure()
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def configure(self, x1: float = 0.0, x2: float = 0.0) -> None:
+        """Reset plant (handle at rest at ``x1``, ``x2``, m) and estimators; motor off."""
+        self.plant1.reset(x1)
+        self.plant2.reset(x2)
+        self.active = False
+        self.current1 = 0.0
+        self.current2 = 0.0
+        self.t_active = 0.0
+        self._seed(*self.measure())
+
+    def measure(self) -> tuple[float, float]:
+        """Current encoder readings ``(x1, x2)`` (m)."""
+        return self.encoder.measure(self.plant1.x), self.encoder.measure(self.plant2.x)
+
+    def _seed(self, x1: float, x2: float) -> None:
+        self.vel1.reset(x1)
+        self.vel2.reset(x2)
+        for obs in (self.dob1, self.dob2, self.rfob1, self.rfob2):
+            obs.reset()
+
+    def activate(self, x1: float | None = None, x2: float | None = None) -> None:
+        """Start force control bumplessly from the first measurement ``(x1, x2)`` (m).
+
+        Given explicit encoder readings (a real device's first sample), the velocity filters
+        are seeded with them at zero velocity and the observers with a zero estimate, so no
+        derivative kick appears.  With ``None`` (the simulated device) the estimators have
+        been tracking the encoders since :meth:`configure` (seeded there from the first
+        measurement, then updated every tick with the zero current that flowed) and are kept
+        as they are.  Either way the current starts from the observers' friction/inertia
+        balance (≈ 0 at rest) and the force command is faded in from 0 over ``ramp_s``: the
+        first active tick outputs ``f_cmd = 0``.
+        """
+        if x1 is not None or x2 is not None:
+            m1, m2 = self.measure()
+            self._seed(m1 if x1 is None else float(x1), m2 if x2 is None else float(x2))
+        self.current1 = 0.0
+        self.current2 = 0.0
+        self.t_active = 0.0
+        self.active = True
+
+    def deactivate(self) -> None:
+        """Zero force at once: force command 0 and motor current 0 from now on."""
+        self.active = False
+        self.current1 = 0.0
+        self.current2 = 0.0
+
+    # --- the 1 kHz tick -------------------------------------------------------------------
+    def step(self, dt: float, f_cmd_v: float, f_cmd_omega: float,
+             x_des1: float, x_des2: float) -> DeviceOutput:
+        """Advance the device by ``dt`` seconds and run one control tick.  Runs in the 1 kHz path.
+
+        ``f_cmd_v``/``f_cmd_omega`` (N): assist force commands (positive pushes the handle
+        toward +x); ``x_des1``/``x_des2`` (m): where the operator's hand wants each handle.
+        """
+        if not dt > 0.0:
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        K_h = self._K_h
+        B_h = self._B_h
+        i1 = self.current1
+        i2 = self.current2
+        # 1. world over dt, current held from the previous tick
+        fh1 = self.plant1.advance(dt, i1, x_des1, K_h, B_h)
+        fh2 = self.plant2.advance(dt, i2, x_des2, K_h, B_h)
+        # 2. measurement
+        enc = self.encoder
+        x1 = enc.measure(self.plant1.x)
+        x2 = enc.measure(self.plant2.x)
+        v1 = self.vel1.update(x1, dt)
+        v2 = self.vel2.update(x2, dt)
+        # 3. observers with the current that acted over the interval
+        fdis1 = self.dob1.update(i1, v1, dt)
+        fdis2 = self.dob2.update(i2, v2, dt)
+        fext1 = self.rfob1.update(i1, v1, dt)
+        fext2 = self.rfob2.update(i2, v2, dt)
+        # 4. force control (eq. 9-10) + acceleration control (DOB)
+        if self.active:
+            fc = self.force
+            t = self.t_active
+            ramp = self.ramp_s
+            s = 1.0 if t >= ramp else t / ramp
+            self.t_active = t + dt
+            f1 = s * fc.limit_force(f_cmd_v)
+            f2 = s * fc.limit_force(f_cmd_omega)
+            M_n = fc.M_n
+            K_f = fc.K_f
+            c = fc.B_v / M_n
+            K_tn = self.dob1.K_tn
+            # ẍ_ref = K_f·(f_cmd − f̂_ext) − B_v·ẋ/M_n        (9), (10) + virtual damping
+            a1 = K_f * (f1 - fext1) - c * v1
+            a2 = K_f * (f2 - fext2) - c * v2
+            # I_ref = (M_n·ẍ_ref + f̂_dis)/K_tn, |I| ≤ I_max   (acceleration control)
+            self.current1 = fc.saturate_current((M_n * a1 + fdis1) / K_tn)
+            self.current2 = fc.saturate_current((M_n * a2 + fdis2) / K_tn)
+            active = True
+        else:
+            f1 = 0.0
+            f2 = 0.0
+            active = False
+        # 5. eq. 7-8 from the measured positions
+        vc, wc = self.vcmd.command(x1, x2)
+        return DeviceOutput(x1, x2, v1, v2, fh1, fh2, -fext1, -fext2, f1, f2, vc, wc, active)
+
+    # --- convenience ----------------------------------------------------------------------
+    @property
+    def true_positions(self) -> tuple[float, float]:
+        """True (unquantised) handle positions (m), simulation truth."""
+        return self.plant1.x, self.plant2.x
+
+    def __repr__(self) -> str:
+        return (f"HapticDevice(active={self.active}, x=({self.plant1.x:.4g}, {self.plant2.x:.4g}) m, "
+                f"I=({self.current1:.3g}, {self.current2:.3g}) A)")
+

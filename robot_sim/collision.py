@@ -1,0 +1,161 @@
+"""Footprint collision and clearance against the world's segments and circles.
+
+The footprint is a rectangle of length ``length`` (along the robot's x axis) and width ``2*D``,
+centred on the robot centre, at the robot pose (x, y, theta).  Everything is computed in the
+robot frame, where the footprint is the axis-aligned box [-length/2, length/2] x [-D, D].
+
+``clearance`` is the minimum Euclidean distance from the footprint to any obstacle (0 when an
+obstacle touches or penetrates it; +inf in an empty world).  Circles and boxes are solid (a
+footprint wholly inside a box is a collision); segments and polylines are walls.  ``collides`` is
+``clearance <= tol`` with ``tol = 1e-9`` m, so an obstacle exactly at the bumper counts as a
+collision despite rounding in the pose transform.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .world import World
+
+TOUCH_TOL = 1e-9  # m
+
+
+def footprint_corners(pose, D: float, length: float) -> np.ndarray:
+    """(4, 2) global corners of the footprint, CCW from front-left."""
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = math.cos(th), math.sin(th)
+    hx, hy = 0.5 * length, D
+    local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+    return np.column_stack([x + c * local[:, 0] - s * local[:, 1],
+                            y + s * local[:, 0] + c * local[:, 1]])
+
+
+def _to_local(px, py, pose):
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = px - x, py - y
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _point_box_distance(px, py, hx, hy):
+    return np.hypot(np.maximum(np.abs(px) - hx, 0.0), np.maximum(np.abs(py) - hy, 0.0))
+
+
+def point_segment_distance(px, py, segments: np.ndarray) -> np.ndarray:
+    """Distance from point(s) (broadcastable against (S,)) to each segment row [ax, ay, bx, by]."""
+    ax, ay, bx, by = segments[:, 0], segments[:, 1], segments[:, 2], segments[:, 3]
+    ex, ey = bx - ax, by - ay
+    ee = ex * ex + ey * ey
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(ee > 0, ((px - ax) * ex + (py - ay) * ey) / ee, 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    return np.hypot(px - (ax + u * ex), py - (ay + u * ey))
+
+
+def _segments_box_distance(seg_local: np.ndarray, hx: float, hy: float) -> np.ndarray:
+    """Distance (S,) from each local-frame segment to the box [-hx, hx] x [-hy, hy]."""
+    px, py, qx, qy = seg_local[:, 0], seg_local[:, 1], seg_local[:, 2], seg_local[:, 3]
+    # Liang-Barsky clip of p + t (q - p), t in [0, 1], against the box: does it touch the box?
+    t0 = np.zeros(px.shape)
+    t1 = np.ones(px.shape)
+    out = np.zeros(px.shape, dtype=bool)
+    for p, d, h in ((px, qx - px, hx), (py, qy - py, hy)):
+        par = d == 0.0
+        out |= par & (np.abs(p) > h)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta = (-h - p) / d
+            tb = (h - p) / d
+        t0 = np.where(par, t0, np.maximum(t0, np.minimum(ta, tb)))
+        t1 = np.where(par, t1, np.minimum(t1, np.maximum(ta, tb)))
+    touching = ~out & (t0 <= t1)
+    # otherwise the closest pair involves an end point of the segment or a corner of the box
+    dist = np.minimum(_point_box_distance(px, py, hx, hy), _point_box_distance(qx, qy, hx, hy))
+    for cx, cy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)):
+        dist = np.minimum(dist, point_segment_distance(cx, cy, seg_local))
+    return np.where(touching, 0.0, dist)
+
+
+def obstacle_distances(world: World, pose, D: float, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Footprint-to-obstacle distances: ((S,) per segment, (C,) per circle), 0 when touching.
+
+    Segments are treated as lines here (a footprint inside a box is not seen; see clearance).
+    """
+    hx, hy = 0.5 * length, D
+    seg = world.segments
+    if seg.shape[0]:
+        ax, ay = _to_local(seg[:, 0], seg[:, 1], pose)
+        bx, by = _to_local(seg[:, 2], seg[:, 3], pose)
+        d_seg = _segments_box_distance(np.column_stack([ax, ay, bx, by]), hx, hy)
+    else:
+        d_seg = np.zeros(0)
+    cir = world.circles
+    if cir.shape[0]:
+        cx, cy = _to_local(cir[:, 0], cir[:, 1], pose)
+        d_cir = np.maximum(_point_box_distance(cx, cy, hx, hy) - cir[:, 2], 0.0)
+    else:
+        d_cir = np.zeros(0)
+    return d_seg, d_cir
+
+
+def inside_box(world: World, x: float, y: float) -> bool:
+    """Whether the point (x, y) lies in (or on) one of the world's boxes."""
+    b = world.boxes
+    if not b.shape[0]:
+        return False
+    c, s = np.cos(b[:, 4]), np.sin(b[:, 4])
+    dx, dy = x - b[:, 0], y - b[:, 1]
+    lx, ly = c * dx + s * dy, -s * dx + c * dy
+    return bool(np.any((np.abs(lx) <= 0.5 * b[:, 2]) & (np.abs(ly) <= 0.5 * b[:, 3])))
+
+
+def clearance(world: World, pose, D: float, length: float) -> float:
+    """Minimum distance [m] from the footprint at ``pose`` to any obstacle; 0 if touching."""
+    if inside_box(world, float(pose[0]), float(pose[1])):
+        return 0.0
+    d_seg, d_cir = obstacle_distances(world, pose, D, length)
+    d = np.concatenate([d_seg, d_cir])
+    return float(d.min()) if d.size else math.inf
+
+
+def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL) -> bool:
+    """Whether the footprint at ``pose`` touches or overlaps an obstacle (within ``tol`` m)."""
+    return clearance(world, pose, D, length) <= tol
+
+
+def path_clearance(world: World, p0, p1) -> float:
+    """Minimum distance [m] from the line segment p0-p1 to any obstacle (0 if it crosses one).
+
+    For checking a route: a point robot's straight path; add the robot's half width yourself.
+    """
+    x0, y0, x1, y1 = float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1])
+    if inside_box(world, x0, y0) or inside_box(world, x1, y1):
+        return 0.0
+    best = math.inf
+    seg = world.segments
+    if seg.shape[0]:
+        me = np.array([[x0, y0, x1, y1]])
+        ax, ay, bx, by = seg[:, 0], seg[:, 1], seg[:, 2], seg[:, 3]
+
+        def orient(ux, uy, vx, vy, wx, wy):
+            return (vx - ux) * (wy - uy) - (vy - uy) * (wx - ux)
+
+        d1 = orient(ax, ay, bx, by, x0, y0)
+        d2 = orient(ax, ay, bx, by, x1, y1)
+        d3 = orient(x0, y0, x1, y1, ax, ay)
+        d4 = orient(x0, y0, x1, y1, bx, by)
+        # proper or touching crossings (collinear overlaps are caught by the distances below)
+        crossing = (d1 * d2 <= 0) & (d3 * d4 <= 0) & ~((d1 == 0) & (d2 == 0))
+        dist = np.minimum.reduce([
+            point_segment_distance(x0, y0, seg), point_segment_distance(x1, y1, seg),
+            point_segment_distance(ax, ay, np.repeat(me, seg.shape[0], axis=0)),
+            point_segment_distance(bx, by, np.repeat(me, seg.shape[0], axis=0)),
+        ])
+        best = min(best, float(np.where(crossing, 0.0, dist).min()))
+    cir = world.circles
+    if cir.shape[0]:
+        me = np.array([[x0, y0, x1, y1]])
+        d = point_segment_distance(cir[:, 0], cir[:, 1], me) - cir[:, 2]
+        best = min(best, float(np.maximum(d, 0.0).min()))
+    return best

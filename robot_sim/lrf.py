@@ -1,0 +1,123 @@
+"""Simulated 2-D laser range finder: a ray caster vectorised over beams x obstacles.
+
+The sensor pose is the robot pose composed with the mount offset (``LrfParams.mount_*``).  Beam
+angles are in the sensor frame, evenly spaced over the FOV centred on the sensor's x axis,
+including both ends (1081 beams over 270 deg = 0.25 deg steps, like a Hokuyo UTM-30LX; a 360 deg
+FOV does not repeat the end point).  A beam's range is the distance to the nearest intersection
+with a world segment or circle, plus Gaussian noise N(0, noise_sigma^2) drawn from the generator
+passed in (one draw per beam per scan, hit or not, so the noise stream does not depend on the
+scene).  Beams with no hit, or whose (noisy) range is outside [range_min, range_max], are
+dropped: a :class:`Scan` holds only valid returns, never zeros or infinities.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import LrfParams
+from .world import World
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """Valid returns of one scan, sensor frame: angles [rad], ranges [m], index = beam numbers."""
+
+    angles: np.ndarray
+    ranges: np.ndarray
+    index: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.ranges.size)
+
+
+def beam_angles(params: LrfParams) -> np.ndarray:
+    """All beam angles (beams,) in the sensor frame [rad], ascending (right to left)."""
+    n = params.beams
+    if n == 1:
+        return np.zeros(1)
+    fov = math.radians(params.fov_deg)
+    if params.fov_deg >= 360.0:
+        return -math.pi + fov * np.arange(n) / n
+    return np.linspace(-0.5 * fov, 0.5 * fov, n)
+
+
+def sensor_pose(pose, params: LrfParams) -> tuple[float, float, float]:
+    """Global pose of the sensor: the robot pose (x, y, theta) composed with the mount offset."""
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = math.cos(th), math.sin(th)
+    return (x + c * params.mount_x - s * params.mount_y,
+            y + s * params.mount_x + c * params.mount_y,
+            th + params.mount_yaw)
+
+
+def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
+               circles: np.ndarray) -> np.ndarray:
+    """Distance along each ray (global direction angles, (K,)) to the first hit; inf if none.
+
+    Vectorised over all K rays x S segments and K rays x C circles.  Hits at distance 0 (the
+    origin on an obstacle) are not counted; a ray starting inside a circle hits its far side.
+    """
+    ox, oy = float(origin[0]), float(origin[1])
+    dx = np.cos(directions)[:, None]
+    dy = np.sin(directions)[:, None]
+    best = np.full(directions.shape[0], np.inf)
+    if segments.shape[0]:
+        wx = segments[:, 0] - ox
+        wy = segments[:, 1] - oy
+        ex = segments[:, 2] - segments[:, 0]
+        ey = segments[:, 3] - segments[:, 1]
+        denom = dx * ey - dy * ex                      # d x e           (K, S)
+        num_t = wx * ey - wy * ex                      # w x e           (S,)
+        num_u = wx * dy - wy * dx                      # w x d           (K, S)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num_t / denom
+            u = num_u / denom
+        hit = (denom != 0.0) & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
+        best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+    if circles.shape[0]:
+        wx = ox - circles[:, 0]
+        wy = oy - circles[:, 1]
+        c = wx * wx + wy * wy - circles[:, 2] ** 2     # (C,)
+        b = dx * wx + dy * wy                          # d . w           (K, C)
+        disc = b * b - c
+        with np.errstate(invalid="ignore"):
+            sq = np.sqrt(disc)
+        t1 = -b - sq
+        t2 = -b + sq
+        t = np.where(t1 > 0.0, t1, np.where(t2 > 0.0, t2, np.inf))
+        t = np.where(disc >= 0.0, t, np.inf)
+        best = np.minimum(best, t.min(axis=1))
+    return best
+
+
+def cast(world: World, pose_xytheta, params: LrfParams,
+         rng: np.random.Generator | None) -> Scan:
+    """One scan of ``world`` from robot pose (x, y, theta) in Sigma_GL; see the module doc.
+
+    ``rng`` draws the range noise; it may be None only when ``params.noise_sigma == 0``.
+    """
+    angles = beam_angles(params)
+    sx, sy, sth = sensor_pose(pose_xytheta, params)
+    ranges = ray_ranges((sx, sy), sth + angles, world.segments, world.circles)
+    if params.noise_sigma > 0.0:
+        if rng is None:
+            raise ValueError("cast: an rng is required when noise_sigma > 0")
+        ranges = ranges + rng.normal(0.0, params.noise_sigma, ranges.shape[0])
+    keep = np.flatnonzero((ranges >= params.range_min) & (ranges <= params.range_max))
+    return Scan(angles=angles[keep], ranges=ranges[keep], index=keep)
+
+
+def make_rng(params: LrfParams) -> np.random.Generator:
+    """The noise generator for a run, seeded from ``params.seed``."""
+    return np.random.default_rng(params.seed)
+
+
+def scan_to_points(angles, ranges, mount_x: float = 0.0, mount_y: float = 0.0,
+                   mount_yaw: float = 0.0) -> np.ndarray:
+    """Sensor-frame returns -> (M, 2) points in the robot frame Sigma_LC (x forward, y left)."""
+    a = np.asarray(angles, dtype=float) + mount_yaw
+    r = np.asarray(ranges, dtype=float)
+    return np.column_stack([mount_x + r * np.cos(a), mount_y + r * np.sin(a)])

@@ -1,0 +1,317 @@
+"""A 2-D world for the simulated robot, loaded from a TOML world file.
+
+World file format (all lengths in metres, angles in radians, global frame Sigma_GL:
+x, y, theta CCW positive)::
+
+    name = "course"                      # optional (default: the file's stem)
+    description = "..."                  # optional
+    start_pose = [1.0, 5.1, 0.0]         # x, y, theta of the robot at the start
+    start_line = [[1.8, 4.2], [1.8, 6.0]]    # a segment the robot crosses when it starts
+    finish_line = [[0.0, 3.6], [1.8, 3.6]]   # a segment the robot crosses when it finishes
+    route = [[1.0, 5.1], [3.0, 5.1], ...]    # >= 2 waypoints for a simulated operator
+
+    [[segments]]                         # a wall: one line segment
+    a = [0.0, 0.0]
+    b = [8.0, 0.0]
+
+    [[polylines]]                        # a chain of walls
+    points = [[0.0, 0.0], [8.0, 0.0], [8.0, 6.0]]
+    closed = false                       # optional; true joins the last point to the first
+
+    [[boxes]]                            # a rectangle, expanded to its 4 edges
+    center = [4.0, 5.6]
+    size = [0.5, 0.8]                    # along its own x and y axes
+    yaw = 0.0                            # optional
+
+    [[circles]]
+    center = [6.65, 3.0]
+    radius = 0.25
+
+Every table and key is checked; unknown keys are rejected.  Any error raises :class:`WorldError`
+(a :class:`ValueError`) whose message names the file and the field, e.g.
+``course.toml: boxes[2].size: expected 2 numbers, got [0.5]``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
+
+
+class WorldError(ValueError):
+    """A world file is malformed; the message names the file and the field."""
+
+    def __init__(self, source: str, fieldname: str, message: str):
+        super().__init__(f"{source}: {fieldname}: {message}")
+        self.source = source
+        self.field = fieldname
+        self.message = message
+
+
+def shipped_worlds() -> list[str]:
+    """Names of the worlds shipped in ``robot_sim/worlds/``."""
+    return sorted(p.stem for p in WORLDS_DIR.glob("*.toml"))
+
+
+def world_path(name_or_path: str | Path) -> Path:
+    """Resolve a shipped world's name (``"course"``) or a path to a world file.
+
+    A name without a directory part and without ``.toml`` is looked up in ``robot_sim/worlds``;
+    anything else is taken as a path.  Raises :class:`FileNotFoundError` if nothing is found.
+    """
+    s = str(name_or_path)
+    p = Path(s)
+    if not s.endswith(".toml") and p.parent == Path(".") and not p.exists():
+        cand = WORLDS_DIR / f"{s}.toml"
+        if cand.is_file():
+            return cand
+        raise FileNotFoundError(
+            f"no shipped world named {s!r} (shipped: {', '.join(shipped_worlds()) or 'none'})")
+    if not p.is_file():
+        raise FileNotFoundError(f"world file not found: {s}")
+    return p
+
+
+def load_world(name_or_path: str | Path) -> "World":
+    """:meth:`World.load` after :func:`world_path`."""
+    return World.load(world_path(name_or_path))
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+def box_segments(cx: float, cy: float, sx: float, sy: float, yaw: float) -> np.ndarray:
+    """The 4 edges (4, 4) of a box centred at (cx, cy) with size (sx, sy) rotated by yaw."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = 0.5 * sx, 0.5 * sy
+    local = [(hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)]
+    corners = [(cx + c * px - s * py, cy + s * px + c * py) for px, py in local]
+    return np.array([[*corners[i], *corners[(i + 1) % 4]] for i in range(4)], dtype=float)
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """Obstacles, start/finish and route.  Arrays are read-only.
+
+    segments: (S, 4) rows [ax, ay, bx, by], walls + polylines + box edges;
+    circles: (C, 3) rows [cx, cy, r]; boxes: (B, 5) rows [cx, cy, sx, sy, yaw] (also in segments);
+    start_pose: (3,) [x, y, theta]; start_line, finish_line: (2, 2); route: (K, 2).
+    """
+
+    segments: np.ndarray
+    circles: np.ndarray
+    start_pose: np.ndarray
+    start_line: np.ndarray
+    finish_line: np.ndarray
+    route: np.ndarray
+    boxes: np.ndarray = field(default_factory=lambda: _ro(np.zeros((0, 5))))
+    name: str = ""
+    description: str = ""
+    source: str = ""
+
+    # -- loading -------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | Path) -> "World":
+        """Load a world file; raises :class:`WorldError` (a ValueError) naming file and field."""
+        path = Path(path)
+        src = str(path)
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise WorldError(src, "(syntax)", f"not valid TOML: {exc}") from None
+        return cls.from_dict(data, source=src, default_name=path.stem)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "<world>",
+                  default_name: str = "") -> "World":
+        """Build a world from the parsed TOML structure (see the module doc)."""
+        p = _Parser(source)
+        known = {"name", "description", "start_pose", "start_line", "finish_line", "route",
+                 "segments", "polylines", "boxes", "circles"}
+        p.no_unknown(data, known, "")
+        name = p.string(data.get("name", default_name), "name")
+        description = p.string(data.get("description", ""), "description")
+        start_pose = p.numbers(p.required(data, "start_pose", ""), "start_pose", 3)
+        start_line = p.points(p.required(data, "start_line", ""), "start_line", exact=2)
+        finish_line = p.points(p.required(data, "finish_line", ""), "finish_line", exact=2)
+        route = p.points(p.required(data, "route", ""), "route", minimum=2)
+        for key, line in (("start_line", start_line), ("finish_line", finish_line)):
+            if np.allclose(line[0], line[1]):
+                raise WorldError(source, key, "the two end points coincide")
+
+        segs: list[np.ndarray] = []
+        for i, t in enumerate(p.tables(data, "segments")):
+            f = f"segments[{i}]"
+            p.no_unknown(t, {"a", "b"}, f)
+            a = p.numbers(p.required(t, "a", f), f + ".a", 2)
+            b = p.numbers(p.required(t, "b", f), f + ".b", 2)
+            if np.array_equal(a, b):
+                raise WorldError(source, f, "a and b coincide (zero-length segment)")
+            segs.append(np.concatenate([a, b])[None, :])
+        for i, t in enumerate(p.tables(data, "polylines")):
+            f = f"polylines[{i}]"
+            p.no_unknown(t, {"points", "closed"}, f)
+            pts = p.points(p.required(t, "points", f), f + ".points", minimum=2)
+            closed = t.get("closed", False)
+            if not isinstance(closed, bool):
+                raise WorldError(source, f + ".closed", f"expected true or false, got {closed!r}")
+            if closed:
+                pts = np.vstack([pts, pts[:1]])
+            rows = np.hstack([pts[:-1], pts[1:]])
+            if np.any(np.all(rows[:, :2] == rows[:, 2:], axis=1)):
+                raise WorldError(source, f + ".points", "two consecutive points coincide")
+            segs.append(rows)
+        boxes = []
+        for i, t in enumerate(p.tables(data, "boxes")):
+            f = f"boxes[{i}]"
+            p.no_unknown(t, {"center", "size", "yaw"}, f)
+            c = p.numbers(p.required(t, "center", f), f + ".center", 2)
+            s = p.numbers(p.required(t, "size", f), f + ".size", 2)
+            if np.any(s <= 0):
+                raise WorldError(source, f + ".size", f"both sizes must be > 0 m, got {s.tolist()}")
+            yaw = p.number(t.get("yaw", 0.0), f + ".yaw")
+            boxes.append([c[0], c[1], s[0], s[1], yaw])
+            segs.append(box_segments(c[0], c[1], s[0], s[1], yaw))
+        circles = []
+        for i, t in enumerate(p.tables(data, "circles")):
+            f = f"circles[{i}]"
+            p.no_unknown(t, {"center", "radius"}, f)
+            c = p.numbers(p.required(t, "center", f), f + ".center", 2)
+            r = p.number(p.required(t, "radius", f), f + ".radius")
+            if r <= 0:
+                raise WorldError(source, f + ".radius", f"must be > 0 m, got {r}")
+            circles.append([c[0], c[1], r])
+        return cls(
+            segments=_ro(np.vstack(segs) if segs else np.zeros((0, 4))),
+            circles=_ro(np.array(circles, dtype=float).reshape(-1, 3)),
+            start_pose=_ro(start_pose), start_line=_ro(start_line),
+            finish_line=_ro(finish_line), route=_ro(route),
+            boxes=_ro(np.array(boxes, dtype=float).reshape(-1, 5)),
+            name=name, description=description, source=source)
+
+    @classmethod
+    def from_arrays(cls, segments=(), circles=(), *, start_pose=(0.0, 0.0, 0.0),
+                    start_line=((0.0, -1.0), (0.0, 1.0)), finish_line=((1.0, -1.0), (1.0, 1.0)),
+                    route=((0.0, 0.0), (1.0, 0.0)), name: str = "", description: str = "") -> "World":
+        """A world from arrays (tests, generated scenes); no file involved."""
+        return cls(segments=_ro(np.asarray(segments, dtype=float).reshape(-1, 4)),
+                   circles=_ro(np.asarray(circles, dtype=float).reshape(-1, 3)),
+                   start_pose=_ro(np.asarray(start_pose, dtype=float)),
+                   start_line=_ro(np.asarray(start_line, dtype=float)),
+                   finish_line=_ro(np.asarray(finish_line, dtype=float)),
+                   route=_ro(np.asarray(route, dtype=float)), name=name,
+                   description=description, source="<arrays>")
+
+    # -- queries -------------------------------------------------------------------------------
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of all obstacles."""
+        xs = [self.segments[:, 0], self.segments[:, 2],
+              self.circles[:, 0] - self.circles[:, 2], self.circles[:, 0] + self.circles[:, 2]]
+        ys = [self.segments[:, 1], self.segments[:, 3],
+              self.circles[:, 1] - self.circles[:, 2], self.circles[:, 1] + self.circles[:, 2]]
+        x = np.concatenate(xs)
+        y = np.concatenate(ys)
+        if x.size == 0:
+            return (0.0, 0.0, 0.0, 0.0)
+        return (float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+
+    def crosses_start(self, p0, p1) -> bool:
+        """Whether the move p0 -> p1 crosses the start line."""
+        return segments_cross(self.start_line, p0, p1)
+
+    def crosses_finish(self, p0, p1) -> bool:
+        """Whether the move p0 -> p1 crosses the finish line."""
+        return segments_cross(self.finish_line, p0, p1)
+
+
+def segments_cross(line, p0, p1) -> bool:
+    """Whether segment p0-p1 intersects segment ``line`` ((2, 2)); touching counts."""
+    (ax, ay), (bx, by) = np.asarray(line, dtype=float)
+    px, py = float(p0[0]), float(p0[1])
+    qx, qy = float(p1[0]), float(p1[1])
+
+    def orient(ux, uy, vx, vy, wx, wy):
+        return (vx - ux) * (wy - uy) - (vy - uy) * (wx - ux)
+
+    d1 = orient(ax, ay, bx, by, px, py)
+    d2 = orient(ax, ay, bx, by, qx, qy)
+    d3 = orient(px, py, qx, qy, ax, ay)
+    d4 = orient(px, py, qx, qy, bx, by)
+    if d1 * d2 > 0 or d3 * d4 > 0:
+        return False
+    if d1 == 0 and d2 == 0:  # collinear: do the projections overlap?
+        return (min(px, qx) <= max(ax, bx) and min(ax, bx) <= max(px, qx)
+                and min(py, qy) <= max(ay, by) and min(ay, by) <= max(py, qy))
+    return True
+
+
+def signed_area(points) -> float:
+    """Shoelace signed area of a closed polygon; negative when the points run clockwise."""
+    p = np.asarray(points, dtype=float)
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+class _Parser:
+    """Field checks that raise :class:`WorldError` naming the source and the field."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, fieldname: str, message: str):
+        raise WorldError(self.source, fieldname, message)
+
+    def no_unknown(self, table: dict, known: set[str], where: str) -> None:
+        for k in table:
+            if k not in known:
+                self.fail(f"{where}.{k}" if where else k,
+                          f"unknown key (known: {', '.join(sorted(known))})")
+
+    def required(self, table: dict, key: str, where: str) -> Any:
+        if key not in table:
+            self.fail(f"{where}.{key}" if where else key, "missing")
+        return table[key]
+
+    def string(self, v: Any, f: str) -> str:
+        if not isinstance(v, str):
+            self.fail(f, f"expected a string, got {v!r}")
+        return v
+
+    def number(self, v: Any, f: str) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(f, f"expected a number, got {v!r}")
+        if not math.isfinite(v):
+            self.fail(f, f"must be finite, got {v!r}")
+        return float(v)
+
+    def numbers(self, v: Any, f: str, n: int) -> np.ndarray:
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(f, f"expected {n} numbers, got {v!r}")
+        return np.array([self.number(x, f"{f}[{i}]") for i, x in enumerate(v)], dtype=float)
+
+    def points(self, v: Any, f: str, exact: int | None = None, minimum: int = 1) -> np.ndarray:
+        if not isinstance(v, list):
+            self.fail(f, f"expected a list of [x, y] points, got {v!r}")
+        if exact is not None and len(v) != exact:
+            self.fail(f, f"expected {exact} points [x, y], got {len(v)}")
+        if len(v) < minimum:
+            self.fail(f, f"expected at least {minimum} points [x, y], got {len(v)}")
+        return np.array([self.numbers(x, f"{f}[{i}]", 2) for i, x in enumerate(v)],
+                        dtype=float).reshape(-1, 2)
+
+    def tables(self, data: dict, key: str) -> list[dict]:
+        v = data.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
+            self.fail(key, f"expected an array of tables ([[{key}]]), got {v!r}")
+        return v

@@ -1,0 +1,234 @@
+"""Ray caster: against a per-beam reference loop, analytic scenes, drops, mount, noise."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from robot_sim.lrf import beam_angles, cast, make_rng, ray_ranges, scan_to_points, sensor_pose
+from robot_sim.params import LrfParams
+from robot_sim.world import World, load_world
+
+EXACT = LrfParams(noise_sigma=0.0, mount_x=0.0)  # noise off, sensor at the robot centre
+
+
+def exact(**kw):
+    return dataclasses.replace(EXACT, **kw)
+
+
+# -- a plain per-beam reference, written independently of the vectorised caster ---------------
+def reference_cast(world, pose, p):
+    """Per-beam, per-obstacle loop; returns {beam index: range} of the valid returns."""
+    sx, sy, sth = sensor_pose(pose, p)
+    out = {}
+    for k, phi in enumerate(beam_angles(p)):
+        ux, uy = math.cos(sth + phi), math.sin(sth + phi)
+        best = math.inf
+        for ax, ay, bx, by in world.segments:
+            # solve s + t u = a + s2 (b - a) with Cramer's rule on [u, a - b] [t, s2]^T = a - s
+            m11, m12, m21, m22 = ux, ax - bx, uy, ay - by
+            det = m11 * m22 - m12 * m21
+            if det == 0.0:
+                continue
+            rx, ry = ax - sx, ay - sy
+            t = (rx * m22 - m12 * ry) / det
+            s2 = (m11 * ry - rx * m21) / det
+            if t > 0.0 and 0.0 <= s2 <= 1.0:
+                best = min(best, t)
+        for cx, cy, r in world.circles:
+            # |s + t u - c|^2 = r^2  ->  t^2 + 2 t (u . (s - c)) + |s - c|^2 - r^2 = 0
+            fx, fy = sx - cx, sy - cy
+            b = ux * fx + uy * fy
+            disc = b * b - (fx * fx + fy * fy - r * r)
+            if disc < 0.0:
+                continue
+            for t in sorted((-b - math.sqrt(disc), -b + math.sqrt(disc))):
+                if t > 0.0:
+                    best = min(best, t)
+                    break
+        if p.range_min <= best <= p.range_max:
+            out[k] = best
+    return out
+
+
+def random_world(rng, n_seg=30, n_circ=6):
+    a = rng.uniform(-5, 5, (n_seg, 2))
+    d = rng.uniform(-2, 2, (n_seg, 2))
+    segs = np.hstack([a, a + d])
+    circ = np.column_stack([rng.uniform(-5, 5, (n_circ, 2)), rng.uniform(0.1, 0.8, n_circ)])
+    return World.from_arrays(segs, circ)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_vectorised_matches_reference_loop(seed):
+    rng = np.random.default_rng(seed)
+    world = random_world(rng)
+    p = exact(beams=361, fov_deg=float(rng.choice([180.0, 270.0, 360.0])), range_max=6.0,
+              mount_x=float(rng.uniform(-0.2, 0.2)), mount_y=float(rng.uniform(-0.1, 0.1)),
+              mount_yaw=float(rng.uniform(-1, 1)))
+    pose = (*rng.uniform(-3, 3, 2), rng.uniform(-math.pi, math.pi))
+    ref = reference_cast(world, pose, p)
+    scan = cast(world, pose, p, None)
+    assert scan.index.tolist() == sorted(ref)
+    assert len(scan) > 50  # the scene is busy enough for the comparison to mean something
+    np.testing.assert_allclose(scan.ranges, [ref[k] for k in scan.index], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(scan.angles, beam_angles(p)[scan.index])
+
+
+def test_beam_angles_default():
+    a = beam_angles(LrfParams())
+    assert a.shape == (1081,)
+    assert a[0] == pytest.approx(-math.radians(135)) and a[-1] == pytest.approx(math.radians(135))
+    np.testing.assert_allclose(np.diff(a), math.radians(0.25), rtol=1e-12)
+    full = beam_angles(exact(fov_deg=360.0, beams=8))
+    np.testing.assert_allclose(full, -math.pi + np.arange(8) * math.pi / 4)  # no repeated end
+
+
+def test_perpendicular_wall_2m():
+    world = World.from_arrays([[2.0, -50.0, 2.0, 50.0]])
+    p = exact()
+    scan = cast(world, (0.0, 0.0, 0.0), p, None)
+    phi = beam_angles(p)
+    # hits are the beams facing the wall whose range 2/cos(phi) is within range_max = 30 m
+    expected = np.flatnonzero((np.cos(phi) > 0) & (2.0 / np.cos(phi) <= 30.0))
+    assert scan.index.tolist() == expected.tolist()
+    assert np.all(np.abs(scan.angles) < math.acos(2.0 / 30.0) + 1e-12)  # |phi| < 86.18 deg
+    np.testing.assert_allclose(scan.ranges, 2.0 / np.cos(scan.angles), rtol=0, atol=1e-12)
+    assert scan.ranges[scan.angles == 0.0] == pytest.approx(2.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("d, alpha, pose", [
+    (2.0, 0.0, (0.0, 0.0, 0.4)),
+    (1.5, 0.7, (0.0, 0.0, 0.0)),
+    (3.0, -2.0, (0.0, 0.0, -1.2)),
+    (0.8, math.pi, (0.0, 0.0, 2.5)),
+])
+def test_wall_at_known_distance_and_angle(d, alpha, pose):
+    # infinite-ish wall whose normal from the sensor points at angle alpha, at distance d:
+    # a beam at global angle psi hits it at d / cos(psi - alpha) when cos(psi - alpha) > 0
+    n = np.array([math.cos(alpha), math.sin(alpha)])
+    t = np.array([-n[1], n[0]])
+    foot = d * n
+    world = World.from_arrays([[*(foot - 100 * t), *(foot + 100 * t)]])
+    p = exact()
+    scan = cast(world, pose, p, None)
+    psi = pose[2] + scan.angles
+    assert np.all(np.cos(psi - alpha) > 0)
+    np.testing.assert_allclose(scan.ranges, d / np.cos(psi - alpha), rtol=0, atol=1e-9)
+    all_psi = pose[2] + beam_angles(p)
+    c = np.cos(all_psi - alpha)
+    with np.errstate(divide="ignore"):
+        assert len(scan) == int(np.sum((c > 0) & (d / c <= p.range_max)))
+
+
+def test_circle_analytic_and_misses_absent():
+    cx, R = 3.0, 0.5
+    world = World.from_arrays([], [[cx, 0.0, R]])
+    p = exact()
+    scan = cast(world, (0.0, 0.0, 0.0), p, None)
+    phi = beam_angles(p)
+    hits = np.flatnonzero((np.cos(phi) > 0) & (np.abs(cx * np.sin(phi)) <= R))
+    assert scan.index.tolist() == hits.tolist()
+    assert len(scan) == 77  # 2 asin(0.5 / 3) = 19.2 deg at 0.25 deg steps
+    expected = cx * np.cos(scan.angles) - np.sqrt(R * R - (cx * np.sin(scan.angles)) ** 2)
+    np.testing.assert_allclose(scan.ranges, expected, rtol=0, atol=1e-12)
+    assert scan.ranges[scan.angles == 0.0] == pytest.approx(2.5, abs=1e-15)
+
+
+def test_inside_circle_sees_its_wall():
+    world = World.from_arrays([], [[0.0, 0.0, 1.0]])
+    scan = cast(world, (0.3, 0.0, 0.0), exact(fov_deg=360.0, beams=360), None)
+    assert len(scan) == 360
+    pts = scan_to_points(scan.angles, scan.ranges) + [0.3, 0.0]
+    np.testing.assert_allclose(np.hypot(pts[:, 0], pts[:, 1]), 1.0, atol=1e-12)
+
+
+def test_empty_world_gives_empty_scan():
+    scan = cast(World.from_arrays(), (0.0, 0.0, 0.0), LrfParams(), make_rng(LrfParams()))
+    assert len(scan) == 0 and scan.ranges.dtype == float and scan.angles.shape == (0,)
+
+
+def test_far_and_near_returns_dropped_never_zero():
+    # wall 0.01 m ahead: beams with 0.01 / cos(phi) < range_min = 0.02 (|phi| < 60 deg) vanish
+    world = World.from_arrays([[0.01, -1.0, 0.01, 1.0]])
+    scan = cast(world, (0.0, 0.0, 0.0), exact(), None)
+    assert np.all(np.abs(scan.angles) >= math.radians(60) - 1e-12)
+    assert np.all(scan.ranges >= 0.02)
+    far = cast(World.from_arrays([[40.0, -1.0, 40.0, 1.0]]), (0.0, 0.0, 0.0), exact(), None)
+    assert len(far) == 0  # 40 m > range_max
+    near_max = cast(World.from_arrays([[40.0, -1.0, 40.0, 1.0]]), (0.0, 0.0, 0.0),
+                    exact(range_max=45.0), None)
+    assert len(near_max) > 0
+
+
+def test_mount_offset_applied():
+    p = exact(mount_x=0.15, mount_y=0.05, mount_yaw=0.1)
+    world = World.from_arrays([[2.0, -50.0, 2.0, 50.0]])  # wall x = 2 in Sigma_GL
+    scan = cast(world, (0.0, 0.0, 0.0), p, None)
+    # sensor at (0.15, 0.05) facing 0.1 rad: range = (2 - 0.15) / cos(0.1 + phi)
+    np.testing.assert_allclose(scan.ranges, 1.85 / np.cos(0.1 + scan.angles), atol=1e-12)
+    pts = scan_to_points(scan.angles, scan.ranges, p.mount_x, p.mount_y, p.mount_yaw)
+    np.testing.assert_allclose(pts[:, 0], 2.0, atol=1e-12)  # robot frame = global frame here
+    i0 = np.argmin(np.abs(scan.angles + 0.1))  # beam pointing straight ahead in the robot frame
+    assert pts[i0, 1] == pytest.approx(0.05 + 1.85 * math.tan(scan.angles[i0] + 0.1), abs=1e-12)
+
+
+def test_scan_to_points_rotated_robot():
+    # robot at (1, 2) facing +y; wall y = 4 is 2 m ahead, i.e. x = 2 in the robot frame
+    p = exact(mount_x=0.15, mount_y=-0.03, mount_yaw=-0.2)
+    world = World.from_arrays([[-50.0, 4.0, 50.0, 4.0]])
+    scan = cast(world, (1.0, 2.0, math.pi / 2), p, None)
+    assert len(scan) > 100
+    pts = scan_to_points(scan.angles, scan.ranges, p.mount_x, p.mount_y, p.mount_yaw)
+    np.testing.assert_allclose(pts[:, 0], 2.0, atol=1e-9)
+    # and the points map back onto the wall in the global frame
+    gx = 1.0 - pts[:, 1]
+    gy = 2.0 + pts[:, 0]
+    np.testing.assert_allclose(gy, 4.0, atol=1e-9)
+    assert np.ptp(gx) > 10
+
+
+def test_scan_to_points_hand_values():
+    pts = scan_to_points([0.0, math.pi / 2], [1.0, 2.0], 0.15, 0.0, 0.0)
+    np.testing.assert_allclose(pts, [[1.15, 0.0], [0.15, 2.0]], atol=1e-15)
+    pts = scan_to_points([0.0], [1.0], 0.0, 0.1, math.pi / 2)
+    np.testing.assert_allclose(pts, [[0.0, 1.1]], atol=1e-15)
+
+
+def test_noise_sigma_statistics_and_determinism():
+    p = dataclasses.replace(LrfParams(), mount_x=0.0, noise_sigma=0.01, seed=42)
+    world = World.from_arrays([[2.0, -50.0, 2.0, 50.0]])
+    rng = make_rng(p)
+    res = []
+    for _ in range(10):
+        s = cast(world, (0.0, 0.0, 0.0), p, rng)
+        res.append(s.ranges - 2.0 / np.cos(s.angles))
+    res = np.concatenate(res)
+    assert res.size > 6000
+    assert np.std(res) == pytest.approx(0.01, rel=0.05)
+    assert abs(np.mean(res)) < 4 * 0.01 / math.sqrt(res.size)
+    a = cast(world, (0.0, 0.0, 0.0), p, make_rng(p))
+    b = cast(world, (0.0, 0.0, 0.0), p, make_rng(p))
+    np.testing.assert_array_equal(a.ranges, b.ranges)
+    c = cast(world, (0.0, 0.0, 0.0), p, np.random.default_rng(43))
+    assert not np.array_equal(a.ranges, c.ranges)
+
+
+def test_noise_needs_rng():
+    with pytest.raises(ValueError):
+        cast(World.from_arrays([[2.0, -1, 2.0, 1]]), (0, 0, 0), LrfParams(), None)
+
+
+def test_course_scan_sane():
+    world = load_world("course")
+    p = LrfParams()
+    scan = cast(world, world.start_pose, p, make_rng(p))
+    assert len(scan) == p.beams  # closed room: every beam hits something
+    assert np.all((scan.ranges >= p.range_min) & (scan.ranges <= 11.0))
+
+
+def test_ray_ranges_directions():
+    segs = np.array([[1.0, -1.0, 1.0, 1.0], [-1.0, 3.0, 1.0, 3.0]])
+    r = ray_ranges((0.0, 0.0), np.array([0.0, math.pi / 2, math.pi]), segs, np.zeros((0, 3)))
+    assert r.tolist() == [1.0, 3.0, math.inf]
