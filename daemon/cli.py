@@ -84,6 +84,67 @@ def format_replay(s: dict) -> str:
     return "\n".join(lines)
 
 
+def cmd_run(args, cfg) -> int:
+    """Run one node as a process (what a systemd unit calls)."""
+    from daemon.runtime.host import run_node
+
+    return run_node(args.node, cfg)
+
+
+def cmd_up(args, cfg) -> int:
+    """Start device, robot and assist as child processes; restart any that dies."""
+    from daemon.supervisor import Supervisor
+
+    node_args = ([f"--config={args.config}"] if args.config else []) + [f"--set={o}" for o in args.overrides]
+    return Supervisor(node_args).run()
+
+
+def cmd_status(args, cfg) -> int:
+    """Query every node: liveliness, loop timing, links, node state (exit 1 unless healthy)."""
+    from daemon.inspect import status
+
+    return status(cfg, args.json, args.watch, sys.stdout)
+
+
+def cmd_get(args, cfg) -> int:
+    """Read a runtime parameter from the running nodes (e.g. assist.method)."""
+    return _get_or_set(cfg, args.key, None)
+
+
+def cmd_set(args, cfg) -> int:
+    """Change a runtime parameter in the running nodes; an invalid value is refused."""
+    return _get_or_set(cfg, args.key, args.value)
+
+
+def _get_or_set(cfg, key, value) -> int:
+    from daemon.inspect import get_or_set
+
+    try:
+        code, lines = get_or_set(cfg, key, value)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    print("\n".join(lines), file=sys.stdout if code == 0 else sys.stderr)
+    return code
+
+
+def cmd_units(args, cfg) -> int:
+    """Print the systemd unit files, or install them into a directory."""
+    from daemon.runtime.units import render_units, write_units
+
+    bindir = args.bindir or os.path.dirname(os.path.abspath(sys.argv[0]))
+    config_path = os.path.abspath(args.unit_config)
+    try:
+        if args.install:
+            for path in write_units(args.install, bindir, config_path):
+                print(path)
+        else:
+            for name, text in render_units(bindir, config_path).items():
+                print(f"# ---- {name}\n{text}")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ttc-assist", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -106,6 +167,38 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.set_defaults(func=cmd_replay)
 
+    p = sub.add_parser("run", help=cmd_run.__doc__)
+    p.add_argument("node", choices=("device", "robot", "assist"))
+    _common(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("up", help=cmd_up.__doc__)
+    _common(p)
+    p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("status", help=cmd_status.__doc__)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--watch", type=float, nargs="?", const=1.0, metavar="S", help="refresh every S seconds")
+    _common(p)
+    p.set_defaults(func=cmd_status)
+
+    p = sub.add_parser("get", help=cmd_get.__doc__)
+    p.add_argument("key", help="section.key, e.g. assist.method")
+    _common(p)
+    p.set_defaults(func=cmd_get)
+
+    p = sub.add_parser("set", help=cmd_set.__doc__)
+    p.add_argument("key", help="section.key, e.g. assist.method")
+    p.add_argument("value", help="new value (TOML syntax; bare words are strings)")
+    _common(p)
+    p.set_defaults(func=cmd_set)
+
+    p = sub.add_parser("units", help=cmd_units.__doc__)
+    p.add_argument("--install", metavar="DIR", help="write the units into DIR (e.g. /etc/systemd/system)")
+    p.add_argument("--bindir", help="directory of the ttc-assist executable (default: this one's)")
+    p.add_argument("--unit-config", default="/etc/ttc-assist/config.toml", help="config path the units pass")
+    _common(p)
+    p.set_defaults(func=cmd_units)
     return parser
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 from daemon.assist import ConventionalParams, ProposedParams
 from daemon.params import ParamError, build, describe, param
+from daemon.runtime.bus import ZenohSettings as ZenohParams
 from device_sim.params import DeviceParams, OperatorParams
 from robot_sim.params import LrfParams, RobotParams
 
@@ -41,15 +42,6 @@ class SystemParams:
 class AssistParams:
     method: str = param("proposed", choices=("proposed", "conventional", "none"), doc="force assist law")
     poll_hz: float = param(200.0, unit="Hz", lo=10.0, hi=2000.0, doc="how often the assist looks for a new scan")
-
-
-@dataclass(frozen=True)
-class ZenohParams:
-    mode: str = param("peer", choices=("peer", "client", "router"), doc="zenoh session mode")
-    listen: list = param([], doc="endpoints this process listens on (empty: derived from port_base)")
-    connect: list = param([], doc="endpoints this process connects to (empty: derived from port_base)")
-    port_base: int = param(7447, unit="", lo=1024, hi=65000, doc="loopback ports port_base..+2 for device, robot, assist")
-    multicast_scouting: bool = param(False, doc="multicast discovery (off: a robot must not find strangers)")
 
 
 @dataclass(frozen=True)

@@ -149,6 +149,15 @@ class HapticDevice:
         self.t_active = 0.0
         self.active = True
 
+    def set_operator(self, operator: OperatorParams) -> None:
+        """Change the hand model at run time (validated against the plant's stability)."""
+        check(operator, "operator")
+        _check_coupled(self.params, operator)
+        self.operator = operator
+        self.hand = Hand(operator)
+        self._K_h = operator.K_h
+        self._B_h = operator.B_h
+
     def deactivate(self) -> None:
         """Zero force at once: force command 0 and motor current 0 from now on."""
         self.active = False

@@ -165,3 +165,12 @@ class OperatorParams:
     B_h: float = param(
         5.0, unit="N*s/m", lo=0.0, hi=100.0,
         doc="hand/arm damping; a few N*s/m for a relaxed human grip")
+    intent: str = param(
+        "route", choices=("route", "hold"),
+        doc="what the simulated operator wants: follow the world's route by looking at the robot, "
+        "or hold the handles at hold_v / hold_omega")
+    speed: float = param(0.3, unit="m/s", lo=0.0, hi=10.0, doc="preferred translational speed when following the route")
+    lookahead: float = param(0.6, unit="m", lo=0.05, hi=10.0, doc="how far ahead along the route the operator aims (pure pursuit)")
+    loop: bool = param(True, doc="after the last waypoint, start the route again (false: stop at the end)")
+    hold_v: float = param(0.0, unit="m/s", lo=-10.0, hi=10.0, doc="intent = hold: the velocity the hand asks for")
+    hold_omega: float = param(0.0, unit="rad/s", lo=-10.0, hi=10.0, doc="intent = hold: the angular velocity the hand asks for")

@@ -71,7 +71,8 @@ def test_build_from_config_values():
 def test_every_parameter_has_unit_and_doc():
     for cls in (DeviceParams, OperatorParams):
         for row in describe(cls):
-            assert row["unit"], row["name"]
+            # numbers carry a unit; choices and switches (str, bool) need none
+            assert row["unit"] or row["type"] in ("str", "bool"), row["name"]
             assert len(row["doc"]) > 20, row["name"]
     names = {r["name"] for r in describe(DeviceParams)}
     # paper names where the paper names the quantity

@@ -1,0 +1,124 @@
+"""``ttc-assist status | get | set``: query a running system over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from daemon.runtime.bus import ZenohBus
+from daemon.runtime.host import NODE_NAMES, zenoh_settings
+
+QUERY_TIMEOUT_S = 2.0
+
+
+def open_client(config) -> ZenohBus:
+    return ZenohBus(zenoh_settings(config, None))
+
+
+def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S) -> dict:
+    """Liveliness and status document of every node."""
+    ns = config.system.namespace
+    alive = {k.rsplit("/", 1)[-1] for k in bus.liveliness_get(f"{ns}/alive/*", timeout_s=timeout_s)}
+    docs = {}
+    for key, payload in bus.get(f"{ns}/*/status", timeout_s=timeout_s):
+        try:
+            doc = json.loads(payload)
+        except ValueError:
+            continue
+        docs[doc.get("node", key.split("/")[-2])] = doc
+    nodes = {}
+    for name in NODE_NAMES:
+        doc = docs.get(name)
+        nodes[name] = {"alive": name in alive, "fresh": bool(doc) and is_fresh(name, doc, config), "status": doc}
+    return {"namespace": ns, "nodes": nodes, "healthy": all(n["alive"] and n["fresh"] for n in nodes.values())}
+
+
+FRESH_LINKS = {"device": ("assist/force", "robot/odom"), "robot": ("device/cmd_vel",), "assist": ("robot/scan",)}
+
+
+def is_fresh(name: str, doc: dict, config) -> bool:
+    """A node is fresh when the inputs it needs arrived within their timeouts."""
+    t = config.timeouts
+    limits = {"assist/force": t.force, "robot/odom": t.force, "device/cmd_vel": t.cmd_vel, "robot/scan": t.scan}
+    links = doc.get("links", {})
+    for link in FRESH_LINKS[name]:
+        age = links.get(link, {}).get("age_s")
+        if not isinstance(age, (int, float)) or age > limits[link]:
+            return False
+    return doc.get("state") == "active"
+
+
+def _fmt(x, spec=".2f") -> str:
+    return format(x, spec) if isinstance(x, (int, float)) else str(x)
+
+
+def format_status(s: dict) -> str:
+    lines = [f"namespace {s['namespace']}: {'healthy' if s['healthy'] else 'NOT healthy'}"]
+    lines.append(f"{'node':<8} {'alive':<6} {'fresh':<6} {'pid':>7} {'uptime':>8} {'loop Hz':>8} {'p99 us':>8} {'missed':>7}  details")
+    for name, n in s["nodes"].items():
+        d = n["status"] or {}
+        loop = d.get("loop", {})
+        lines.append(f"{name:<8} {'yes' if n['alive'] else 'NO':<6} {'yes' if n['fresh'] else 'NO':<6} "
+                     f"{d.get('pid', '-'):>7} {_fmt(d.get('uptime_s', '-'), '.1f'):>8} "
+                     f"{_fmt(loop.get('rate_hz', '-'), '.1f'):>8} {_fmt(loop.get('latency_p99_us', '-'), '.0f'):>8} "
+                     f"{loop.get('missed', '-'):>7}  {details(name, d)}")
+        for link, ls in d.get("links", {}).items():
+            lines.append(f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, latency p50/p99 "
+                         f"{_fmt(ls.get('latency_ms_p50'))}/{_fmt(ls.get('latency_ms_p99'))} ms, "
+                         f"received {ls.get('received')}, rejected {ls.get('rejected')}")
+    return "\n".join(lines)
+
+
+def details(name: str, d: dict) -> str:
+    if not d:
+        return "no status"
+    if name == "device":
+        return (f"handle {_fmt(d.get('handle_m', ['-'])[0], '+.4f')}/{_fmt(d.get('handle_m', [0, '-'])[1], '+.4f')} m, "
+                f"force {_fmt(d.get('force_cmd_N', ['-'])[0], '+.2f')}/{_fmt(d.get('force_cmd_N', [0, '-'])[1], '+.2f')} N, "
+                f"v_cmd {_fmt(d.get('v_cmd'), '+.2f')} w_cmd {_fmt(d.get('omega_cmd'), '+.2f')}, assist {d.get('assist')}")
+    if name == "robot":
+        p = d.get("pose", ["-"] * 3)
+        return (f"pose ({_fmt(p[0])}, {_fmt(p[1])}, {_fmt(p[2], '+.2f')}), v {_fmt(d.get('v'), '+.2f')} "
+                f"w {_fmt(d.get('omega'), '+.2f')}, collisions {d.get('collisions')}, clearance {_fmt(d.get('clearance_m'))} m")
+    return (f"{d.get('method')} {d.get('assist_state')}, case {d.get('case', '-')}, TTC {_fmt(d.get('ttc_s', '-'))} s, "
+            f"f_v {_fmt(d.get('f_v', '-'), '+.2f')} f_w {_fmt(d.get('f_omega', '-'), '+.2f')} N")
+
+
+def status(config, as_json: bool, watch: float | None, out) -> int:
+    bus = open_client(config)
+    try:
+        while True:
+            s = collect_status(bus, config)
+            text = json.dumps(s, indent=2) if as_json else format_status(s)
+            if watch:
+                out.write("\x1b[2J\x1b[H" if out.isatty() else "")
+            print(text, file=out, flush=True)
+            if not watch:
+                return 0 if s["healthy"] else 1
+            time.sleep(watch)
+    finally:
+        bus.close()
+
+
+def split_key(dotted: str) -> tuple[str, str]:
+    section, _, name = dotted.partition(".")
+    if not section or not name or "." in name:
+        raise ValueError(f"{dotted}: expected section.key, e.g. assist.method")
+    return section, name
+
+
+def get_or_set(config, dotted: str, value: str | None) -> tuple[int, list[str]]:
+    """Ask every node that owns ``section`` to read (value None) or change the parameter."""
+    section, name = split_key(dotted)
+    bus = open_client(config)
+    try:
+        replies = bus.get(f"{config.system.namespace}/*/config/{section}/{name}",
+                          payload=None if value is None else value.encode(), timeout_s=QUERY_TIMEOUT_S)
+    finally:
+        bus.close()
+    lines = [f"{key.split('/')[-4] if key.count('/') >= 4 else key}: {payload.decode()}" for key, payload in replies]
+    errors = [e.decode(errors="replace") for e in getattr(replies, "errors", [])]
+    lines += [f"refused: {e}" for e in errors]
+    if not replies and not errors:
+        return 1, [f"{dotted}: no running node answered (is the system up? is it a runtime parameter?)"]
+    return (0 if replies and not errors else 2), lines

@@ -1,0 +1,257 @@
+"""What every node shares: declared tasks, monitored subscriptions, status and runtime config.
+
+A node declares its periodic tasks (:class:`Task`), its subscriptions (:meth:`Node.subscribe`,
+latest-value mailboxes decoded strictly, with per-key counters) and its publishers.  An
+executor drives it: :class:`NodeRunner` calls the due tasks from one base tick, so the same node
+runs in a real-time process (``daemon.runtime.host``) or in virtual time.  Status queries and
+runtime parameter changes are served from the node's own loop (the ``service`` task), never
+from a network callback.
+"""
+
+from __future__ import annotations
+
+import array
+import json
+import logging
+import math
+import os
+import socket
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Any, Callable
+
+import numpy as np
+
+from daemon.config import ConfigError, parse_override
+from daemon.messages import DecodeError
+from daemon.params import ParamError
+
+log = logging.getLogger("ttc_assist")
+
+LATENCY_WINDOW = 256  # samples kept per key for latency percentiles
+SERVICE_PERIOD_S = 0.05  # status queries, config changes, watchdog: 20 Hz
+REJECT_LOG_INTERVAL_NS = 1_000_000_000  # log a rejected payload at most once a second per key
+
+
+@dataclass(frozen=True)
+class Task:
+    """A periodic piece of node work: ``fn(t_ns, dt_s)`` every ``period_s``."""
+
+    name: str
+    period_s: float
+    fn: Callable[[int, float], None]
+
+
+class Subscription:
+    """A latest-value subscription with strict decoding and per-key bookkeeping.
+
+    :meth:`poll` runs in the node's loop: it takes the newest payload (if any), decodes it and
+    records arrival time and latency (arrival - stamp).  A rejected payload is counted, logged at
+    most once a second, and never raises.
+    """
+
+    __slots__ = ("key", "msg_type", "_mailbox", "received", "rejected", "last_error", "last_arrival_ns",
+                 "last", "_lat", "_n", "_last_log_ns")
+
+    def __init__(self, bus, key: str, msg_type):
+        self.key, self.msg_type = key, msg_type
+        self._mailbox = bus.latest(key)
+        self.received = self.rejected = 0
+        self.last_error = ""
+        self.last_arrival_ns: int | None = None
+        self.last = None
+        self._lat = array.array("q", bytes(8 * LATENCY_WINDOW))
+        self._n = 0
+        self._last_log_ns = -REJECT_LOG_INTERVAL_NS
+
+    def poll(self):
+        """The newest valid message that arrived since the last poll, else None."""
+        got = self._mailbox.take()
+        if got is None:
+            return None
+        payload, arrival = got
+        try:
+            msg = self.msg_type.from_bytes(payload)
+        except DecodeError as err:
+            self.rejected += 1
+            self.last_error = str(err)
+            if arrival - self._last_log_ns >= REJECT_LOG_INTERVAL_NS:
+                self._last_log_ns = arrival
+                log.warning("rejected payload on %s: %s (%d rejected so far)", self.key, err, self.rejected)
+            return None
+        self.received += 1
+        self.last_arrival_ns = arrival
+        self.last = msg
+        self._lat[self._n % LATENCY_WINDOW] = arrival - msg.t
+        self._n += 1
+        return msg
+
+    def age_s(self, now_ns: int) -> float:
+        """Seconds since the last valid message arrived (inf if none ever did)."""
+        return math.inf if self.last_arrival_ns is None else (now_ns - self.last_arrival_ns) * 1e-9
+
+    def status(self, now_ns: int) -> dict:
+        lat = np.frombuffer(self._lat, dtype=np.int64)[: min(self._n, LATENCY_WINDOW)] * 1e-6
+        return {
+            "age_s": json_float(self.age_s(now_ns)),
+            "latency_ms_p50": json_float(float(np.percentile(lat, 50))) if lat.size else None,
+            "latency_ms_p99": json_float(float(np.percentile(lat, 99))) if lat.size else None,
+            "received": self.received,
+            "rejected": self.rejected,
+            "last_error": self.last_error,
+        }
+
+
+def json_float(x: float):
+    """JSON-safe number: inf/-inf become the strings "inf"/"-inf", nan becomes null."""
+    if x is None or math.isnan(x):
+        return None
+    return x if math.isfinite(x) else ("inf" if x > 0 else "-inf")
+
+
+class Node:
+    """Base class.  Subclasses set ``name`` and ``runtime_sections``, create their
+    subscriptions and publishers in ``__init__`` and return their work from :meth:`tasks`."""
+
+    name = "node"
+    runtime_sections: tuple[str, ...] = ()
+
+    def __init__(self, config, bus, clock):
+        self.config, self.bus, self.clock = config, bus, clock
+        self.ns = config.system.namespace
+        self.links: dict[str, Subscription] = {}
+        self.state = "configured"
+        self.started_ns = clock.now_ns()
+        self.loop_stats: Callable[[], dict] = lambda: {}
+        self.service_hooks: list[Callable[[int], None]] = []
+        self._status_q = bus.queryable(self.key(f"{self.name}/status"))
+        self._config_q = bus.queryable(self.key(f"{self.name}/config/**"))
+
+    # ---- wiring helpers --------------------------------------------------------------------
+    def key(self, suffix: str) -> str:
+        return f"{self.ns}/{suffix}"
+
+    def subscribe(self, suffix: str, msg_type) -> Subscription:
+        sub = Subscription(self.bus, self.key(suffix), msg_type)
+        self.links[suffix] = sub
+        return sub
+
+    def publisher(self, suffix: str):
+        return self.bus.publisher(self.key(suffix))
+
+    def all_tasks(self) -> list[Task]:
+        return [*self.tasks(), Task("service", SERVICE_PERIOD_S, self.service)]
+
+    # ---- to be provided by nodes ------------------------------------------------------------
+    def tasks(self) -> list[Task]:
+        raise NotImplementedError
+
+    def activate(self, t_ns: int) -> None:
+        self.state = "active"
+
+    def deactivate(self, t_ns: int) -> None:
+        """Safe stop: the subclass zeroes its force or stops the robot."""
+        self.state = "inactive"
+
+    def node_status(self, now_ns: int) -> dict:
+        return {}
+
+    def on_config(self, section: str) -> None:
+        """A runtime parameter of ``section`` changed; ``self.config`` already holds it."""
+
+    def summary(self) -> str:
+        """One line for sd_notify STATUS=."""
+        return self.state
+
+    # ---- service: status and runtime parameters, from the node's own loop ------------------
+    def service(self, t_ns: int, dt: float) -> None:
+        """Answer pending queries and run hooks (e.g. the watchdog).  Runs in the node's loop."""
+        while (q := self._status_q.try_recv()) is not None:
+            q.reply(json.dumps(self.status(t_ns)).encode())
+        while (q := self._config_q.try_recv()) is not None:
+            self._answer_config(q)
+        for hook in self.service_hooks:
+            hook(t_ns)
+
+    def status(self, now_ns: int) -> dict:
+        return {
+            "node": self.name,
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "uptime_s": (now_ns - self.started_ns) * 1e-9,
+            "state": self.state,
+            "loop": self.loop_stats(),
+            "links": {suffix: sub.status(now_ns) for suffix, sub in self.links.items()},
+            "rejected": {suffix: sub.rejected for suffix, sub in self.links.items()},
+            **self.node_status(now_ns),
+        }
+
+    def runtime_params(self) -> dict[str, dict[str, Any]]:
+        d = self.config.to_dict()
+        return {s: d[s] for s in self.runtime_sections}
+
+    def _answer_config(self, q) -> None:
+        """``{ns}/{node}/config/{section}/{key}``: no payload reads, a payload (TOML literal,
+        as for ``--set``) changes the value.  Replies JSON; a refusal is a reply_err with the
+        reason and changes nothing.  Keys of other nodes' sections get no reply."""
+        prefix = self.key(f"{self.name}/config")
+        path = q.key[len(prefix):].strip("/").split("/") if q.key.startswith(prefix) else []
+        params = self.runtime_params()
+        if path in ([], [""], ["**"]) and not q.payload:
+            q.reply(json.dumps(params).encode(), key=f"{prefix}/**")
+            return
+        if len(path) != 2 or path[0] not in params:
+            if len(path) == 2 and path[0] in self.config.to_dict():
+                return  # another node's section: stay silent
+            q.reply_err(f"{'/'.join(path)}: not a runtime parameter of {self.name} "
+                        f"(sections: {', '.join(self.runtime_sections)})")
+            return
+        section, name = path
+        if name not in params[section]:
+            q.reply_err(f"{section}.{name}: unknown key (known: {', '.join(sorted(params[section]))})")
+            return
+        if not q.payload:
+            q.reply(json.dumps({f"{section}.{name}": params[section][name]}).encode(), key=f"{prefix}/{section}/{name}")
+            return
+        try:
+            _, value = parse_override(f"{section}.{name}={q.payload.decode()}")
+            self.config = self.config.replace(section, **{name: value})
+            self.on_config(section)
+        except (ConfigError, ParamError, UnicodeDecodeError, ValueError) as err:
+            q.reply_err(f"{section}.{name}: refused: {getattr(err, 'message', err)}")
+            return
+        new = getattr(getattr(self.config, section), name)
+        log.info("runtime parameter %s.%s = %r", section, name, new)
+        q.reply(json.dumps({f"{section}.{name}": new, "ok": True}).encode(), key=f"{prefix}/{section}/{name}")
+
+
+class NodeRunner:
+    """Runs a node's tasks from one base tick (the greatest common divisor of their periods).
+
+    ``tick(t_ns, dt)`` is what an executor calls every base period; each task runs on every
+    k-th tick and receives the measured time since its own previous run.
+    """
+
+    def __init__(self, node: Node):
+        self.node = node
+        self.tasks = node.all_tasks()
+        periods = [Fraction(t.period_s).limit_denominator(1_000_000) for t in self.tasks]
+        base = periods[0]
+        for p in periods[1:]:
+            base = Fraction(math.gcd(base.numerator * p.denominator, p.numerator * base.denominator),
+                            base.denominator * p.denominator)
+        self.base_period_s = float(base)
+        self._every = [max(1, round(float(p / base))) for p in periods]
+        self._last = [None] * len(self.tasks)
+        self._k = 0
+
+    def tick(self, t_ns: int, dt: float) -> None:
+        """Run every task that is due on this tick.  For the device this is the 1 kHz path."""
+        k = self._k
+        self._k = k + 1
+        for i, task in enumerate(self.tasks):
+            if k % self._every[i]:
+                continue
+            last = self._last[i]
+            self._last[i] = t_ns
+            task.fn(t_ns, task.period_s if last is None else (t_ns - last) * 1e-9)

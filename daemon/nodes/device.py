@@ -1,0 +1,129 @@
+"""The device node: the 1 kHz haptic loop at the operator's station.
+
+Reads ``assist/force`` (force commands) and ``robot/odom`` (what the operator sees on the
+display); runs the plant, DOB, RFOB, force controller and velocity command generator with the
+simulated operator's hand; publishes ``device/cmd_vel`` and ``device/state`` at 100 Hz.
+When no assist force has arrived for ``timeouts.force`` seconds the force is ramped to zero over
+``timeouts.force_ramp`` (and ramped back in the same way when forces return).
+"""
+
+from __future__ import annotations
+
+import math
+
+from daemon.messages import AssistForce, CmdVel, DeviceState, Odom
+from daemon.nodes.base import Node, Task, json_float
+from device_sim.device import HapticDevice
+from device_sim.operator import RouteFollower, handle_targets
+from robot_sim.world import load_world
+
+PUBLISH_PERIOD_S = 0.01  # cmd_vel and state at 100 Hz (DESIGN §2)
+OPERATOR_PERIOD_S = 0.01  # the simulated operator looks at the display at 100 Hz
+
+
+class DeviceNode(Node):
+    name = "device"
+    runtime_sections = ("operator", "timeouts")
+
+    def __init__(self, config, bus, clock):
+        super().__init__(config, bus, clock)
+        c = config
+        self.device = HapticDevice(c.device, c.operator, V_max=c.robot.V_max, Omega_max=c.robot.Omega_max)
+        self.force_in = self.subscribe("assist/force", AssistForce)
+        self.odom_in = self.subscribe("robot/odom", Odom)
+        self.cmd_out = self.publisher("device/cmd_vel")
+        self.state_out = self.publisher("device/state")
+        self.follower = RouteFollower(load_world(c.robot.world).route, c.operator, c.robot.Omega_max)
+        self.x_des = (0.0, 0.0)
+        self.f_target = (0.0, 0.0)  # latest assist force command
+        self.force_scale = 0.0  # 1: assist force applied; ramps to 0 when the assist is stale
+        self.out = None
+        self.seq = 0
+
+    def tasks(self) -> list[Task]:
+        return [
+            Task("haptics", 1.0 / self.config.device.rate_hz, self.haptics),
+            Task("operator", OPERATOR_PERIOD_S, self.look_and_intend),
+            Task("publish", PUBLISH_PERIOD_S, self.publish),
+        ]
+
+    def activate(self, t_ns: int) -> None:
+        self.device.activate()
+        super().activate(t_ns)
+
+    def deactivate(self, t_ns: int) -> None:
+        """Zero force at once, and tell the robot to stop."""
+        self.device.deactivate()
+        self.f_target, self.force_scale = (0.0, 0.0), 0.0
+        self.cmd_out.put(CmdVel(seq=self.seq, t=t_ns, v=0.0, omega=0.0).to_bytes())
+        super().deactivate(t_ns)
+
+    # ---- tasks -------------------------------------------------------------------------------
+    def haptics(self, t_ns: int, dt: float) -> None:
+        """One device tick.  Runs in the 1 kHz path."""
+        msg = self.force_in.poll()
+        if msg is not None:
+            self.f_target = (msg.f_v, msg.f_omega) if msg.state == "ok" else (0.0, 0.0)
+        fresh = self.force_in.age_s(t_ns) <= self.config.timeouts.force
+        ramp = self.config.timeouts.force_ramp
+        step = dt / ramp if ramp > 0 else 1.0
+        s = self.force_scale
+        s = min(1.0, s + step) if fresh else max(0.0, s - step)
+        self.force_scale = s
+        if self.state != "active":
+            self.activate(t_ns)
+        self.out = self.device.step(dt, s * self.f_target[0], s * self.f_target[1], *self.x_des)
+
+    def look_and_intend(self, t_ns: int, dt: float) -> None:
+        """The simulated operator: where the hand wants the handles, from the robot's pose."""
+        odom = self.odom_in.poll() or self.odom_in.last
+        op = self.config.operator
+        if op.intent == "hold":
+            v, w = op.hold_v, op.hold_omega
+        elif odom is None:
+            v, w = 0.0, 0.0  # nothing on the display yet: hands at rest
+        else:
+            v, w = self.follower.intent(odom.x, odom.y, odom.theta)
+        r = self.config.robot
+        self.x_des = handle_targets(v, w, r.V_max, r.Omega_max, self.config.device.L_max)
+
+    def publish(self, t_ns: int, dt: float) -> None:
+        out = self.out
+        if out is None:
+            return
+        self.seq += 1
+        v, w = (out.v_cmd, out.omega_cmd) if math.isfinite(out.v_cmd + out.omega_cmd) else (0.0, 0.0)
+        self.cmd_out.put(CmdVel(seq=self.seq, t=t_ns, v=v, omega=w).to_bytes())
+        self.state_out.put(DeviceState(seq=self.seq, t=t_ns, x1=out.x1, x2=out.x2, f_cmd_v=out.f_cmd1,
+                                       f_cmd_omega=out.f_cmd2, f_op_v=out.f_op_hat1, f_op_omega=out.f_op_hat2,
+                                       v_cmd=v, omega_cmd=w).to_bytes())
+
+    # ---- runtime parameters and status -------------------------------------------------------
+    def on_config(self, section: str) -> None:
+        if section == "operator":
+            self.device.set_operator(self.config.operator)
+            self.follower.params = self.config.operator
+
+    def node_status(self, now_ns: int) -> dict:
+        out = self.out
+        fresh = self.force_in.age_s(now_ns) <= self.config.timeouts.force
+        d = {"assist": "fresh" if fresh else "stale", "force_scale": self.force_scale,
+             "operator": {"intent": self.config.operator.intent, "laps": self.follower.laps,
+                          "route_progress_m": self.follower.progress}}
+        if out is not None:
+            d.update({
+                "handle_m": [out.x1, out.x2],
+                "force_cmd_N": [out.f_cmd1, out.f_cmd2],
+                "force_target_N": list(self.f_target),
+                "operator_force_est_N": [out.f_op_hat1, out.f_op_hat2],
+                "hand_force_N": [out.f_hand1, out.f_hand2],
+                "v_cmd": json_float(out.v_cmd), "omega_cmd": json_float(out.omega_cmd),
+            })
+        return d
+
+    def summary(self) -> str:
+        out = self.out
+        if out is None:
+            return self.state
+        return (f"{self.state} v_cmd={out.v_cmd:+.2f} w_cmd={out.omega_cmd:+.2f} "
+                f"f=({out.f_cmd1:+.2f},{out.f_cmd2:+.2f})N assist={'ok' if self.force_scale > 0 else 'stale'}")

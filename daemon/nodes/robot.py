@@ -1,0 +1,113 @@
+"""The robot node: unicycle motion at 100 Hz with Table 1 limits, LRF emulation at 40 Hz.
+
+Reads ``device/cmd_vel``; when no command has arrived for ``timeouts.cmd_vel`` seconds (judged
+on arrival, not on stamps) it commands (0, 0), i.e. stops at maximum deceleration, and it does
+not move again until a fresh command arrives.  A motion step that would make the footprint touch
+an obstacle is not taken: the robot stays where it was with zero velocity, the contact is
+counted and a ``collision`` event is published once per contact.
+"""
+
+from __future__ import annotations
+
+from daemon.messages import CmdVel, Odom, RobotEvent, Scan
+from daemon.nodes.base import Node, Task
+from robot_sim import kinematics
+from robot_sim.collision import clearance, collides
+from robot_sim.lrf import cast, make_rng
+from robot_sim.world import load_world
+
+
+class RobotNode(Node):
+    name = "robot"
+    runtime_sections = ("timeouts",)
+
+    def __init__(self, config, bus, clock):
+        super().__init__(config, bus, clock)
+        self.world = load_world(config.robot.world)
+        self.cmd_in = self.subscribe("device/cmd_vel", CmdVel)
+        self.odom_out = self.publisher("robot/odom")
+        self.scan_out = self.publisher("robot/scan")
+        self.event_out = self.publisher("robot/event")
+        self.rng = make_rng(config.lrf)
+        self.state_xy = kinematics.RobotState(*map(float, self.world.start_pose), 0.0, 0.0)
+        self.cmd = (0.0, 0.0)
+        self.collisions = 0
+        self.in_contact = False
+        self.contact_s = 0.0
+        self.distance_m = 0.0
+        self.crossed = {"start_line": 0, "finish_line": 0}
+        self.seq = {"odom": 0, "scan": 0, "event": 0}
+
+    def tasks(self) -> list[Task]:
+        return [Task("motion", 1.0 / self.config.robot.motion_rate_hz, self.move),
+                Task("lrf", 1.0 / self.config.lrf.rate_hz, self.scan)]
+
+    def deactivate(self, t_ns: int) -> None:
+        """Stop now and say so: zero velocity in a last odometry message."""
+        s = self.state_xy
+        self.state_xy = kinematics.RobotState(s.x, s.y, s.theta, 0.0, 0.0)
+        self.cmd = (0.0, 0.0)
+        self.publish_odom(t_ns)
+        super().deactivate(t_ns)
+
+    # ---- tasks -------------------------------------------------------------------------------
+    def move(self, t_ns: int, dt: float) -> None:
+        if self.state != "active":
+            self.activate(t_ns)
+        msg = self.cmd_in.poll()
+        if msg is not None:
+            self.cmd = (msg.v, msg.omega)
+        if self.cmd_in.age_s(t_ns) > self.config.timeouts.cmd_vel:
+            self.cmd = (0.0, 0.0)  # stale: stop at max deceleration, stay stopped until fresh
+        r = self.config.robot
+        before = self.state_xy
+        after = kinematics.step(before, *self.cmd, dt, r)
+        if collides(self.world, after.pose, r.D, r.length):
+            if not self.in_contact:
+                self.collisions += 1
+                self.event(t_ns, "collision", before.x, before.y)
+            self.in_contact = True
+            self.contact_s += dt
+            after = kinematics.RobotState(before.x, before.y, before.theta, 0.0, 0.0)
+        else:
+            self.in_contact = False
+            self.distance_m += abs(after.v) * dt
+            for kind, crosses in (("start_line", self.world.crosses_start), ("finish_line", self.world.crosses_finish)):
+                if crosses(before.pose, after.pose):
+                    self.crossed[kind] += 1
+                    self.event(t_ns, kind, after.x, after.y)
+        self.state_xy = after
+        self.publish_odom(t_ns)
+
+    def scan(self, t_ns: int, dt: float) -> None:
+        lrf = self.config.lrf
+        s = cast(self.world, self.state_xy.pose, lrf, self.rng)
+        self.seq["scan"] += 1
+        self.scan_out.put(Scan(seq=self.seq["scan"], t=t_ns, angles=s.angles, ranges=s.ranges,
+                               mount_x=lrf.mount_x, mount_y=lrf.mount_y, mount_yaw=lrf.mount_yaw).to_bytes())
+
+    def publish_odom(self, t_ns: int) -> None:
+        s = self.state_xy
+        self.seq["odom"] += 1
+        self.odom_out.put(Odom(seq=self.seq["odom"], t=t_ns, x=s.x, y=s.y, theta=s.theta, v=s.v, omega=s.omega,
+                               collided=self.in_contact).to_bytes())
+
+    def event(self, t_ns: int, kind: str, x: float, y: float) -> None:
+        self.seq["event"] += 1
+        self.event_out.put(RobotEvent(seq=self.seq["event"], t=t_ns, kind=kind, x=x, y=y).to_bytes())
+
+    # ---- status ------------------------------------------------------------------------------
+    def node_status(self, now_ns: int) -> dict:
+        s = self.state_xy
+        r = self.config.robot
+        return {
+            "pose": [s.x, s.y, s.theta], "v": s.v, "omega": s.omega,
+            "cmd": list(self.cmd), "cmd_fresh": self.cmd_in.age_s(now_ns) <= self.config.timeouts.cmd_vel,
+            "collisions": self.collisions, "in_contact": self.in_contact, "contact_s": self.contact_s,
+            "clearance_m": clearance(self.world, s.pose, r.D, r.length),
+            "distance_m": self.distance_m, "lines_crossed": dict(self.crossed), "world": self.world.name,
+        }
+
+    def summary(self) -> str:
+        s = self.state_xy
+        return f"{self.state} pose=({s.x:.2f},{s.y:.2f},{s.theta:+.2f}) v={s.v:+.2f} w={s.omega:+.2f} collisions={self.collisions}"

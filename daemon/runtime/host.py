@@ -1,0 +1,124 @@
+"""Run one node as an OS process in real time: ``ttc-assist run device|robot|assist``.
+
+One Zenoh session, one loop thread (:class:`LoopRunner` on absolute deadlines driving the
+node's :class:`NodeRunner`), the main thread for signals and sd_notify STATUS.  Order:
+
+1. session and node built, ``gc.freeze()`` (no full collection in the loop later);
+2. the loop starts; after its first tick the liveliness token ``{ns}/alive/{node}`` is
+   declared and READY=1 is sent: the node is serving;
+3. WATCHDOG=1 is sent from the node's own loop (its service task), only while the loop's
+   heartbeat is fresh, so a hung loop stops petting;
+4. SIGTERM/SIGINT: STOPPING=1, the loop stops, the node's safe stop runs (device: zero force
+   and a zero velocity command; robot: stop), the session closes, exit 0.
+
+SIGUSR2 is a fault injection for tests and drills: it makes the loop hang (the process stays
+up, the watchdog stops).  A loop that dies with an exception exits 1 (systemd restarts it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import logging
+import signal
+import threading
+import time
+
+from daemon.nodes.base import NodeRunner
+from daemon.runtime.bus import ZenohBus, mesh_config, mesh_ports
+from daemon.runtime.clock import RealClock
+from daemon.runtime.loop import LoopRunner
+from daemon.runtime.sdnotify import Notifier, WatchdogPetter
+
+NODE_NAMES = ("device", "robot", "assist")
+STATUS_PERIOD_S = 1.0  # sd_notify STATUS= refresh
+JOIN_TIMEOUT_S = 0.5  # how long the stop waits for the loop thread
+READY_TIMEOUT_S = 10.0
+
+log = logging.getLogger("ttc_assist")
+
+
+def node_class(name: str):
+    from daemon.nodes.assist import AssistNode
+    from daemon.nodes.device import DeviceNode
+    from daemon.nodes.robot import RobotNode
+
+    return {"device": DeviceNode, "robot": RobotNode, "assist": AssistNode}[name]
+
+
+def zenoh_settings(config, node: str | None) -> dict:
+    """Session settings for ``node`` (None: a CLI client, which never listens): explicit
+    endpoints from the config, or else the loopback full mesh on ``zenoh.port_base``."""
+    settings = dataclasses.asdict(config.zenoh)
+    z = config.zenoh
+    if not (z.listen or z.connect):
+        mesh = mesh_config(node, mesh_ports(z.port_base))
+        settings.update(listen=mesh["listen"], connect=mesh["connect"])
+    elif node is None:
+        settings["listen"] = []
+    return settings
+
+
+def setup_logging(config, name: str) -> None:
+    logging.basicConfig(level=config.system.log_level.upper(),
+                        format=f"ttc-assist[{name}] %(levelname)s %(message)s")
+
+
+class Hang:
+    """Fault injection: once set (SIGUSR2), the loop blocks inside its step."""
+
+    def __init__(self):
+        self.on = False
+
+    def wrap(self, tick):
+        def step(t_ns: int, dt: float) -> None:
+            while self.on:
+                time.sleep(0.05)
+            tick(t_ns, dt)
+        return step
+
+
+def run_node(name: str, config) -> int:
+    setup_logging(config, name)
+    clock = RealClock()
+    bus = ZenohBus(zenoh_settings(config, name))
+    node = node_class(name)(config, bus, clock)
+    runner = NodeRunner(node)
+    hang = Hang()
+    loop = LoopRunner(clock, runner.base_period_s, hang.wrap(runner.tick), name=f"{name}-loop")
+    node.loop_stats = loop.stats
+    notifier = Notifier()
+    petter = WatchdogPetter(notifier)
+    node.service_hooks.append(lambda t_ns: petter.maybe_pet(t_ns, loop.heartbeat_ns))
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGUSR2, lambda *_: setattr(hang, "on", True))
+    gc.collect()
+    gc.freeze()  # set-up objects never scanned again: no ~90 ms full collection in the loop
+
+    thread = loop.start_thread(stop)
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while loop.ticks_total == 0 and thread.is_alive() and not stop.is_set() and time.monotonic() < deadline:
+        time.sleep(0.001)
+    token = None
+    if thread.is_alive() and loop.ticks_total > 0:
+        token = bus.liveliness_token(f"{node.ns}/alive/{name}")
+        notifier.ready(node.summary())
+        log.info("%s serving (loop %.0f Hz, pid %d)", name, 1.0 / runner.base_period_s, __import__("os").getpid())
+    while token is not None and not stop.wait(STATUS_PERIOD_S) and thread.is_alive():
+        notifier.status(node.summary())
+    failed = not thread.is_alive() and not stop.is_set()
+    notifier.stopping()
+    stop.set()
+    thread.join(JOIN_TIMEOUT_S)
+    node.deactivate(clock.now_ns())
+    if token is not None:
+        token.close()
+    bus.close()
+    notifier.close()
+    if failed:
+        log.error("%s loop ended unexpectedly", name)
+        return 1
+    return 0

@@ -1,0 +1,157 @@
+"""``ttc-assist up``: start the three nodes as child processes, systemd-style.
+
+Each child gets its own ``NOTIFY_SOCKET`` (an AF_UNIX datagram socket owned by the
+supervisor) and ``WATCHDOG_USEC``, so the supervisor sees READY=1, STATUS=, WATCHDOG=1 and
+STOPPING=1 exactly as systemd would.  It waits until all are ready, restarts a child that dies
+or stops petting its watchdog (with back-off), forwards SIGINT/SIGTERM as SIGTERM to the
+children, and leaves no orphans: children also get PR_SET_PDEATHSIG, so they are terminated
+even if the supervisor itself is killed.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from daemon.runtime.host import NODE_NAMES
+
+WATCHDOG_S = 2.0  # as WatchdogSec= in the shipped units
+STOP_TIMEOUT_S = 3.0  # as TimeoutStopSec=: SIGKILL after this
+BACKOFF_START_S, BACKOFF_MAX_S = 0.5, 8.0
+HEALTHY_RESET_S = 30.0  # a child up this long has its back-off reset
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+@dataclass
+class Child:
+    name: str
+    sock_path: str
+    proc: subprocess.Popen | None = None
+    sock: socket.socket | None = None
+    ready: bool = False
+    status: str = ""
+    last_watchdog: float = 0.0
+    started: float = 0.0
+    restarts: int = 0
+    backoff: float = BACKOFF_START_S
+    restart_at: float | None = None
+    events: list = field(default_factory=list)
+
+
+class Supervisor:
+    def __init__(self, node_args: list[str], nodes=NODE_NAMES, out=sys.stderr, watchdog_s: float = WATCHDOG_S):
+        self.node_args = node_args
+        self.out = out
+        self.watchdog_s = watchdog_s
+        self.tmp = tempfile.TemporaryDirectory(prefix="ttc-assist-up-")
+        self.children = {n: Child(n, str(Path(self.tmp.name) / f"{n}.notify")) for n in nodes}
+        self.stop = threading.Event()
+
+    def say(self, text: str) -> None:
+        print(f"ttc-assist up: {text}", file=self.out, flush=True)
+
+    # ---- children ---------------------------------------------------------------------------
+    def spawn(self, c: Child) -> None:
+        if c.sock is None:
+            c.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            c.sock.bind(c.sock_path)
+            c.sock.setblocking(False)
+        env = dict(os.environ, NOTIFY_SOCKET=c.sock_path, WATCHDOG_USEC=str(int(self.watchdog_s * 1e6)))
+        env.pop("WATCHDOG_PID", None)
+        c.proc = subprocess.Popen([sys.executable, "-m", "daemon", "run", c.name, *self.node_args],
+                                  env=env, preexec_fn=_die_with_parent, stdin=subprocess.DEVNULL)
+        c.ready, c.status, c.restart_at = False, "starting", None
+        c.started = c.last_watchdog = time.monotonic()
+        self.say(f"{c.name} started (pid {c.proc.pid})")
+
+    def read_notifications(self, c: Child) -> None:
+        while c.sock is not None:
+            try:
+                data = c.sock.recv(4096).decode(errors="replace")
+            except (BlockingIOError, OSError):
+                return
+            for line in data.splitlines():
+                key, _, value = line.partition("=")
+                c.events.append(line)
+                if key == "READY" and value == "1" and not c.ready:
+                    c.ready = True
+                    self.say(f"{c.name} ready")
+                elif key == "STATUS":
+                    c.status = value
+                elif key == "WATCHDOG" and value == "1":
+                    c.last_watchdog = time.monotonic()
+
+    def check(self, c: Child, now: float) -> None:
+        if c.proc is None:
+            if c.restart_at is not None and now >= c.restart_at:
+                c.restarts += 1
+                self.spawn(c)
+            return
+        code = c.proc.poll()
+        hung = c.ready and now - c.last_watchdog > self.watchdog_s
+        if code is None and not hung:
+            if now - c.started > HEALTHY_RESET_S:
+                c.backoff = BACKOFF_START_S
+            return
+        if hung:
+            self.say(f"{c.name} watchdog expired ({now - c.last_watchdog:.1f} s without WATCHDOG=1): killing it")
+            c.proc.kill()
+            c.proc.wait()
+            code = c.proc.returncode
+        self.say(f"{c.name} exited with status {code}; restarting in {c.backoff:.1f} s")
+        c.proc, c.ready = None, False
+        c.restart_at = now + c.backoff
+        c.backoff = min(BACKOFF_MAX_S, 2 * c.backoff)
+
+    # ---- the whole ------------------------------------------------------------------------
+    def run(self) -> int:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.stop.set())
+        announced = False
+        try:
+            for c in self.children.values():
+                self.spawn(c)
+            while not self.stop.wait(0.05):
+                now = time.monotonic()
+                for c in self.children.values():
+                    self.read_notifications(c)
+                    self.check(c, now)
+                if not announced and all(c.ready for c in self.children.values()):
+                    announced = True
+                    self.say("all nodes ready; `ttc-assist status` shows them; Ctrl-C stops")
+            return 0
+        finally:
+            self.shutdown()
+
+    def shutdown(self) -> None:
+        procs = [c.proc for c in self.children.values() if c.proc is not None and c.proc.poll() is None]
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for p in procs:
+            try:
+                p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for c in self.children.values():
+            if c.sock is not None:
+                c.sock.close()
+        self.tmp.cleanup()
+        self.say("stopped")
