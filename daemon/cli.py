@@ -99,6 +99,18 @@ def cmd_up(args, cfg) -> int:
     return Supervisor(node_args).run()
 
 
+def cmd_demo(args, cfg) -> int:
+    """Drive the course once over the real three processes with the assist; write the run."""
+    from pathlib import Path
+
+    from daemon.demo import demo_overrides, run_demo
+
+    overrides = [*args.overrides, *demo_overrides(args.method)]
+    cfg = config_mod.load(args.config, overrides)
+    node_args = ([f"--config={args.config}"] if args.config else []) + [f"--set={o}" for o in overrides]
+    return run_demo(cfg, node_args, Path(args.out), duration_s=args.duration, out=sys.stdout)
+
+
 def cmd_status(args, cfg) -> int:
     """Query every node: liveliness, loop timing, links, node state (exit 1 unless healthy)."""
     from daemon.inspect import status
@@ -175,6 +187,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("up", help=cmd_up.__doc__)
     _common(p)
     p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("demo", help=cmd_demo.__doc__)
+    p.add_argument("--method", default="proposed", choices=("proposed", "conventional", "none"))
+    p.add_argument("--out", default="out/demo", metavar="DIR", help="where the run is written (default out/demo)")
+    p.add_argument("--duration", type=float, default=180.0, metavar="S", help="time limit (default 180 s)")
+    _common(p)
+    p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("status", help=cmd_status.__doc__)
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -121,23 +121,35 @@ class Supervisor:
 
     # ---- the whole ------------------------------------------------------------------------
     def run(self) -> int:
+        """Supervise until SIGINT/SIGTERM (installs the handlers: main thread only)."""
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: self.stop.set())
-        announced = False
         try:
-            for c in self.children.values():
-                self.spawn(c)
+            self.start()
             while not self.stop.wait(0.05):
-                now = time.monotonic()
-                for c in self.children.values():
-                    self.read_notifications(c)
-                    self.check(c, now)
-                if not announced and all(c.ready for c in self.children.values()):
-                    announced = True
-                    self.say("all nodes ready; `ttc-assist status` shows them; Ctrl-C stops")
+                self.poll()
             return 0
         finally:
             self.shutdown()
+
+    def start(self) -> None:
+        self._announced = False
+        for c in self.children.values():
+            self.spawn(c)
+
+    @property
+    def all_ready(self) -> bool:
+        return all(c.ready for c in self.children.values())
+
+    def poll(self) -> None:
+        """One supervision step: read notifications, restart the dead and the hung."""
+        now = time.monotonic()
+        for c in self.children.values():
+            self.read_notifications(c)
+            self.check(c, now)
+        if not self._announced and self.all_ready:
+            self._announced = True
+            self.say("all nodes ready; `ttc-assist status` shows them; Ctrl-C stops")
 
     def shutdown(self) -> None:
         procs = [c.proc for c in self.children.values() if c.proc is not None and c.proc.poll() is None]

@@ -195,7 +195,9 @@ class Node:
         as for ``--set``) changes the value.  Replies JSON; a refusal is a reply_err with the
         reason and changes nothing.  Keys of other nodes' sections get no reply."""
         prefix = self.key(f"{self.name}/config")
-        path = q.key[len(prefix):].strip("/").split("/") if q.key.startswith(prefix) else []
+        # the query may name this node or a wildcard ({ns}/*/config/...): take what follows
+        rest = q.key[len(self.ns) + 1:].split("/config", 1)
+        path = rest[1].strip("/").split("/") if len(rest) == 2 else []
         params = self.runtime_params()
         if path in ([], [""], ["**"]) and not q.payload:
             q.reply(json.dumps(params).encode(), key=f"{prefix}/**")

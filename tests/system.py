@@ -1,0 +1,177 @@
+"""Harness for tests against the real system: OS processes talking Zenoh on loopback.
+
+Every test system gets its own free ports (``zenoh.port_base``) and its own namespace, so tests
+never see each other; every process started here is terminated (and waited for) at teardown.
+Conditions are awaited by polling with generous deadlines, never by fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+from daemon import config as config_mod
+from daemon.inspect import collect_status
+from daemon.runtime.bus import ZenohBus
+from daemon.runtime.host import zenoh_settings
+
+ROOT = Path(__file__).resolve().parent.parent
+DEADLINE_S = 30.0  # generous: a shared 2-core VM stalls now and then
+
+
+def free_port_base() -> int:
+    """Three consecutive free TCP ports on loopback."""
+    for _ in range(200):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base > 65000:
+            continue
+        try:
+            socks = []
+            for p in range(base, base + 3):
+                s = socket.socket()
+                socks.append(s)
+                s.bind(("127.0.0.1", p))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no three consecutive free ports")
+
+
+def wait_for(predicate, timeout_s: float = DEADLINE_S, interval_s: float = 0.05, what: str = "condition"):
+    """Poll ``predicate`` until it returns a truthy value; return it, or fail after timeout."""
+    deadline = time.monotonic() + timeout_s
+    last_exc = None
+    while time.monotonic() < deadline:
+        try:
+            value = predicate()
+            if value:
+                return value
+        except Exception as exc:  # noqa: BLE001 - remembered and reported on timeout
+            last_exc = exc
+        time.sleep(interval_s)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}" + (f" (last error: {last_exc!r})" if last_exc else ""))
+
+
+class Output:
+    """Collects a child's stderr lines on a thread."""
+
+    def __init__(self, stream):
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._t.start()
+
+    def _read(self, stream):
+        for line in iter(stream.readline, ""):
+            self.lines.append(line.rstrip("\n"))
+
+    def text(self) -> str:
+        return "\n".join(self.lines)
+
+
+class System:
+    """A system under test: its settings, a Zenoh client session and the processes it started."""
+
+    def __init__(self, *overrides: str):
+        self.port_base = free_port_base()
+        self.namespace = f"test/{uuid.uuid4().hex[:8]}"
+        self.overrides = [f"zenoh.port_base={self.port_base}", f"system.namespace={self.namespace}", *overrides]
+        self.config = config_mod.load(None, self.overrides)
+        self.procs: list[subprocess.Popen] = []
+        self.outputs: dict[int, Output] = {}
+        self._bus = None
+
+    # ---- processes -------------------------------------------------------------------------
+    def args(self) -> list[str]:
+        return [f"--set={o}" for o in self.overrides]
+
+    def start(self, *command: str, env: dict | None = None) -> subprocess.Popen:
+        proc = subprocess.Popen([sys.executable, "-m", "daemon", *command, *self.args()], cwd=ROOT,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                text=True, env={**os.environ, **(env or {})}, start_new_session=True)
+        self.procs.append(proc)
+        self.outputs[proc.pid] = Output(proc.stderr)
+        return proc
+
+    def up(self) -> subprocess.Popen:
+        proc = self.start("up")
+        wait_for(lambda: "all nodes ready" in self.outputs[proc.pid].text(), what="up: all nodes ready")
+        return proc
+
+    def run_nodes(self, names=("device", "robot", "assist")) -> dict[str, subprocess.Popen]:
+        procs = {name: self.start("run", name) for name in names}
+        wait_for(lambda: all(self.status()["nodes"][n]["alive"] for n in names), what=f"{names} alive")
+        return procs
+
+    def cli(self, *command: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "daemon", *command, *self.args()], cwd=ROOT,
+                              capture_output=True, text=True, timeout=timeout)
+
+    # ---- Zenoh client ------------------------------------------------------------------------
+    @property
+    def bus(self) -> ZenohBus:
+        if self._bus is None:
+            self._bus = ZenohBus(zenoh_settings(self.config, None))
+        return self._bus
+
+    def status(self) -> dict:
+        return collect_status(self.bus, self.config, timeout_s=2.0)
+
+    def node(self, name: str) -> dict:
+        return self.status()["nodes"][name]["status"] or {}
+
+    def key(self, suffix: str) -> str:
+        return f"{self.namespace}/{suffix}"
+
+    def set_param(self, dotted: str, value: str):
+        section, name = dotted.split(".")
+        return self.bus.get(self.key(f"*/config/{section}/{name}"), payload=value.encode(), timeout_s=2.0)
+
+    # ---- teardown ----------------------------------------------------------------------------
+    def close(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        for proc in self.procs:
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        if self._bus is not None:
+            self._bus.close()
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie still answers kill(0); read its state
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def node_pids(status: dict) -> dict[str, int]:
+    return {n: v["status"]["pid"] for n, v in status["nodes"].items() if v["status"]}
+
+
+def dumps(obj) -> str:
+    return json.dumps(obj, indent=1)[:3000]
