@@ -156,6 +156,17 @@ def test_sigterm_ends_each_node_cleanly_with_a_safe_stop(make_system):
     assert (last.v, last.omega) == (0.0, 0.0)
     wait_for(lambda: sut.node("robot")["v"] == 0.0, what="robot stopped")
     for name in ("robot", "assist"):
+        t0 = time.monotonic()
         procs[name].send_signal(signal.SIGTERM)
         assert procs[name].wait(5) == 0
+        assert time.monotonic() - t0 < 1.0  # the requirement: exit 0 within 1 s
     assert "Traceback" not in "".join(o.text() for o in sut.outputs.values())
+
+
+def test_a_killed_supervisor_leaves_no_orphans(make_system):
+    sut = make_system()
+    up = sut.up()
+    pids = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy"))
+    up.send_signal(signal.SIGKILL)  # no chance to forward anything: PR_SET_PDEATHSIG does it
+    up.wait(5)
+    wait_for(lambda: not any(pid_alive(p) for p in pids.values()), timeout_s=10, what="children gone")
