@@ -111,6 +111,38 @@ def cmd_demo(args, cfg) -> int:
     return run_demo(cfg, node_args, Path(args.out), duration_s=args.duration, out=sys.stdout)
 
 
+def cmd_experiment(args, cfg) -> int:
+    """Run simulated subjects x methods in virtual time; write CSV, summary, tests and figures."""
+    from pathlib import Path
+
+    from daemon.experiment import run_experiment
+    from device_sim.subjects import parse_subjects
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = [m for m in methods if m not in ("proposed", "conventional", "none")]
+    if bad or not methods:
+        raise UsageError(f"--methods: expected a comma list of proposed, conventional, none; got {args.methods!r}")
+    try:
+        subjects = parse_subjects(args.subjects)
+        sweep = [float(x) for x in args.latency_sweep.split(",")] if args.latency_sweep else None
+    except ValueError as err:
+        raise UsageError(f"{err}") from None
+    if sweep and any(not (0.0 <= d <= 10000.0) or d != d for d in sweep):
+        raise UsageError("--latency-sweep: delays must be numbers of ms in [0, 10000]")
+    overrides = list(args.overrides)
+    if args.world:
+        overrides.append(f"robot.world={args.world}")
+        cfg = config_mod.load(args.config, overrides)
+    out = Path(args.out)
+    result = run_experiment(cfg, args.config, overrides, methods=methods, subjects=subjects, out_dir=out,
+                            seed=args.seed, sweep=sweep, compare_compensation=args.compare_compensation,
+                            workers=args.workers, time_limit_s=args.time_limit)
+    print(f"\nttc-assist experiment: {len(result['rows'])} runs; wrote:")
+    for path in result["written"]:
+        print(f"  {path}")
+    return 0
+
+
 def cmd_status(args, cfg) -> int:
     """Query every node: liveliness, loop timing, links, node state (exit 1 unless healthy)."""
     from daemon.inspect import status
@@ -194,6 +226,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=180.0, metavar="S", help="time limit (default 180 s)")
     _common(p)
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("experiment", help=cmd_experiment.__doc__)
+    p.add_argument("--methods", default="conventional,proposed", help="comma list (default conventional,proposed)")
+    p.add_argument("--subjects", default="A-J", help="A-J, a range or a comma list (default A-J)")
+    p.add_argument("--world", metavar="FILE", help="world file or shipped world name (default robot.world)")
+    p.add_argument("--out", default="out/experiment", metavar="DIR", help="output folder (default out/experiment)")
+    p.add_argument("--seed", type=int, default=0, help="added to every subject's seeds (default 0)")
+    p.add_argument("--latency-sweep", metavar="MS,MS,...", help="one-way delays on the scan and force links")
+    p.add_argument("--compare-compensation", action="store_true", help="also run with assist.latency_compensation")
+    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: up to 2 cores)")
+    p.add_argument("--time-limit", type=float, default=240.0, metavar="S", help="virtual seconds per run at most (default 240)")
+    _common(p)
+    p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("status", help=cmd_status.__doc__)
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -20,6 +20,7 @@ from typing import Any
 from daemon.assist import ConventionalParams, ProposedParams
 from daemon.params import ParamError, build, describe, param
 from daemon.runtime.bus import ZenohSettings as ZenohParams
+from daemon.runtime.shaping import LinkLatency
 from device_sim.params import DeviceParams, OperatorParams
 from robot_sim.params import LrfParams, RobotParams
 
@@ -42,6 +43,8 @@ class SystemParams:
 class AssistParams:
     method: str = param("proposed", choices=("proposed", "conventional", "none"), doc="force assist law")
     poll_hz: float = param(200.0, unit="Hz", lo=10.0, hi=2000.0, doc="how often the assist looks for a new scan")
+    latency_compensation: bool = param(False, doc="evaluate the arcs from the pose the robot will have when the force acts (scan age + force_delay_ms); beyond the paper")
+    force_delay_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="expected one-way delay of the force link, added to the measured scan age when compensating")
 
 
 @dataclass(frozen=True)
@@ -50,13 +53,6 @@ class TimeoutParams:
     force: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="device ramps the assist force to zero after this")
     scan: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="assist goes stale and commands zero force after this")
     force_ramp: float = param(0.2, unit="s", lo=0.0, doc="time over which a stale assist force is ramped to zero")
-
-
-@dataclass(frozen=True)
-class LinkLatency:
-    delay_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="fixed one-way delay added by the bus")
-    jitter_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="extra delay, uniform in [0, jitter]")
-    loss: float = param(0.0, unit="", lo=0.0, hi=1.0, doc="probability that a message is dropped")
 
 
 LINKS = ("device/cmd_vel", "device/state", "robot/odom", "robot/scan", "assist/force")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from typing import Any, ClassVar
 
 import msgpack
@@ -40,6 +41,7 @@ __all__ = [
 ]
 
 MAX_ARRAY_LEN = 65536
+_INF32 = np.float32(np.inf)
 
 
 class DecodeError(ValueError):
@@ -59,12 +61,17 @@ class _Bad(Exception):
 
 # --------------------------------------------------------------------------- field kinds
 class _Kind:
-    """How a field is checked on decode and converted on encode."""
+    """How a field is checked on decode and converted on encode.
 
-    __slots__ = ("name", "check", "enc")
+    ``fast`` (optional): a Python expression over ``{v}`` that is True exactly when ``check``
+    would accept the value unchanged; the generated decoders use it inline and fall back to
+    ``check`` (and its precise error) otherwise.
+    """
 
-    def __init__(self, name, check, enc):
-        self.name, self.check, self.enc = name, check, enc
+    __slots__ = ("name", "check", "enc", "fast")
+
+    def __init__(self, name, check, enc, fast=None):
+        self.name, self.check, self.enc, self.fast = name, check, enc, fast
 
 
 def _type_name(v: Any) -> str:
@@ -81,7 +88,14 @@ def _int_kind(lo: int | None = None, choices: tuple | None = None) -> _Kind:
             raise _Bad(f"must be one of {choices}, got {v}")
         return v
 
-    return _Kind("int", check, int)
+    fast = "type({v}) is int"
+    if lo is not None:
+        fast += f" and {{v}} >= {int(lo)!r}"
+    if choices is not None and all(type(c) is int for c in choices):
+        fast += f" and {{v}} in {tuple(choices)!r}"
+    elif choices is not None:
+        fast = None
+    return _Kind("int", check, int, fast)
 
 
 def _float_kind(allow_inf: bool = False, nonneg: bool = False) -> _Kind:
@@ -100,7 +114,11 @@ def _float_kind(allow_inf: bool = False, nonneg: bool = False) -> _Kind:
             raise _Bad(f"must be >= 0, got {v}")
         return v
 
-    return _Kind("float", check, float)
+    # v - v == 0.0 is False for NaN and +-inf
+    fast = "type({v}) is float and ({v} - {v} == 0.0" + (" or {v} == _INF)" if allow_inf else ")")
+    if nonneg:
+        fast += " and {v} >= 0.0"
+    return _Kind("float", check, float, fast)
 
 
 def _bool_check(v):
@@ -117,7 +135,8 @@ def _str_kind(choices: tuple[str, ...]) -> _Kind:
             raise _Bad(f"must be one of {choices}, got {v!r}")
         return v
 
-    return _Kind("str", check, str)
+    fast = "type({v}) is str and {v} in " + repr(tuple(choices)) if all(type(c) is str for c in choices) else None
+    return _Kind("str", check, str, fast)
 
 
 def _array_kind(values: str = "finite") -> _Kind:
@@ -131,6 +150,18 @@ def _array_kind(values: str = "finite") -> _Kind:
         if len(v) > 4 * MAX_ARRAY_LEN:
             raise _Bad(f"length {len(v) // 4} exceeds {MAX_ARRAY_LEN}")
         a = np.frombuffer(v, "<f4")
+        if a.shape[0]:
+            # fast acceptance: min/max propagate NaN, so one or two reductions decide validity;
+            # anything they do not accept goes through the checks below (same errors)
+            lo = a.min()
+            if values == "ttc":
+                if lo >= 0.0:
+                    return a
+            elif values == "positive":
+                if lo > 0.0 and a.max() < _INF32:
+                    return a
+            elif lo > -_INF32 and a.max() < _INF32:
+                return a
         if values == "ttc":
             if np.isnan(a).any() or (a < 0).any():
                 raise _Bad("must hold values >= 0 or +inf (no NaN, no negatives)")
@@ -151,7 +182,7 @@ def _array_kind(values: str = "finite") -> _Kind:
 
 U64 = _int_kind(lo=0)
 FINITE = _float_kind()
-BOOL = _Kind("bool", _bool_check, bool)
+BOOL = _Kind("bool", _bool_check, bool, "type({v}) is bool")
 ARRAY = _array_kind("finite")
 
 
@@ -174,6 +205,7 @@ class Message:
     _equal_len: ClassVar[tuple] = ()
 
     def to_bytes(self) -> bytes:
+        # the generic form; every @_message class gets a generated equivalent (_codegen)
         return msgpack.packb(
             {key: kind.enc(getattr(self, name)) for name, key, kind in self._table},
             use_bin_type=True,
@@ -194,6 +226,26 @@ class Message:
 
     @classmethod
     def _from_map(cls, obj: dict):
+        fast = cls.__dict__.get("_fast_fields")
+        vals = fast(obj) if fast is not None else None
+        if vals is None:
+            return cls._from_map_checked(obj)
+        tname = cls.__name__
+        for group in cls._equal_len:
+            n = {len(vals[f]) for f in group}
+            if len(n) > 1:
+                raise DecodeError(group[-1], f"length differs from {group[0]} ({' vs '.join(str(len(vals[f])) for f in group)})", tname)
+        try:
+            cls._check_extra(vals)
+        except _Bad as e:
+            raise DecodeError(e.args[0], e.args[1], tname) from None
+        msg = object.__new__(cls)
+        msg.__dict__.update(vals)
+        return msg
+
+    @classmethod
+    def _from_map_checked(cls, obj: dict):
+        """The generic decoder: every check, the precise error."""
         tname = cls.__name__
         by_key = cls._by_key
         for k in obj:
@@ -242,7 +294,86 @@ def _message(cls):
     assert len(set(keys)) == len(keys), f"duplicate wire key in {cls.__name__}"
     cls._table = table
     cls._by_key = {k: n for n, k, _ in table}
+    _codegen(cls)
     return cls
+
+
+# Generated codec per message class (speed only; same bytes, same values, same errors):
+# * to_bytes: the field map built by straight-line code, packed by a reused (per-thread) Packer,
+#   which gives the same bytes as msgpack.packb;
+# * _fast_fields(obj): the decoded field values when the map has exactly the expected keys and
+#   every value passes its kind's inline ``fast`` test (or its check), else None, and then the
+#   generic _from_map_checked runs and raises its precise DecodeError.
+_tls = threading.local()
+
+
+def _packer() -> msgpack.Packer:
+    p = getattr(_tls, "packer", None)
+    if p is None:
+        p = _tls.packer = msgpack.Packer(use_bin_type=True)
+    return p
+
+
+def _codegen(cls) -> None:
+    table = cls._table
+    env: dict[str, Any] = {"_packer": _packer, "_Bad": _Bad, "_INF": math.inf}
+    items = []
+    for i, (name, key, kind) in enumerate(table):
+        env[f"e{i}"] = kind.enc
+        env[f"c{i}"] = kind.check
+        items.append(f"{key!r}: e{i}(self.{name})")
+    enc_src = "def to_bytes(self):\n    return _packer().pack({" + ", ".join(items) + "})\n"
+    lines = ["def fast(obj):", f"    if len(obj) != {len(table)}:", "        return None", "    try:"]
+    lines += [f"        v{i} = obj[{key!r}]" for i, (_, key, _) in enumerate(table)]
+    lines += ["    except (KeyError, TypeError):", "        return None"]
+    for i, (_, _, kind) in enumerate(table):
+        if kind.fast:
+            lines.append(f"    if not ({kind.fast.format(v=f'v{i}')}):")
+            lines.append("        return None")
+        else:
+            lines += ["    try:", f"        v{i} = c{i}(v{i})", "    except _Bad:", "        return None"]
+    lines.append("    return {" + ", ".join(f"{name!r}: v{i}" for i, (name, _, _) in enumerate(table)) + "}")
+    exec(compile(enc_src + "\n".join(lines) + "\n", f"<codec {cls.__name__}>", "exec"), env)
+    to_bytes = env["to_bytes"]
+    to_bytes.__doc__ = Message.to_bytes.__doc__
+    to_bytes.__qualname__ = f"{cls.__name__}.to_bytes"
+    cls.to_bytes = to_bytes
+    fast = env["fast"]
+    cls._fast_fields = staticmethod(fast)
+    generic = Message.from_bytes.__func__
+    equal_len = tuple(cls._equal_len)
+    has_extra = cls._check_extra.__func__ is not Message._check_extra.__func__
+    check_extra = cls._check_extra
+    unpackb = msgpack.unpackb
+    new = object.__new__
+
+    def from_bytes(cls_, data):
+        if type(data) is bytes and cls_ is cls:
+            try:
+                obj = unpackb(data, raw=False, use_list=False, strict_map_key=True)
+            except Exception:
+                obj = None
+            if type(obj) is dict:
+                vals = fast(obj)
+                if vals is not None:
+                    ok = True
+                    for group in equal_len:
+                        if len({len(vals[f]) for f in group}) > 1:
+                            ok = False
+                    if ok and has_extra:
+                        try:
+                            check_extra(vals)
+                        except _Bad:
+                            ok = False
+                    if ok:
+                        msg = new(cls)
+                        msg.__dict__.update(vals)
+                        return msg
+        return generic(cls_, data)  # the generic decoder: precise errors, other input types
+
+    from_bytes.__doc__ = Message.from_bytes.__doc__
+    from_bytes.__qualname__ = f"{cls.__name__}.from_bytes"
+    cls.from_bytes = classmethod(from_bytes)
 
 
 # --------------------------------------------------------------------------- messages

@@ -5,45 +5,49 @@ the wall clock.  This module runs the SAME node classes, unchanged, against
 
 * a :class:`VirtualClock` that only the executor moves (``now_ns()``; nodes never sleep),
 * a :class:`VirtualBus` per node (an :class:`~daemon.runtime.bus.InMemoryBus` whose ``put``
-  schedules deliveries instead of delivering at once) into the usual mailbox types
+  schedules a delivery instead of delivering at once) into the usual mailbox types
   (:class:`~daemon.runtime.bus.Latest`, :class:`~daemon.runtime.bus.Inbox`,
   :class:`~daemon.runtime.bus.QueryInbox`), so a node sees exactly the interface it sees in a
   real process,
-* one event queue, a heap of ``(time_ns, order, sequence_no, action, arg)``.
+* one event queue: a heap of ``(time_ns, order, sequence_no, action, arg)`` for deliveries and
+  samplers, merged by ``(time_ns, order)`` with the nodes' periodic ticks (kept out of the heap
+  because they are most of the events; the order is the same as if they were in it).
 
 Usage::
 
     from daemon import config
     from daemon.virtual import VirtualSystem
 
-    sys_ = VirtualSystem(config.load(None, ["latency.robot/scan.delay_ms=50"]), seed=1)
-    rec = sys_.recorder(period_s=0.01)            # standard time series, see Recorder
-    sys_.run(90.0, stop=lambda s: s.robot.crossed["finish_line"] > 0)
-    data = rec.data()                              # dict of numpy arrays
-    sys_.robot.state_xy, sys_.assist.out, sys_.status("assist")
+    vs = VirtualSystem(config.load(None, ['latency."robot/scan".delay_ms=50']), seed=1)
+    rec = vs.recorder(period_s=0.01)               # standard time series, see Recorder
+    result = vs.run(90.0, stop=lambda s: s.robot.crossed["finish_line"] > 0)
+    data = rec.data()                              # {"t": ..., "x": ..., "case": ...} arrays
+    vs.robot.state_xy, vs.assist.out, vs.status("assist"), vs.link_stats()
 
 Event rules (all deterministic; nothing reads the wall clock or an unseeded RNG):
 
 * **Ticks.**  Every node's :class:`~daemon.nodes.base.NodeRunner` ticks at its own base
   period (device 1 ms, robot 5 ms, assist 5 ms with the default config), all starting at
-  ``t0_ns``, with ``dt`` = the base period exactly.
+  ``t0_ns``, with ``dt`` = the base period exactly (no stalls, no missed ticks).
 * **Order within one instant.**  Events are ordered by time, then by class, then by creation:
   first the node ticks (device, robot, assist), then message deliveries (FIFO), then samplers
-  (recorders, ``on_sample``).  Because a tick only *reads* mailboxes and every ``put`` is
-  turned into a delivery event, no node ever sees, in the same instant, a message sent in that
-  instant, and the order in which the nodes tick within an instant does not change any
-  result.  A message that arrives exactly at a tick instant is seen at that node's next tick.
+  (recorders, ``on_sample``, ``at``).  Because a tick only *reads* mailboxes and every ``put``
+  becomes a delivery event, no node ever sees, in the same instant, a message sent in that
+  instant, so the order in which the nodes tick within an instant changes nothing.  A message
+  that arrives exactly at a tick instant is seen at that node's next tick.
 * **Links and latency injection.**  A put on ``{ns}/<link>`` for a link of the config's
   ``[latency."<link>"]`` table (``device/cmd_vel``, ``device/state``, ``robot/odom``,
-  ``robot/scan``, ``assist/force``) is, per published message (one decision for all
-  subscribers of the key): dropped with probability ``loss``; otherwise delivered at
-  ``send_time + delay_ms + U[0, jitter_ms]``, but never before the previous message of the same
-  link (order-preserving: a message never overtakes an earlier one, so jitter bunches messages
-  rather than reordering them).  Draws come from one numpy Generator per link, seeded from
-  ``(seed, link)``, so traffic on one link never shifts another link's draws.
-* **Keys without a latency entry** (``robot/event``, ``assist/debug``, probes...) and links
-  with zero delay/jitter are delivered *at the send time*, as a delivery event queued after
-  the current one (the same rule as above: visible from the next tick on).
+  ``robot/scan``, ``assist/force``) goes through that link's
+  :class:`~daemon.runtime.shaping.LinkShaper` -- the same rule as the real-time bus: dropped
+  inside an outage window or with probability ``loss``, else delivered at ``send_time +
+  delay_ms + U(0, jitter_ms)`` and, unless ``reorder``, never before the previous message of
+  the link (jitter bunches messages instead of reordering them).  One decision per published
+  message, for all subscribers of the key.  Each link draws from its own numpy Generator seeded
+  from ``(seed, link)``, so traffic on one link never shifts another link's draws.
+* **Keys without a latency entry** (``robot/event``, ``assist/debug``, probes...) and inactive
+  links are delivered *at the send time*, as a delivery event after the current one (the same
+  rule: visible from the next tick on).  A zero-delay message on a key nobody subscribes to is
+  dropped at once (no subscriber could appear before it would have been delivered).
 * **Arrival time** stamped into the mailbox = the virtual time of the delivery event, so
   staleness (judged on arrival) and latency (arrival - stamp) are measured in virtual time.
 
@@ -53,10 +57,12 @@ Link changes at run time: :meth:`VirtualSystem.set_link`, :meth:`VirtualSystem.c
 Queries (``bus.get``, :meth:`VirtualSystem.query`) are queued in the node's
 :class:`~daemon.runtime.bus.QueryInbox` and answered by the node's own ``service`` task: the
 call advances virtual time until every queried node answered (at most ``timeout_s`` of
-virtual time).  It may not be called from inside an event (a node tick or a sampler).
+virtual time).  Neither it nor :meth:`VirtualSystem.run` / :meth:`VirtualSystem.close` may be
+called from inside an event (a tick, a sampler, a stop predicate).
 
-Speed: run ``python -m daemon.virtual`` (or :func:`benchmark_virtual`) for simulated seconds per
-wall second of the full closed loop, 1 kHz device physics included.
+Speed: ``python -m daemon.virtual`` (or :func:`benchmark_virtual`) reports simulated seconds
+per wall second (and per CPU second) of the full closed loop, 1 kHz device physics included;
+``--profile`` prints a cProfile of one run.
 """
 
 from __future__ import annotations
@@ -74,7 +80,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from daemon.config import LINKS, LinkLatency
+from daemon.config import LINKS
 from daemon.nodes.base import NodeRunner
 from daemon.runtime.bus import (
     BusError,
@@ -87,6 +93,7 @@ from daemon.runtime.bus import (
     _MemQuery,
     keyexpr_intersects,
 )
+from daemon.runtime.shaping import LinkLatency, LinkShaper
 
 __all__ = [
     "VirtualClock",
@@ -105,8 +112,6 @@ NODE_ORDER = ("device", "robot", "assist")
 _TICK = 0  # + node index
 _DELIVERY = 10
 _SAMPLE = 20
-
-_RNG_BLOCK = 1024  # uniforms drawn at once per link
 
 
 class VirtualClock:
@@ -128,9 +133,9 @@ class VirtualClock:
 @dataclasses.dataclass
 class LinkStats:
     sent: int = 0  # puts on the link
-    dropped: int = 0  # lost to injected loss
+    dropped: int = 0  # lost to injected loss or outage
     delivered: int = 0  # delivery events executed
-    max_delay_ms: float = 0.0  # largest applied delay (order-preservation included)
+    max_delay_ms: float = 0.0  # largest applied delay (order preservation included)
 
     @property
     def in_flight(self) -> int:
@@ -138,51 +143,38 @@ class LinkStats:
 
 
 class _Link:
-    """Injection state of one link: parameters, its own RNG stream, the order guard."""
+    """One link: its :class:`~daemon.runtime.shaping.LinkShaper` (the same injection rule as the
+    real-time bus) with its own RNG stream, plus counters."""
 
-    __slots__ = ("name", "delay_ns", "jitter_ns", "loss", "active", "_rng", "_buf", "_i",
-                 "last_arrival_ns", "stats")
+    __slots__ = ("name", "shaper", "active", "stats")
 
     def __init__(self, name: str, params: LinkLatency, seed: int):
         self.name = name
-        self._rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(name.encode())])
-        self._buf: list[float] = []
-        self._i = 0
-        self.last_arrival_ns = -(1 << 62)
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(name.encode())])
+        self.shaper = LinkShaper(params, rng)
+        self.active = bool(params.active)
         self.stats = LinkStats()
-        self.set(params)
-
-    def set(self, params: LinkLatency) -> None:
-        self.delay_ns = round(params.delay_ms * 1e6)
-        self.jitter_ns = params.jitter_ms * 1e6
-        self.loss = float(params.loss)
-        self.active = bool(self.delay_ns or self.jitter_ns or self.loss)
 
     @property
     def params(self) -> LinkLatency:
-        return LinkLatency(delay_ms=self.delay_ns * 1e-6, jitter_ms=self.jitter_ns * 1e-6, loss=self.loss)
+        return self.shaper.params
 
-    def uniform(self) -> float:
-        i = self._i
-        if i >= len(self._buf):
-            self._buf = self._rng.random(_RNG_BLOCK).tolist()
-            i = 0
-        self._i = i + 1
-        return self._buf[i]
+    def set(self, params: LinkLatency) -> None:
+        self.shaper.params = params
+        self.active = bool(params.active)
 
     def arrival(self, t_ns: int) -> int | None:
         """Arrival time of a message sent at ``t_ns``, or None when it is lost."""
         st = self.stats
         st.sent += 1
-        if self.loss and self.uniform() < self.loss:
+        if not self.active:
+            return t_ns
+        a = self.shaper.schedule(t_ns)
+        if a is None:
             st.dropped += 1
             return None
-        a = t_ns + self.delay_ns
-        if self.jitter_ns:
-            a += round(self.uniform() * self.jitter_ns)
-        if a < self.last_arrival_ns:
-            a = self.last_arrival_ns  # never overtake the previous message of this link
-        self.last_arrival_ns = a
+        if a < t_ns:
+            a = t_ns
         d = (a - t_ns) * 1e-6
         if d > st.max_delay_ms:
             st.max_delay_ms = d
@@ -385,6 +377,16 @@ class Recorder:
         self.handle.cancel()
 
 
+class _TickSource:
+    """A node's periodic tick: next time, order within an instant, period, the tick."""
+
+    __slots__ = ("t", "order", "period_ns", "tick", "dt")
+
+    def __init__(self, t: int, order: int, period_ns: int, tick):
+        self.t, self.order, self.period_ns, self.tick = t, order, period_ns, tick
+        self.dt = period_ns * 1e-9
+
+
 class _Periodic:
     __slots__ = ("fn", "period_ns", "cancelled")
 
@@ -413,9 +415,11 @@ class VirtualSystem:
         self.clock = VirtualClock(self.t0_ns)
         self.network = _VirtualNetwork(self.clock)
         self.ns = config.system.namespace
-        self._q: list = []
+        self._q: list = []  # heap of (time_ns, order, sequence_no, action, arg)
+        self._sources: list[_TickSource] = []
         self._count = itertools.count()
         self._in_event = False
+        self._closed = False
         self._events = 0
         self._routes: dict[str, tuple] = {}
         self._routes_version = -1
@@ -434,7 +438,7 @@ class VirtualSystem:
             node.loop_stats = self._loop_stats_fn(runner)
             self.nodes[name] = node
             self.runners[name] = runner
-        for i, name in enumerate(names):
+        for name in names:
             self._schedule_ticks(self.runners[name], NODE_ORDER.index(name))
 
     # ---- access ---------------------------------------------------------------------------
@@ -467,14 +471,13 @@ class VirtualSystem:
         """The node's status document now (what ``{ns}/{node}/status`` would answer)."""
         return self.nodes[node].status(self.clock._t)
 
-    def _loop_stats_fn(self, runner: NodeRunner):
+    @staticmethod
+    def _loop_stats_fn(runner: NodeRunner):
         period = runner.base_period_s
-        clock, t0 = self.clock, self.t0_ns
 
-        def stats() -> dict:
-            ticks = max(0, (clock._t - t0) // max(1, round(period * 1e9)) + 1)
+        def stats() -> dict:  # the status document's "loop" entry: virtual time never stalls
             return {"executor": "virtual", "period_s": period, "rate_hz": 1.0 / period,
-                    "ticks": int(ticks), "missed_ticks": 0}
+                    "ticks": runner._k, "missed_ticks": 0}
 
         return stats
 
@@ -483,23 +486,14 @@ class VirtualSystem:
         heapq.heappush(self._q, (t_ns, order, next(self._count), fn, arg))
 
     def _schedule_ticks(self, runner: NodeRunner, index: int) -> None:
+        """Node ticks are kept out of the heap (they are most of the events): a list of
+        periodic sources, each with its next time; :meth:`_run_to` merges them with the heap
+        by (time, order), exactly as if they were heap entries."""
         period_ns = round(runner.base_period_s * 1e9)
         if period_ns <= 0:
             raise ValueError(f"{runner.node.name}: base period {runner.base_period_s} s is not positive")
-        dt = period_ns * 1e-9
-        tick = runner.tick
-        clock = self.clock
-        q = self._q
-        count = self._count
-        push = heapq.heappush
-        order = _TICK + index
-
-        def ev(_arg):
-            t = clock._t
-            tick(t, dt)
-            push(q, (t + period_ns, order, next(count), ev, None))
-
-        self._push(self.t0_ns, order, ev)
+        self._sources.append(_TickSource(self.t0_ns, _TICK + index, period_ns, runner.tick))
+        self._sources.sort(key=lambda src: src.order)
 
     def on_sample(self, period_s: float, fn: Callable[["VirtualSystem"], None], *,
                   start_s: float | None = None) -> _Periodic:
@@ -552,13 +546,16 @@ class VirtualSystem:
         t = self.clock._t
         if link is None:
             arrival = t
-        elif link.active:
+        else:
             arrival = link.arrival(t)
             if arrival is None:
                 return
-        else:
-            link.stats.sent += 1
-            arrival = t
+        if arrival == t and not self._route(key):
+            # nobody subscribed, and nobody can subscribe before this instant's deliveries run
+            # (a subscriber created later in this instant, or between runs, would not get it)
+            if link is not None:
+                link.stats.delivered += 1
+            return
         heapq.heappush(self._q, (arrival, _DELIVERY, next(self._count), self._deliver, (key, payload, link)))
 
     def _deliver(self, arg) -> None:
@@ -569,16 +566,14 @@ class VirtualSystem:
             d(key, payload)
 
     # ---- links ----------------------------------------------------------------------------
-    def set_link(self, link: str, *, delay_ms: float | None = None, jitter_ms: float | None = None,
-                 loss: float | None = None) -> LinkLatency:
-        """Change a link's injection from now on (messages in flight keep their arrival)."""
-        lk = self._get_link(link)
-        p = lk.params
-        new = LinkLatency(delay_ms=p.delay_ms if delay_ms is None else float(delay_ms),
-                          jitter_ms=p.jitter_ms if jitter_ms is None else float(jitter_ms),
-                          loss=p.loss if loss is None else float(loss))
+    def set_link(self, link: str, **changes) -> LinkLatency:
+        """Change a link's injection from now on (``delay_ms``, ``jitter_ms``, ``loss``, and any
+        other :class:`~daemon.runtime.shaping.LinkLatency` field); messages already in flight
+        keep their arrival time."""
         from daemon.params import check
 
+        lk = self._get_link(link)
+        new = dataclasses.replace(lk.params, **changes)
         check(new, f'latency."{link}"')
         lk.set(new)
         return new
@@ -602,13 +597,47 @@ class VirtualSystem:
 
     # ---- running --------------------------------------------------------------------------
     def _run_to(self, t_end: int) -> None:
-        q, pop, clock = self._q, heapq.heappop, self.clock
+        """Execute every event with time <= t_end, in (time, order, creation) order."""
+        q, pop, clock, srcs = self._q, heapq.heappop, self.clock, self._sources
         n = 0
-        while q and q[0][0] <= t_end:
-            t, _o, _s, fn, arg = pop(q)
-            clock._t = t
-            fn(arg)
-            n += 1
+        while True:
+            # the earliest tick source (ties: lower order first; few sources)
+            src = None
+            for s_ in srcs:
+                if src is None or s_.t < src.t:
+                    src = s_
+            if q:
+                top = q[0]
+                if src is None or top[0] < src.t or (top[0] == src.t and top[1] < src.order):
+                    if top[0] > t_end:
+                        break
+                    t, _o, _s, fn, arg = pop(q)
+                    clock._t = t
+                    fn(arg)
+                    n += 1
+                    continue
+            if src is None or src.t > t_end:
+                break
+            # run this source while it stays the earliest: other sources' next ticks and the
+            # heap's top (re-read after every tick: a tick schedules deliveries) bound it
+            bound_t, bound_o = t_end + 1, -1
+            for s_ in srcs:
+                if s_ is not src and (s_.t < bound_t or (s_.t == bound_t and s_.order < bound_o)):
+                    bound_t, bound_o = s_.t, s_.order
+            order, period, tick, dt = src.order, src.period_ns, src.tick, src.dt
+            t = src.t
+            while True:
+                clock._t = t
+                src.t = t + period  # first: a tick that raises is not run again
+                tick(t, dt)
+                n += 1
+                t += period
+                if t > bound_t or (t == bound_t and order > bound_o):
+                    break
+                if q:
+                    top = q[0]
+                    if top[0] < t or (top[0] == t and top[1] < order):
+                        break
         self._events += n
         if clock._t < t_end:
             clock._t = t_end
@@ -673,9 +702,21 @@ class VirtualSystem:
         return Replies(list(replies), list(replies.errors))
 
     def close(self) -> None:
-        """Safe stop of every node (device: zero force; robot: stop), then close the buses."""
+        """Safe stop, as the real host does it: the nodes' loops stop (no more ticks), every
+        node runs its safe stop (device: zero force and a zero velocity command; robot: stop;
+        assist: zero force, state ``off``), the messages due now are delivered, and the nodes'
+        buses close.  Later :meth:`run` calls only deliver what is still in flight."""
+        if self._closed:
+            return
+        if self._in_event:
+            raise RuntimeError("close() called from inside an event")
+        self._closed = True
+        self._sources.clear()
+        now = self.clock._t
         for node in self.nodes.values():
-            node.deactivate(self.clock._t)
+            node.deactivate(now)
+        self._run_to(now)
+        for node in self.nodes.values():
             node.bus.close()
 
 

@@ -33,7 +33,7 @@ from daemon.params import ParamError, check, param
 
 from .lpf import FirstOrderLowPass
 from .output import AssistOutput
-from .ttc import arcs_time_to_collision, as_points, time_to_collision
+from .ttc import PreparedPoints, arcs_time_to_collision, time_to_collision
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,7 @@ class ProposedAssist:
 
     def step(self, points, v_res: float, omega_res: float, dt: float) -> AssistOutput:
         p = self.params
-        pts = as_points(points)
+        pts = PreparedPoints(points)  # validated once for both TTC evaluations below
         kw = dict(half_width=self.half_width, omega_th=p.Omega_th, length=self.length)
         # Step 0-1 (eq. 22-23): TTC of the current motion over the whole scan.
         ttc_res = time_to_collision(pts, v_res, omega_res, **kw)

@@ -41,16 +41,12 @@ def footprint_touched(points: np.ndarray, half_width: float, length: float) -> b
     """True when some point lies inside or on the footprint rectangle."""
     if points.shape[0] == 0:
         return False
-    inside = (np.abs(points[:, 0]) <= 0.5 * length) & (np.abs(points[:, 1]) <= half_width)
-    return bool(inside.any())
+    return _touched(points[:, 0], points[:, 1], half_width, length)
 
 
 def straight_path_length(points: np.ndarray, half_width: float) -> float:
     """Eq. 14-16: l = min x over the points in the band |y| < D ahead of the robot (x > 0)."""
-    in_band = (np.abs(points[:, 1]) < half_width) & (points[:, 0] > 0.0)
-    if not in_band.any():
-        return math.inf
-    return float(points[in_band, 0].min())
+    return _straight(points[:, 0], points[:, 1], half_width)
 
 
 def arc_path_lengths(points: np.ndarray, radii: np.ndarray, half_width: float) -> np.ndarray:
@@ -64,16 +60,209 @@ def arc_path_lengths(points: np.ndarray, radii: np.ndarray, half_width: float) -
     the robot sits at angle -sign(r)*pi/2 seen from the centre and moves CCW for r > 0,
     CW for r < 0.  Then l = |r| * theta_min (eq. 20, with |r| so that l >= 0).
     """
-    r = np.asarray(radii, dtype=float)[:, None]  # (N, 1)
-    x = points[None, :, 0]  # (1, M)
-    y = points[None, :, 1]
-    d2 = x * x + (y - r) ** 2
+    px, py = _columns(points)
+    return _arc_lengths(px, py, np.asarray(radii, dtype=float)[:, None], half_width)
+
+
+# ---- implementation on contiguous coordinate columns ------------------------------------------
+# The public functions above and below evaluate exactly these formulas.  Speed-ups that keep
+# every result bit-identical to evaluating them on all N x M (arc, point) pairs:
+# * x and y are contiguous copies of the point columns (numpy's broadcast loops are much
+#   faster on them than on the strided columns of an (M, 2) array);
+# * the annulus test runs on all pairs, the angle (atan2, mod) only on the pairs inside it;
+# * with a finite max_length, pairs whose point is provably out of range are skipped (see
+#   _arcs_ttc);
+# * the points are validated once per scan (PreparedPoints) when several TTCs are wanted.
+def _columns(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+
+
+def _touched(px: np.ndarray, py: np.ndarray, half_width: float, length: float) -> bool:
+    if px.shape[0] == 0:
+        return False
+    return bool(((np.abs(px) <= 0.5 * length) & (np.abs(py) <= half_width)).any())
+
+
+def _straight(px: np.ndarray, py: np.ndarray, half_width: float) -> float:
+    if px.shape[0] == 0:
+        return math.inf
+    # min of x over the band (points are finite, so inf means an empty band)
+    return float(np.where((np.abs(py) < half_width) & (px > 0.0), px, np.inf).min())
+
+
+def _swept_angles(sgn, ymr_s: np.ndarray, px_s: np.ndarray) -> np.ndarray:
+    """theta = (sign(r) * atan2(y - r, x) + pi/2) mod 2 pi for swept pairs.
+
+    The sum lies in [-pi/2, 3pi/2] and is never -0.0, where numpy's float mod is exactly
+    ``sum + 2 pi if sum < 0 else sum`` (fmod is exact there): that form is used.
+    """
+    theta = sgn * np.arctan2(ymr_s, px_s)
+    theta += 0.5 * math.pi
+    np.add(theta, TWO_PI, out=theta, where=theta < 0.0)
+    return theta
+
+
+def _arc_lengths(px: np.ndarray, py: np.ndarray, r: np.ndarray, half_width: float, reach=None,
+                 px2=None, dist2=None, x_min=None) -> np.ndarray:
+    """Centre-path lengths for radii ``r`` (N, 1).  ``reach`` (N,) or None: a point farther
+    than ``reach[i]`` from the robot centre is skipped for arc i; ``x_min`` or None: points
+    with x < x_min are skipped for every arc (the caller guarantees that such points cannot
+    be the first one within an arc's range).  ``px2`` = px * px and ``dist2`` = px * px +
+    py * py may be passed in (precomputed)."""
+    n = r.shape[0]
+    if px2 is None:
+        px2 = px * px
+    if reach is not None:
+        if dist2 is None:
+            dist2 = px2 + py * py
+        reach2 = reach * reach
+        near = dist2 <= reach2.max(initial=-np.inf)
+        if x_min is not None:
+            near &= px >= x_min
+        if not near.all():
+            px, py, px2, dist2 = px[near], py[near], px2[near], dist2[near]
+    m = px.shape[0]
+    ymr = py - r  # (N, M): y - r
+    d2 = ymr * ymr  # numpy's ymr ** 2 is this square
+    d2 += px2  # x * x + (y - r) ** 2
     abs_r = np.abs(r)
     inner = np.maximum(abs_r - half_width, 0.0)
     swept = (d2 > inner * inner) & (d2 < (abs_r + half_width) ** 2)
-    theta = np.mod(np.sign(r) * np.arctan2(y - r, x) + 0.5 * math.pi, TWO_PI)
-    theta_min = np.where(swept, theta, np.inf).min(axis=1, initial=np.inf)
+    if reach is not None:
+        swept &= dist2 <= reach2[:, None]
+    idx = np.flatnonzero(swept)
+    theta_min = np.full(n, np.inf)
+    if idx.size:
+        ai = idx // m
+        theta = _swept_angles(np.sign(r[:, 0]).take(ai), ymr.ravel().take(idx), px.take(idx - ai * m))
+        np.minimum.at(theta_min, ai, theta)
     return abs_r[:, 0] * theta_min
+
+
+def _arc_length_one(prep: "PreparedPoints", r: float, half_width: float) -> float:
+    """``float(_arc_lengths(px, py, [[r]], half_width)[0])`` for one arc, on 1-D arrays."""
+    ymr = prep.py - r
+    d2 = ymr * ymr
+    d2 += prep.px2()
+    abs_r = abs(r)
+    inner = max(abs_r - half_width, 0.0)
+    outer = abs_r + half_width
+    swept = (d2 > inner * inner) & (d2 < outer * outer)
+    idx = np.flatnonzero(swept)
+    if not idx.size:
+        return abs_r * math.inf
+    sgn = 1.0 if r > 0.0 else -1.0 if r < 0.0 else float(np.sign(r))
+    return abs_r * float(_swept_angles(sgn, ymr.take(idx), prep.px.take(idx)).min())
+
+
+class PreparedPoints:
+    """Scan points validated once (:func:`as_points`) and split into contiguous columns, for
+    several TTC evaluations against the same scan (the proposed assist does two per scan)."""
+
+    __slots__ = ("points", "px", "py", "_touched", "_px2", "_dist2")
+
+    def __init__(self, points):
+        self.points = as_points(points)
+        self.px, self.py = _columns(self.points)
+        self._touched: dict = {}
+        self._px2 = self._dist2 = None
+
+    def __len__(self) -> int:
+        return self.px.shape[0]
+
+    def touched(self, half_width: float, length: float) -> bool:
+        key = (half_width, length)
+        t = self._touched.get(key)
+        if t is None:
+            t = self._touched[key] = _touched(self.px, self.py, half_width, length)
+        return t
+
+    def px2(self) -> np.ndarray:
+        if self._px2 is None:
+            self._px2 = self.px * self.px
+        return self._px2
+
+    def dist2(self) -> np.ndarray:
+        if self._dist2 is None:
+            self._dist2 = self.px2() + self.py * self.py
+        return self._dist2
+
+
+def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: float, omega_th: float,
+              length: float, max_length) -> np.ndarray:
+    """:func:`arcs_time_to_collision` on prepared points; ``omegas`` a float array."""
+    n = omegas.shape[0]
+    if not v > 0.0 or len(prep) == 0:
+        return np.full(omegas.shape, math.inf)
+    if prep.touched(half_width, length):
+        return np.zeros(omegas.shape)
+    limit = np.asarray(max_length, dtype=float)
+    if limit.ndim == 0:
+        limit = np.full(omegas.shape, limit)
+    elif limit.shape != omegas.shape:
+        limit = np.broadcast_to(limit, omegas.shape)
+    if n > 64:  # the array form
+        return _arcs_ttc_arrays(prep, v, omegas, half_width, omega_th, length, limit)
+    # Per-arc bookkeeping with Python floats (the same IEEE double operations as the array
+    # form below, fewer numpy calls for the usual few tens of arcs).
+    oms = omegas.tolist()
+    lims = limit.tolist()
+    vf = float(v)
+    # Step 1-1: |omega| < Omega_th is straight motion (Step 1-2A), otherwise an arc (1-2B).
+    straight = [abs(w) < omega_th for w in oms]
+    lengths = [math.inf] * n
+    if any(straight):
+        sl = _straight(prep.px, prep.py, half_width)
+        for i, st in enumerate(straight):
+            if st:
+                lengths[i] = sl
+    arcs = [i for i in range(n) if not straight[i]]
+    if arcs:
+        radii = [vf / oms[i] for i in arcs]  # eq. 17
+        # A point in arc i's annulus whose centre-path length l is within the arc's limit lies
+        # within l + D of the robot centre (|P| <= l for the centre-path point P at the same
+        # angle, |Q - P| < D), so farther points are skipped for that arc: the result is the
+        # same (a 1e-9 relative margin covers rounding).
+        lim = [lims[i] for i in arcs]
+        reach = x_min = None
+        if any(math.isfinite(x) for x in lim):
+            reach = np.array([(x + half_width) * (1.0 + 1e-9) + 1e-9 if math.isfinite(x) else math.inf for x in lim])
+            # When no arc's range goes past half a turn (l <= limit means theta <= limit/|r|
+            # <= pi + 1e-7; the candidate arcs reach exactly theta = 2 |theta_i| <= pi), the
+            # first point within range has theta in [0, pi + 1e-7]: it lies at x = rho sin
+            # theta >= -rho 1e-7 (rho < |r| + D), so points farther behind are skipped.
+            if all(x <= (math.pi + 1e-7) * abs(r_) for x, r_ in zip(lim, radii)):
+                x_min = -(1e-6 * (max(map(abs, radii)) + half_width) + 1e-12)
+        rows = _arc_lengths(prep.px, prep.py, np.array(radii)[:, None], half_width, reach, prep.px2(),
+                            prep.dist2() if reach is not None else None, x_min).tolist()
+        for i, l in zip(arcs, rows):
+            lengths[i] = l
+    out = [math.inf] * n
+    half_len = 0.5 * length
+    for i, l in enumerate(lengths):
+        if l <= lims[i] and math.isfinite(l):
+            # Eq. 21, from the front edge of the footprint (length/2 ahead of the centre).
+            out[i] = max(l - half_len, 0.0) / vf
+    return np.array(out, dtype=float).reshape(omegas.shape)
+
+
+def _arcs_ttc_arrays(prep, v, omegas, half_width, omega_th, length, limit) -> np.ndarray:
+    ttc = np.full(omegas.shape, math.inf)
+    straight = np.abs(omegas) < omega_th
+    lengths = np.full(omegas.shape, math.inf)
+    n_straight = int(np.count_nonzero(straight))
+    if n_straight:
+        lengths[straight] = _straight(prep.px, prep.py, half_width)
+    if n_straight < omegas.shape[0]:
+        arcs = ~straight
+        radii = v / omegas[arcs]  # eq. 17
+        lim = limit[arcs]
+        finite = np.isfinite(lim)
+        reach = np.where(finite, (lim + half_width) * (1.0 + 1e-9) + 1e-9, np.inf) if finite.any() else None
+        lengths[arcs] = _arc_lengths(prep.px, prep.py, radii[:, None], half_width, reach)
+    lengths = np.where(lengths <= limit, lengths, math.inf)
+    np.divide(np.maximum(lengths - 0.5 * length, 0.0), v, out=ttc, where=np.isfinite(lengths))
+    return ttc
 
 
 def arcs_time_to_collision(
@@ -91,27 +280,11 @@ def arcs_time_to_collision(
     ``max_length`` (scalar or (N,)): points farther along a path than this centre-path
     length are ignored for that path (the "operating range" R_th of the candidate arcs).
     v <= 0 gives +inf for every path (stopped or reversing, with a forward-facing LRF).
+    ``points`` may also be a :class:`PreparedPoints`.
     """
     omegas = np.atleast_1d(np.asarray(omegas, dtype=float))
-    ttc = np.full(omegas.shape, math.inf)
-    pts = as_points(points)
-    if not v > 0.0 or pts.shape[0] == 0:
-        return ttc
-    if footprint_touched(pts, half_width, length):
-        return np.zeros(omegas.shape)
-    limit = np.broadcast_to(np.asarray(max_length, dtype=float), omegas.shape)
-    # Step 1-1: |omega| < Omega_th is straight motion (Step 1-2A), otherwise an arc (1-2B).
-    straight = np.abs(omegas) < omega_th
-    lengths = np.full(omegas.shape, math.inf)
-    if straight.any():
-        lengths[straight] = straight_path_length(pts, half_width)
-    if (~straight).any():
-        radii = v / omegas[~straight]  # eq. 17
-        lengths[~straight] = arc_path_lengths(pts, radii, half_width)
-    lengths = np.where(lengths <= limit, lengths, math.inf)
-    # Eq. 21, from the front edge of the footprint (length/2 ahead of the centre).
-    np.divide(np.maximum(lengths - 0.5 * length, 0.0), v, out=ttc, where=np.isfinite(lengths))
-    return ttc
+    prep = points if isinstance(points, PreparedPoints) else PreparedPoints(points)
+    return _arcs_ttc(prep, v, omegas, half_width, omega_th, length, max_length)
 
 
 def time_to_collision(
@@ -122,8 +295,25 @@ def time_to_collision(
     ``math.inf`` when no point lies on the swept path, or when v <= 0: a robot that is
     stopped, turning on the spot or reversing is not approaching anything its forward-facing
     LRF sees (documented choice; the paper's eq. 21 divides by v).  0 when the footprint
-    already touches a point and v > 0.
+    already touches a point and v > 0.  ``points`` may also be a :class:`PreparedPoints`.
     """
-    return float(
-        arcs_time_to_collision(points, v, [omega], half_width=half_width, omega_th=omega_th, length=length)[0]
-    )
+    prep = points if isinstance(points, PreparedPoints) else PreparedPoints(points)
+    return _ttc_one(prep, v, float(omega), half_width, omega_th, length)
+
+
+def _ttc_one(prep: PreparedPoints, v, omega: float, half_width, omega_th, length) -> float:
+    """``float(_arcs_ttc(prep, v, [omega], ...)[0])`` with scalars around the array core: the
+    same IEEE double operations in the same order, so the same result."""
+    if not v > 0.0 or len(prep) == 0:
+        return math.inf
+    if prep.touched(half_width, length):
+        return 0.0
+    if abs(omega) < omega_th:
+        lengths = _straight(prep.px, prep.py, half_width)
+    else:
+        lengths = _arc_length_one(prep, float(v) / omega, half_width)  # eq. 17: r = v / omega
+    if not lengths <= math.inf:  # np.where(lengths <= limit, lengths, inf) with limit = inf
+        lengths = math.inf
+    if not math.isfinite(lengths):
+        return math.inf
+    return max(lengths - 0.5 * length, 0.0) / float(v)  # eq. 21

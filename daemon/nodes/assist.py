@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from daemon.assist.compensation import propagate_points
 from daemon.laws import make_assist
 from daemon.messages import AssistDebug, AssistForce, CmdVel, Odom, Scan
 from daemon.nodes.base import Node, Task, json_float
@@ -37,6 +38,7 @@ class AssistNode(Node):
         self.last_step_ns: int | None = None
         self.last_stale_pub_ns = -(10**18)
         self.case_time_s = {0: 0.0, 1: 0.0, 2: 0.0}
+        self.compensation_s = 0.0
         self.seq = 0
 
     def tasks(self) -> list[Task]:
@@ -72,7 +74,13 @@ class AssistNode(Node):
         pts = scan_to_points(scan.angles, scan.ranges, scan.mount_x, scan.mount_y, scan.mount_yaw)
         dt = 0.0 if self.last_step_ns is None else (t_ns - self.last_step_ns) * 1e-9
         self.last_step_ns = t_ns
-        out = self.law.step(pts, *self.velocities(), dt)
+        v, omega = self.velocities()
+        a = self.config.assist
+        if a.latency_compensation:
+            # scan age measured on arrival (arrival - stamp) + the expected force-link delay
+            self.compensation_s = max(0.0, (self.scan_in.last_arrival_ns - scan.t) * 1e-9) + a.force_delay_ms * 1e-3
+            pts = propagate_points(pts, v, omega, self.compensation_s)
+        out = self.law.step(pts, v, omega, dt)
         self.out = out
         self.assist_state = "ok"
         self.case_time_s[out.case] += dt
@@ -98,7 +106,8 @@ class AssistNode(Node):
 
     def node_status(self, now_ns: int) -> dict:
         out = self.out
-        d = {"method": self.method, "assist_state": self.assist_state, "case_time_s": dict(self.case_time_s)}
+        d = {"method": self.method, "assist_state": self.assist_state, "case_time_s": dict(self.case_time_s),
+             "latency_compensation": self.config.assist.latency_compensation, "compensation_s": self.compensation_s}
         if out is not None:
             d.update({"case": out.case, "ttc_s": json_float(out.ttc), "f_v": out.f_v, "f_omega": out.f_omega,
                       "v_avo": json_float(out.v_avo), "chosen_arc": out.chosen,

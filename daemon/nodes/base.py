@@ -246,14 +246,45 @@ class NodeRunner:
         self._every = [max(1, round(float(p / base))) for p in periods]
         self._last = [None] * len(self.tasks)
         self._k = 0
+        self._sched_for = None  # the tasks list the schedule below was built for
+        self._sched: list = []
+
+    _MAX_CYCLE = 100_000  # longer task cycles use the plain loop
+
+    def _schedule(self):
+        """Per phase of the task cycle (lcm of the task multiples), the due tasks in order, as
+        (index, fn, period_s); None when the cycle is too long.  Rebuilt if ``tasks`` changes."""
+        every = self._every
+        cycle = 1
+        for e in every:
+            cycle = cycle * e // math.gcd(cycle, e)
+            if cycle > self._MAX_CYCLE:
+                break
+        tasks = self.tasks
+        if cycle > self._MAX_CYCLE or len(every) != len(tasks):
+            sched = None
+        else:
+            sched = [tuple((i, t.fn, t.period_s) for i, t in enumerate(tasks) if k % every[i] == 0)
+                     for k in range(cycle)]
+        self._sched_for = tasks
+        self._sched = sched
+        return sched
 
     def tick(self, t_ns: int, dt: float) -> None:
         """Run every task that is due on this tick.  For the device this is the 1 kHz path."""
         k = self._k
         self._k = k + 1
-        for i, task in enumerate(self.tasks):
-            if k % self._every[i]:
-                continue
-            last = self._last[i]
-            self._last[i] = t_ns
-            task.fn(t_ns, task.period_s if last is None else (t_ns - last) * 1e-9)
+        sched = self._sched if self._sched_for is self.tasks else self._schedule()
+        if sched is None:
+            for i, task in enumerate(self.tasks):
+                if k % self._every[i]:
+                    continue
+                last = self._last[i]
+                self._last[i] = t_ns
+                task.fn(t_ns, task.period_s if last is None else (t_ns - last) * 1e-9)
+            return
+        lasts = self._last
+        for i, fn, period_s in sched[k % len(sched)]:
+            last = lasts[i]
+            lasts[i] = t_ns
+            fn(t_ns, period_s if last is None else (t_ns - last) * 1e-9)

@@ -14,7 +14,8 @@ import math
 from daemon.messages import AssistForce, CmdVel, DeviceState, Odom
 from daemon.nodes.base import Node, Task, json_float
 from device_sim.device import HapticDevice
-from device_sim.operator import RouteFollower, handle_targets
+from device_sim.operator import handle_targets
+from device_sim.subject import SimulatedOperator
 from robot_sim.world import load_world
 
 PUBLISH_PERIOD_S = 0.01  # cmd_vel and state at 100 Hz (DESIGN §2)
@@ -33,7 +34,9 @@ class DeviceNode(Node):
         self.odom_in = self.subscribe("robot/odom", Odom)
         self.cmd_out = self.publisher("device/cmd_vel")
         self.state_out = self.publisher("device/state")
-        self.follower = RouteFollower(load_world(c.robot.world).route, c.operator, c.robot.Omega_max)
+        self.operator = SimulatedOperator(load_world(c.robot.world), c.operator, omega_max=c.robot.Omega_max,
+                                          half_width=c.robot.D, length=c.robot.length)
+        self.follower = self.operator.follower
         self.x_des = (0.0, 0.0)
         self.f_target = (0.0, 0.0)  # latest assist force command
         self.force_scale = 0.0  # 1: assist force applied; ramps to 0 when the assist is stale
@@ -76,16 +79,18 @@ class DeviceNode(Node):
 
     def look_and_intend(self, t_ns: int, dt: float) -> None:
         """The simulated operator: where the hand wants the handles, from the robot's pose."""
-        odom = self.odom_in.poll() or self.odom_in.last
+        odom = self.odom_in.poll()
+        if odom is not None:
+            self.operator.see(t_ns, (odom.x, odom.y, odom.theta))  # on the display from now on
         op = self.config.operator
         if op.intent == "hold":
             v, w = op.hold_v, op.hold_omega
-        elif odom is None:
-            v, w = 0.0, 0.0  # nothing on the display yet: hands at rest
         else:
-            v, w = self.follower.intent(odom.x, odom.y, odom.theta)
+            v, w = self.operator.intend(t_ns)
         r = self.config.robot
-        self.x_des = handle_targets(v, w, r.V_max, r.Omega_max, self.config.device.L_max)
+        intended = handle_targets(v, w, r.V_max, r.Omega_max, self.config.device.L_max)
+        handle = (self.out.x1, self.out.x2) if self.out is not None else intended
+        self.x_des = self.operator.hand_targets(dt, intended, handle)
 
     def publish(self, t_ns: int, dt: float) -> None:
         out = self.out
@@ -102,14 +107,14 @@ class DeviceNode(Node):
     def on_config(self, section: str) -> None:
         if section == "operator":
             self.device.set_operator(self.config.operator)
-            self.follower.params = self.config.operator
+            self.operator.params = self.follower.params = self.config.operator
 
     def node_status(self, now_ns: int) -> dict:
         out = self.out
         fresh = self.force_in.age_s(now_ns) <= self.config.timeouts.force
         d = {"assist": "fresh" if fresh else "stale", "force_scale": self.force_scale,
              "operator": {"intent": self.config.operator.intent, "laps": self.follower.laps,
-                          "route_progress_m": self.follower.progress}}
+                          "route_progress_m": self.follower.progress, "backoffs": self.operator.backoffs}}
         if out is not None:
             d.update({
                 "handle_m": [out.x1, out.x2],

@@ -17,6 +17,9 @@ from robot_sim.lrf import cast, make_rng
 from robot_sim.world import load_world
 
 
+CONTACT_RELEASE_M = 0.01  # a contact ends once the footprint is 1 cm clear (no recount of one push)
+
+
 class RobotNode(Node):
     name = "robot"
     runtime_sections = ("timeouts",)
@@ -69,6 +72,9 @@ class RobotNode(Node):
             self.in_contact = True
             self.contact_s += dt
             after = kinematics.RobotState(before.x, before.y, before.theta, 0.0, 0.0)
+        elif self.in_contact and clearance(self.world, after.pose, r.D, r.length) < CONTACT_RELEASE_M:
+            self.contact_s += dt  # still pressed against it: the same contact, not a new one
+            self.distance_m += abs(after.v) * dt
         else:
             self.in_contact = False
             self.distance_m += abs(after.v) * dt

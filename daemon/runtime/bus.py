@@ -466,6 +466,7 @@ class ZenohBus:
         except Exception as e:  # ZError for bad endpoints/keys; anything else is a config error too
             raise BusError(f"zenoh: cannot open session ({e}); config: {p}") from None
         self._lock = threading.Lock()
+        self._delay_line = None  # started on the first shaped publisher
         self._entities: list = []  # keep declared entities alive until close
         self._closed = False
         self._all = zenoh.QueryTarget.ALL
@@ -494,8 +495,17 @@ class ZenohBus:
         return [str(z) for z in self.session.info.routers_zid()]
 
     # ---------------------------------------------------------------- Bus API
-    def publisher(self, key: str) -> _ZPublisher:
-        return _ZPublisher(self._keep(self.session.declare_publisher(key)))
+    def publisher(self, key: str, shaper=None):
+        """A publisher; with a :class:`~daemon.runtime.shaping.LinkShaper`, messages get the
+        link's injected delay, jitter, loss and outages (delivered by a delay-line thread)."""
+        pub = _ZPublisher(self._keep(self.session.declare_publisher(key)))
+        if shaper is None:
+            return pub
+        from daemon.runtime.delayline import DelayLine, ShapedPublisher
+
+        if self._delay_line is None:
+            self._delay_line = DelayLine()
+        return ShapedPublisher(pub, shaper, self._delay_line)
 
     def latest(self, key: str) -> Latest:
         box = Latest(key)
@@ -554,6 +564,8 @@ class ZenohBus:
                 return
             self._closed = True
             self._entities.clear()
+        if self._delay_line is not None:
+            self._delay_line.close()  # messages still in flight are dropped, like on a cut link
         try:
             self._session.close()
         except Exception:

@@ -1,0 +1,38 @@
+"""Latency compensation (beyond the paper): look at the scan from where the robot will be.
+
+The paper evaluates TTC on the latest scan as if it were current.  A scan that is ``age``
+seconds old, and a force that will reach the hand ``force_delay`` seconds from now, describe
+the world as seen from a pose the robot has already left.  As PX4's collision prevention
+(CP_DELAY) and Nav2's collision monitor do, propagate the robot forward along its current arc
+by tau = age + force_delay and express the scan points in that predicted robot frame before
+evaluating the arcs.  Pure numpy; time is an argument.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+STRAIGHT_OMEGA = 1e-9  # rad/s; below it the arc is integrated as a straight line
+
+
+def predicted_motion(v: float, omega: float, tau: float) -> tuple[float, float, float]:
+    """Pose change (dx, dy, dtheta) in the current robot frame after tau s at constant (v, omega)."""
+    dth = omega * tau
+    if abs(omega) < STRAIGHT_OMEGA:
+        return v * tau, 0.0, 0.0
+    r = v / omega
+    return r * math.sin(dth), r * (1.0 - math.cos(dth)), dth
+
+
+def propagate_points(points, v: float, omega: float, tau: float) -> np.ndarray:
+    """The (M, 2) robot-frame points as seen from the robot's pose tau seconds ahead."""
+    pts = np.asarray(points, dtype=float)
+    if tau <= 0.0 or pts.size == 0 or (v == 0.0 and omega == 0.0):
+        return pts
+    dx, dy, dth = predicted_motion(v, omega, tau)
+    c, s = math.cos(dth), math.sin(dth)
+    rel = pts - (dx, dy)
+    # rotate by -dtheta: p' = R(-dth) (p - d)
+    return np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]])

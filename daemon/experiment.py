@@ -1,0 +1,178 @@
+"""``ttc-assist experiment``: simulated subjects × assist methods in virtual time.
+
+Every run is the same node code as the real processes, in :class:`daemon.virtual.VirtualSystem`:
+one subject preset (device_sim.subjects) drives one lap of the course with one method, from the
+start pose until the finish line is crossed after the start line (or a time limit).  The run is
+recorded at 100 Hz into a :class:`daemon.report.trace.RunTrace` (clearance at 10 Hz), its metrics
+computed, and the set written as CSV, a Markdown summary with paired tests, and the Fig. 9–13
+figures.  Runs are independent and deterministic (seeded), so they are spread over the machine's
+cores with a process pool.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from daemon import config as config_mod
+from device_sim.subjects import SUBJECTS, subject_overrides
+
+RECORD_PERIOD_S = 0.01
+CLEARANCE_PERIOD_S = 0.1  # clearance is a full footprint-vs-world distance: sampled at 10 Hz
+TIME_LIMIT_S = 240.0
+SWEEP_LINKS = ("robot/scan", "assist/force")  # "one-way on the scan and force links"
+NOT_TESTED = ("n_samples", "duration_s", "t_start_s", "t_finish_s", "collision_events", "path_xy_m")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    subject: str
+    method: str
+    seed: int = 0  # added to the subject's seeds; a different seed is a different run
+    latency_ms: float = 0.0
+    compensation: bool | None = None  # None: as configured
+    time_limit_s: float = TIME_LIMIT_S
+
+    def overrides(self) -> list[str]:
+        preset = SUBJECTS[self.subject]
+        out = [*subject_overrides(self.subject), f"assist.method={self.method}",
+               f"operator.seed={preset['seed'] + self.seed}", f"lrf.seed={preset['seed'] + self.seed}"]
+        if self.latency_ms:
+            out += [f"latency.{link}.delay_ms={self.latency_ms}" for link in SWEEP_LINKS]
+        if self.compensation is not None:
+            out.append(f"assist.latency_compensation={'true' if self.compensation else 'false'}")
+        return out
+
+
+def finished(system) -> bool:
+    crossed = system.robot.crossed
+    return crossed["start_line"] > 0 and crossed["finish_line"] > 0
+
+
+def events_from(data: dict) -> list[dict]:
+    """Robot events from the recorded counters: the first sample after each increment."""
+    events = []
+    for name, kind in (("start_line", "start_line"), ("finish_line", "finish_line"), ("collisions", "collision")):
+        counts = data[name]
+        for i in np.flatnonzero(np.diff(counts, prepend=0.0) > 0):
+            events.append({"t": float(data["t"][i]), "kind": kind, "x": float(data["x"][i]), "y": float(data["y"][i])})
+    return sorted(events, key=lambda e: e["t"])
+
+
+def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tuple = ()):
+    """One run in virtual time -> RunTrace."""
+    from daemon.report.trace import RunTrace
+    from daemon.virtual import VirtualSystem
+    from robot_sim.collision import clearance
+
+    cfg = config_mod.load(config_path, [*base_overrides, *spec.overrides()])
+    system = VirtualSystem(cfg, seed=spec.seed)
+    rec = system.recorder(RECORD_PERIOD_S)
+    r = cfg.robot
+    clear_t, clear_v = [], []
+
+    def sample_clearance(s):
+        clear_t.append(s.t_s)
+        clear_v.append(clearance(s.robot.world, s.robot.state_xy.pose, r.D, r.length))
+
+    system.on_sample(CLEARANCE_PERIOD_S, sample_clearance)
+    result = system.run(spec.time_limit_s, stop=finished)
+    data = rec.data()
+    system.close()
+    t = data["t"]
+    clear = np.full(t.shape, np.nan)
+    idx = np.clip(np.searchsorted(t, np.asarray(clear_t) - 1e-9), 0, max(len(t) - 1, 0))
+    clear[idx] = clear_v
+    columns = {**data, "collided": data["in_contact"] > 0.5, "clearance": clear, "case": data["case"].astype(int)}
+    meta = {"subject": spec.subject, "method": spec.method, "world": cfg.robot.world, "T_th": cfg.proposed.T_th,
+            "seed": spec.seed, "latency_ms": spec.latency_ms, "compensation": cfg.assist.latency_compensation
+            if hasattr(cfg.assist, "latency_compensation") else False,
+            "sim_s": result.simulated_s, "wall_s": result.wall_s}
+    return RunTrace.from_columns(meta, columns, events_from(data))
+
+
+def _simulate_star(args):
+    return simulate(*args)
+
+
+def run_all(specs: list[RunSpec], config_path, base_overrides, *, workers: int, progress=sys.stderr):
+    """Run every spec (in a process pool when workers > 1); yields traces in spec order."""
+    from daemon.report.metrics import run_metrics
+
+    jobs = [(s, config_path, tuple(base_overrides)) for s in specs]
+    t0 = time.monotonic()
+    traces = []
+    mapper = map if workers <= 1 else ProcessPoolExecutor(max_workers=workers).map
+    for k, trace in enumerate(mapper(_simulate_star, jobs), 1):
+        m = run_metrics(trace)
+        done = "completed in {:.1f} s".format(m["time_s"]) if m["completed"] else "NOT completed"
+        bar = "#" * int(30 * k / len(jobs))
+        print(f"\r[{bar:<30}] {k}/{len(jobs)} subject {trace.subject} {trace.method:<12} "
+              f"{'+%g ms ' % trace.meta['latency_ms'] if trace.meta['latency_ms'] else ''}{done}, "
+              f"{m['collisions']} collisions, {m['reversals_cmd']} reversals  ({time.monotonic() - t0:.0f} s)",
+              file=progress, flush=True)
+        traces.append(trace)
+    return traces
+
+
+def run_experiment(config, config_path, base_overrides, *, methods, subjects, out_dir: Path, seed: int = 0,
+                   sweep: list[float] | None = None, compare_compensation: bool = False, workers: int | None = None,
+                   save_traces: bool = True, time_limit_s: float = TIME_LIMIT_S, progress=sys.stderr) -> dict:
+    from daemon.report import figures, stats, tables
+    from daemon.report.metrics import METRIC_KEYS, run_metrics
+    from robot_sim.world import load_world
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    delays = sweep if sweep else [0.0]
+    comps = [False, True] if compare_compensation else [None]
+    specs = [RunSpec(s, m, seed, d, c, time_limit_s) for d in delays for c in comps for m in methods for s in subjects]
+    workers = workers or min(os.cpu_count() or 1, 2 if len(specs) > 1 else 1)
+    traces = run_all(specs, config_path, base_overrides, workers=workers, progress=progress)
+    rows = [run_metrics(tr) for tr in traces]
+    for row, tr in zip(rows, traces):
+        row["compensation"] = tr.meta["compensation"]
+    if save_traces:
+        for tr in traces:
+            tr.to_npz(out_dir / "runs" / f"{tr.subject}_{tr.method}_{tr.meta['latency_ms']:g}ms"
+                      f"{'_comp' if tr.meta['compensation'] else ''}.npz")
+    tables.metrics_csv(rows, out_dir / "metrics.csv")
+    world = load_world(config.robot.world)
+    written = [out_dir / "metrics.csv"]
+    base_rows = [r for r, tr in zip(rows, traces) if tr.meta["latency_ms"] == delays[0] and not tr.meta["compensation"]]
+    base_traces = [tr for tr in traces if tr.meta["latency_ms"] == delays[0] and not tr.meta["compensation"]]
+    tests = {}
+    if "proposed" in methods and "conventional" in methods:
+        tests = stats.paired_tests(base_rows, [k for k in METRIC_KEYS if k in base_rows[0] and k not in NOT_TESTED])
+    md = tables.summary_markdown(base_rows, tests or None)
+    if sweep:
+        md += "\n\n" + sweep_markdown(rows)
+        written.append(figures.plot_sweep(rows, out_dir / "sweep.png"))
+    (out_dir / "summary.md").write_text(md)
+    written.append(out_dir / "summary.md")
+    written += figures.plot_experiment(base_rows, base_traces, world, tests or None, out_dir)
+    return {"rows": rows, "tests": tests, "written": written, "traces": traces}
+
+
+def sweep_markdown(rows: list[dict]) -> str:
+    """Mean over subjects per (delay, method, compensation): collisions, reversals, time, peak force."""
+    keys = sorted({(r["latency_ms"] or 0.0, r["method"], bool(r.get("compensation"))) for r in rows})
+    lines = ["## Latency sweep (one-way delay added on robot/scan and assist/force)", "",
+             "| delay (ms) | method | compensation | runs | completed | collisions (mean) | runs with a collision |"
+             " reversals (mean) | time (s, mean) | peak abs f_v (N) | peak abs f_omega (N) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for d, m, c in keys:
+        sel = [r for r in rows if (r["latency_ms"] or 0.0) == d and r["method"] == m and bool(r.get("compensation")) == c]
+        times = [r["time_s"] for r in sel if r["completed"]]
+        lines.append(f"| {d:g} | {m} | {'on' if c else 'off'} | {len(sel)} | {sum(bool(r['completed']) for r in sel)} | "
+                     f"{np.mean([r['collisions'] for r in sel]):.2f} | {sum(r['collisions'] > 0 for r in sel)} | "
+                     f"{np.mean([r['reversals_cmd'] for r in sel]):.2f} | "
+                     f"{(np.mean(times) if times else math.nan):.1f} | {np.mean([r['peak_abs_f_v'] for r in sel]):.2f} | "
+                     f"{np.mean([r['peak_abs_f_omega'] for r in sel]):.2f} |")
+    return "\n".join(lines)

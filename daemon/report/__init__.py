@@ -1,0 +1,1 @@
+"""Per-run metrics, tables, significance tests and paper-style figures."""
