@@ -128,10 +128,10 @@ def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL
     when every obstacle is provably farther than ``tol`` (plus a 1 µm margin).
     """
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    c, s = math.cos(th), math.sin(th)  # as in the exact path: an infinite theta raises there too
-    index = _near_index(world, D, length, tol)
-    if index is not None and index.surely_clear(x, y, c, s):
-        return False
+    if math.isfinite(x) and math.isfinite(y) and math.isfinite(th):  # else: the exact path only
+        index = _near_index(world, D, length, tol)
+        if index is not None and index.surely_clear(x, y, math.cos(th), math.sin(th)):
+            return False
     return clearance(world, pose, D, length) <= tol
 
 

@@ -185,3 +185,13 @@ def test_invalid_parameters_are_rejected_naming_the_key(bad, key):
 def test_paper_defaults():
     p = ProposedParams()
     assert (p.Omega_th, p.K_omega, p.R_th, p.N, p.T_th, p.G_LPF) == (0.01, 1.7, 0.7, 21, 10.0, 1.0)
+
+
+def test_operating_range_is_measured_from_the_front_edge():
+    # footprint 0.45 m long: a wall 0.65 m ahead of the bumper is inside R_th = 0.7, 0.75 m is not
+    for gap, inside in [(0.65, True), (0.75, False)]:
+        pts = scenes.scene(scenes.segment(0.225 + gap, -1.5, 0.225 + gap, 1.5))
+        out = ProposedAssist(length=0.45).step(pts, 0.45, 0.0, DT)
+        assert (out.arc_ttc[10] < math.inf) == inside
+        if inside:
+            assert out.arc_ttc[10] == pytest.approx(gap / 0.45)

@@ -150,16 +150,17 @@ def test_sigterm_ends_each_node_cleanly_with_a_safe_stop(make_system):
     wait_for(lambda: sut.node("robot")["v"] > 0.2, what="robot driving")
     cmd_box = sut.bus.latest(sut.key("device/cmd_vel"))
     procs["device"].send_signal(signal.SIGTERM)
-    assert procs["device"].wait(5) == 0
+    assert procs["device"].wait(5) == 0, sut.outputs[procs["device"].pid].text()
     # the device's last word is a zero velocity command (and it stopped commanding force)
     last = CmdVel.from_bytes(wait_for(lambda: cmd_box.peek(), what="cmd seen")[0])
-    assert (last.v, last.omega) == (0.0, 0.0)
+    assert (last.v, last.omega) == (0.0, 0.0), last
     wait_for(lambda: sut.node("robot")["v"] == 0.0, what="robot stopped")
     for name in ("robot", "assist"):
         t0 = time.monotonic()
         procs[name].send_signal(signal.SIGTERM)
-        assert procs[name].wait(5) == 0
-        assert time.monotonic() - t0 < 1.0  # the requirement: exit 0 within 1 s
+        assert procs[name].wait(5) == 0, sut.outputs[procs[name].pid].text()
+        took = time.monotonic() - t0
+        assert took < 1.0, f"{name} took {took:.2f} s to exit"  # the requirement: exit 0 within 1 s
     assert "Traceback" not in "".join(o.text() for o in sut.outputs.values())
 
 

@@ -134,7 +134,7 @@ def test_arcs_ttc_identical_on_random_scenes():
     rng = np.random.default_rng(11)
     for _ in range(1500):
         pts = random_scene(rng)
-        n = int(rng.integers(1, 40))
+        n = int(rng.integers(1, 40)) if rng.random() < 0.9 else 100  # > 64 arcs: the array form
         omegas = rng.uniform(-3, 3, n)
         if rng.random() < 0.3:
             omegas[0] = 0.0

@@ -12,7 +12,7 @@ import pytest
 from daemon import config
 from daemon.nodes.base import Task
 from daemon.messages import AssistDebug, AssistForce, CmdVel, Odom, RobotEvent
-from daemon.virtual import NODE_ORDER, STANDARD_SIGNALS, VirtualSystem
+from daemon.virtual import STANDARD_SIGNALS, VirtualSystem
 
 
 def make(*overrides: str, seed: int | None = 0, **kw) -> VirtualSystem:

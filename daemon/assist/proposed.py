@@ -100,7 +100,10 @@ class ProposedAssist:
         check(params)
         self.params = params
         self._curvature = candidate_curvatures(params.N, params.R_th)
-        self._ranges = candidate_ranges(params.N, params.R_th) if params.arc_range == "R_th" else math.inf
+        # The operating range is measured from the front edge of the footprint, like the TTC itself:
+        # centre-path limit = chord arc length + length/2 (= R_th ahead of the bumper going straight).
+        self._ranges = (candidate_ranges(params.N, params.R_th) + 0.5 * self.length
+                        if params.arc_range == "R_th" else math.inf)
         self._lpf_v.cutoff = self._lpf_omega.cutoff = params.G_LPF
 
     def reset(self) -> None:

@@ -252,8 +252,8 @@ class NodeRunner:
     _MAX_CYCLE = 100_000  # longer task cycles use the plain loop
 
     def _schedule(self):
-        """Per phase of the task cycle (lcm of the task multiples), the due tasks in order, as
-        (index, fn, period_s); None when the cycle is too long.  Rebuilt if ``tasks`` changes."""
+        """Per phase of the task cycle (lcm of the task multiples), the indices of the due
+        tasks in order; None when the cycle is too long.  Rebuilt if ``tasks`` is replaced."""
         every = self._every
         cycle = 1
         for e in every:
@@ -264,8 +264,7 @@ class NodeRunner:
         if cycle > self._MAX_CYCLE or len(every) != len(tasks):
             sched = None
         else:
-            sched = [tuple((i, t.fn, t.period_s) for i, t in enumerate(tasks) if k % every[i] == 0)
-                     for k in range(cycle)]
+            sched = [tuple(i for i in range(len(tasks)) if k % every[i] == 0) for k in range(cycle)]
         self._sched_for = tasks
         self._sched = sched
         return sched
@@ -274,9 +273,10 @@ class NodeRunner:
         """Run every task that is due on this tick.  For the device this is the 1 kHz path."""
         k = self._k
         self._k = k + 1
-        sched = self._sched if self._sched_for is self.tasks else self._schedule()
+        tasks = self.tasks
+        sched = self._sched if self._sched_for is tasks else self._schedule()
         if sched is None:
-            for i, task in enumerate(self.tasks):
+            for i, task in enumerate(tasks):
                 if k % self._every[i]:
                     continue
                 last = self._last[i]
@@ -284,7 +284,8 @@ class NodeRunner:
                 task.fn(t_ns, task.period_s if last is None else (t_ns - last) * 1e-9)
             return
         lasts = self._last
-        for i, fn, period_s in sched[k % len(sched)]:
+        for i in sched[k % len(sched)]:  # the same tasks, in the same order, as the loop above
+            task = tasks[i]
             last = lasts[i]
             lasts[i] = t_ns
-            fn(t_ns, period_s if last is None else (t_ns - last) * 1e-9)
+            task.fn(t_ns, task.period_s if last is None else (t_ns - last) * 1e-9)

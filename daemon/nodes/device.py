@@ -58,6 +58,7 @@ class DeviceNode(Node):
         """Zero force at once, and tell the robot to stop."""
         self.device.deactivate()
         self.f_target, self.force_scale = (0.0, 0.0), 0.0
+        self.seq += 1
         self.cmd_out.put(CmdVel(seq=self.seq, t=t_ns, v=0.0, omega=0.0).to_bytes())
         super().deactivate(t_ns)
 

@@ -34,7 +34,8 @@ NODE_NAMES = ("device", "robot", "assist")
 STATUS_PERIOD_S = 1.0  # sd_notify STATUS= refresh
 JOIN_TIMEOUT_S = 0.5  # how long the stop waits for the loop thread
 READY_TIMEOUT_S = 10.0
-FLUSH_S = 0.02  # after the safe-stop messages, before closing the session (let them leave)
+FLUSH_S = 0.01  # after each safe-stop message, before the next / closing the session
+SAFE_STOP_REPEATS = 3
 
 log = logging.getLogger("ttc_assist")
 
@@ -114,8 +115,9 @@ def run_node(name: str, config) -> int:
     notifier.stopping()
     stop.set()
     thread.join(JOIN_TIMEOUT_S)
-    node.deactivate(clock.now_ns())
-    time.sleep(FLUSH_S)
+    for _ in range(SAFE_STOP_REPEATS):  # a single lost packet must not leave the robot coasting
+        node.deactivate(clock.now_ns())
+        time.sleep(FLUSH_S)
     if token is not None:
         token.close()
     bus.close()

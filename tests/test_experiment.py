@@ -1,0 +1,123 @@
+"""Issue 4: virtual-time runs of simulated subjects, metrics, the experiment command."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from daemon import config
+from daemon.experiment import RunSpec, simulate
+from daemon.report.metrics import run_metrics
+from daemon.virtual import VirtualSystem
+
+ROOT = Path(__file__).resolve().parent.parent
+DEADEND = str(ROOT / "tests" / "data" / "deadend.toml")
+
+
+def same(a: dict, b: dict) -> bool:
+    """Equal metrics (NaN equals NaN); the wall-clock time of the run is not a result."""
+    return all((a[k] == b[k]) or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+               for k in a if k != "wall_s")
+
+
+def test_same_seed_gives_identical_metrics_and_another_seed_does_not():
+    m1 = run_metrics(simulate(RunSpec("E", "proposed", seed=0, time_limit_s=12.0)))
+    m2 = run_metrics(simulate(RunSpec("E", "proposed", seed=0, time_limit_s=12.0)))
+    m3 = run_metrics(simulate(RunSpec("E", "proposed", seed=1, time_limit_s=12.0)))
+    assert same(m1, m2)
+    assert not same({k: v for k, v in m1.items() if k != "seed"}, {k: v for k, v in m3.items() if k != "seed"})
+
+
+def drive_at_the_dead_end(method: str, trust: float, seconds: float = 25.0):
+    cfg = config.load(None, [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3",
+                             f"operator.trust={trust}", f"assist.method={method}", "lrf.noise_sigma=0.0"])
+    system = VirtualSystem(cfg, seed=0)
+    rec = system.recorder(0.01)
+    system.run(seconds)
+    return system, rec.data()
+
+
+def test_driving_at_a_dead_end_collides_without_assist_and_not_with_the_proposed_one():
+    # a subject who holds the handle forward but yields to the guidance (trust = 1)
+    none, _ = drive_at_the_dead_end("none", 1.0)
+    assert none.robot.collisions == 1
+    proposed, data = drive_at_the_dead_end("proposed", 1.0)
+    assert proposed.robot.collisions == 0
+    assert proposed.robot.state_xy.v < 0.02  # creeping to a stop in front of the wall
+    assert 2 in set(data["case"].astype(int))  # the dead end is Case 2: slow down
+
+
+def test_a_passive_hand_overrides_the_proposed_assist():
+    """What the assist cannot do: a hand that does not yield still drives into the wall (the
+    Case 2 force is proportional to v and vanishes as the robot stops)."""
+    passive, _ = drive_at_the_dead_end("proposed", 0.0)
+    assert passive.robot.collisions == 1
+
+
+def test_metrics_of_a_hand_checkable_run():
+    # no assist, hold 0.3 m/s straight down the corridor: start line x = 0.5, finish x = 3.5,
+    # wall at 4.0 (bumper 0.225 ahead of the centre): one collision at x = 3.775
+    system, data = drive_at_the_dead_end("none", 0.0, seconds=20.0)
+    from daemon.experiment import events_from
+    from daemon.report.trace import RunTrace
+
+    cols = {**data, "collided": data["in_contact"] > 0.5, "clearance": np.full(data["t"].shape, np.nan),
+            "case": data["case"].astype(int)}
+    m = run_metrics(RunTrace.from_columns({"subject": "X", "method": "none", "world": "deadend", "T_th": 10.0,
+                                           "seed": 0}, cols, events_from(data)))
+    v = float(np.median(data["v"][(data["x"] > 1.0) & (data["x"] < 3.0)]))  # cruise speed
+    assert m["completed"] and m["time_s"] == pytest.approx(3.0 / v, abs=0.03)
+    assert m["collisions"] == 1 and m["contact_s"] > 0.0
+    assert m["path_m"] == pytest.approx(3.775, abs=0.01)
+    assert m["reversals_cmd"] == 0 and m["case1_s"] == 0.0 and m["peak_abs_f_v"] == 0.0
+
+
+def test_the_experiment_command_writes_csv_table_and_figures(tmp_path):
+    out = tmp_path / "exp"
+    proc = subprocess.run([sys.executable, "-m", "daemon", "experiment", "--subjects", "B,C",
+                           "--methods", "conventional,proposed", "--time-limit", "8", "--workers", "2",
+                           "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    csv_text = (out / "metrics.csv").read_text()
+    assert csv_text.count("\n") == 5 and "reversals_cmd" in csv_text
+    summary = (out / "summary.md").read_text()
+    assert "| B |" in summary and "Wilcoxon" in summary
+    pngs = sorted(out.glob("fig*.png"))
+    assert {p.name[:5] for p in pngs} == {"fig09", "fig10", "fig11", "fig12", "fig13"}
+    import matplotlib.image as mpimg
+
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert np.var(mpimg.imread(p)) > 0.0, p.name
+    assert len(list((out / "runs").glob("*.npz"))) == 4
+
+
+def test_bad_experiment_arguments_are_one_line():
+    for args in (["--subjects", "Z"], ["--methods", "magic"], ["--latency-sweep", "abc"]):
+        proc = subprocess.run([sys.executable, "-m", "daemon", "experiment", *args], capture_output=True, text=True,
+                              cwd=ROOT)
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_virtual_and_real_time_agree_on_the_dead_end(make_system):
+    from system import wait_for
+
+    overrides = [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3", "operator.trust=1.0",
+                 "assist.method=proposed", "lrf.noise_sigma=0.0"]
+    virtual, data = drive_at_the_dead_end("proposed", 1.0)
+    virtual_cases = {int(c) for c in np.unique(data["case"])}
+    sut = make_system(*overrides)
+    sut.run_nodes()
+    wait_for(lambda: sut.node("robot")["distance_m"] > 3.0, timeout_s=60, what="robot near the wall")
+    wait_for(lambda: (r := sut.node("robot"))["v"] < 0.005 and r["distance_m"] > 3.0, timeout_s=60,
+             what="robot stopped before the wall")
+    robot = sut.node("robot")
+    assist = sut.node("assist")
+    real_cases = {int(c) for c, t in assist["case_time_s"].items() if t > 0.0}
+    assert robot["collisions"] == 0 and virtual.robot.collisions == 0
+    assert robot["pose"][0] == pytest.approx(virtual.robot.state_xy.x, abs=0.1)
+    assert real_cases == virtual_cases and 2 in real_cases, (real_cases, virtual_cases)
