@@ -84,8 +84,35 @@ def run_demo(config, node_args: list[str], out_dir: Path, *, duration_s: float, 
     summary = summarise(rows, events, config)
     write_outputs(out_dir, rows, events, summary)
     print(json.dumps(summary, indent=2), file=out)
-    print(f"ttc-assist demo: wrote {out_dir / 'demo.csv'}, {out_dir / 'events.csv'} and {out_dir / 'summary.json'}", file=out)
+    written = [out_dir / "demo.csv", out_dir / "events.csv", out_dir / "summary.json"]
+    if rows:
+        written += write_figures(rows, events, config, out_dir)
+    print("ttc-assist demo: wrote\n" + "\n".join(f"  {p}" for p in written), file=out)
     return 0 if summary["completed"] else 1
+
+
+def to_trace(rows: list[dict], events: list[dict], config):
+    """The recorded run as a RunTrace (the experiment's format).  The true hand force is not on
+    the bus; the RFOB estimate stands in for it, and clearance is not sampled (NaN)."""
+    from daemon.report.trace import RunTrace
+
+    import numpy as np
+
+    col = {k: np.array([r[k] for r in rows], dtype=float) for k in rows[0] if k != "assist_state"}
+    columns = {**col, "f_hand_v": col["f_op_v"], "f_hand_omega": col["f_op_omega"], "case": col["case"].astype(int),
+               "collided": col["collided"] > 0.5, "clearance": np.full(len(rows), np.nan)}
+    meta = {"subject": "demo", "method": config.assist.method, "world": config.robot.world,
+            "T_th": config.proposed.T_th, "seed": 0}
+    return RunTrace.from_columns(meta, columns, events)
+
+
+def write_figures(rows, events, config, out_dir: Path) -> list[Path]:
+    from daemon.report.figures import plot_run
+    from robot_sim.world import load_world
+
+    trace = to_trace(rows, events, config)
+    trace.to_npz(out_dir / "run.npz")
+    return [out_dir / "run.npz", *plot_run(trace, load_world(config.robot.world), out_dir)]
 
 
 def sample_row(t: float, latest: dict) -> dict:

@@ -171,13 +171,14 @@ def test_candidate_arcs_identical_on_course_scans(course_scans):
     """The proposed assist's own use: 21 arcs within R_th on real scans, many speeds."""
     for n, r_th in ((21, 0.7), (31, 1.5), (5, 0.3)):
         curv = candidate_curvatures(n, r_th)
-        ranges = candidate_ranges(n, r_th)
         for pts in course_scans:
             for v in (0.02, 0.3, 0.45):
                 for length in (0.0, 0.45):
-                    kw = dict(half_width=0.19, omega_th=0.01, length=length)
-                    got = ttc.arcs_time_to_collision(pts, v, v * curv, max_length=ranges, **kw)
-                    assert same(got, ref_arcs_ttc(pts, v, v * curv, max_length=ranges, **kw))
+                    # ranges measured from the centre, or from the front edge (past half a turn)
+                    for ranges in (candidate_ranges(n, r_th), candidate_ranges(n, r_th) + 0.5 * length):
+                        kw = dict(half_width=0.19, omega_th=0.01, length=length)
+                        got = ttc.arcs_time_to_collision(pts, v, v * curv, max_length=ranges, **kw)
+                        assert same(got, ref_arcs_ttc(pts, v, v * curv, max_length=ranges, **kw))
 
 
 def test_proposed_assist_steps_identical(course_scans, monkeypatch):

@@ -227,12 +227,7 @@ def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: fl
         reach = x_min = None
         if any(math.isfinite(x) for x in lim):
             reach = np.array([(x + half_width) * (1.0 + 1e-9) + 1e-9 if math.isfinite(x) else math.inf for x in lim])
-            # When no arc's range goes past half a turn (l <= limit means theta <= limit/|r|
-            # <= pi + 1e-7; the candidate arcs reach exactly theta = 2 |theta_i| <= pi), the
-            # first point within range has theta in [0, pi + 1e-7]: it lies at x = rho sin
-            # theta >= -rho 1e-7 (rho < |r| + D), so points farther behind are skipped.
-            if all(x <= (math.pi + 1e-7) * abs(r_) for x, r_ in zip(lim, radii)):
-                x_min = -(1e-6 * (max(map(abs, radii)) + half_width) + 1e-12)
+            x_min = _behind_limit(lim, radii, half_width)
         rows = _arc_lengths(prep.px, prep.py, np.array(radii)[:, None], half_width, reach, prep.px2(),
                             prep.dist2() if reach is not None else None, x_min).tolist()
         for i, l in zip(arcs, rows):
@@ -244,6 +239,27 @@ def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: fl
             # Eq. 21, from the front edge of the footprint (length/2 ahead of the centre).
             out[i] = max(l - half_len, 0.0) / vf
     return np.array(out, dtype=float).reshape(omegas.shape)
+
+
+def _behind_limit(lim: list, radii: list, half_width: float):
+    """A point with x below this cannot be the first point within range of any arc (None: no
+    such bound).  A point in arc i's annulus at swept angle theta lies at x = rho sin theta,
+    rho < |r| + D; within range means theta <= limit/|r| =: T (plus a 1e-9 margin), so
+    x >= (|r| + D) * min(sin over [0, T]): 0 for T <= pi (the candidate arcs reach exactly
+    T = 2 |theta_i| <= pi), sin T up to 3 pi / 2, -1 beyond."""
+    lowest = 0.0
+    for x, r in zip(lim, radii):
+        if not math.isfinite(x):
+            return None
+        ar = abs(r)
+        if not ar > 0.0:
+            return None
+        t = x / ar * (1.0 + 1e-9) + 1e-9
+        if t >= 1.5 * math.pi:
+            return None
+        if t > math.pi:
+            lowest = min(lowest, (ar + half_width) * math.sin(t))
+    return lowest - (1e-6 * (max(map(abs, radii)) + half_width) + 1e-12)
 
 
 def _arcs_ttc_arrays(prep, v, omegas, half_width, omega_th, length, limit) -> np.ndarray:
