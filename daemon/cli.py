@@ -8,11 +8,15 @@ Errors are one line on stderr: exit 2 for bad configuration or input, 1 for a fa
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import sys
 
 from daemon import config as config_mod
+
+# Modules that add commands: each has ``register(subparsers, add_common_options)``.
+EXTRA_COMMAND_MODULES = ()
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
@@ -256,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("value", help="new value (TOML syntax; bare words are strings)")
     _common(p)
     p.set_defaults(func=cmd_set)
+
+    for module in EXTRA_COMMAND_MODULES:
+        importlib.import_module(module).register(sub, _common)
 
     p = sub.add_parser("units", help=cmd_units.__doc__)
     p.add_argument("--install", metavar="DIR", help="write the units into DIR (e.g. /etc/systemd/system)")

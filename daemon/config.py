@@ -52,7 +52,11 @@ class TimeoutParams:
     cmd_vel: float = param(0.2, unit="s", lo=0.0, lo_open=True, doc="robot stops when no cmd_vel arrived for this long")
     force: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="device ramps the assist force to zero after this")
     scan: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="assist goes stale and commands zero force after this")
-    force_ramp: float = param(0.2, unit="s", lo=0.0, doc="time over which a stale assist force is ramped to zero")
+    force_ramp: float = param(0.1, unit="s", lo=0.001, doc="the assist force is ramped linearly to zero over the last force_ramp seconds of the force timeout")
+
+    def validate(self) -> None:
+        if self.force_ramp > self.force:
+            raise ParamError("timeouts.force_ramp", f"must be <= timeouts.force ({self.force} s); got {self.force_ramp}")
 
 
 LINKS = ("device/cmd_vel", "device/state", "robot/odom", "robot/scan", "assist/force")

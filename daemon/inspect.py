@@ -65,7 +65,13 @@ def format_status(s: dict) -> str:
         for link, ls in d.get("links", {}).items():
             lines.append(f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, latency p50/p99 "
                          f"{_fmt(ls.get('latency_ms_p50'))}/{_fmt(ls.get('latency_ms_p99'))} ms, "
+                         f"loss {_fmt(ls.get('loss'), '.1%') if ls.get('loss') is not None else '-'}, "
                          f"received {ls.get('received')}, rejected {ls.get('rejected')}")
+        for link, inj in d.get("injected", {}).items():
+            if any(inj.get(k) for k in ("delay_ms", "jitter_ms", "loss", "outage_s")):
+                lines.append(f"{'':<8} -> {link:<16} INJECTED delay {inj['delay_ms']:g} ms + U(0, {inj['jitter_ms']:g}) ms, "
+                             f"loss {inj['loss']:.0%}, outage {inj['outage_s']:g} s every {inj['outage_every_s']:g} s; "
+                             f"dropped {inj['dropped']} of {inj['sent']}")
     return "\n".join(lines)
 
 
@@ -101,7 +107,16 @@ def status(config, as_json: bool, watch: float | None, out) -> int:
 
 
 def split_key(dotted: str) -> tuple[str, str]:
+    """``section.key`` -> (section, key); ``latency.<link>.<key>`` -> ("latency", "<link>/<key>")."""
+    from daemon.config import LINKS
+
     section, _, name = dotted.partition(".")
+    if section == "latency":
+        link, _, key = name.rpartition(".")
+        link = link.strip('"')
+        if link not in LINKS or not key:
+            raise ValueError(f"{dotted}: expected latency.<link>.<key> with a link of {', '.join(LINKS)}")
+        return section, f"{link}/{key}"
     if not section or not name or "." in name:
         raise ValueError(f"{dotted}: expected section.key, e.g. assist.method")
     return section, name
@@ -116,7 +131,8 @@ def get_or_set(config, dotted: str, value: str | None) -> tuple[int, list[str]]:
                           payload=None if value is None else value.encode(), timeout_s=QUERY_TIMEOUT_S)
     finally:
         bus.close()
-    lines = [f"{key.split('/')[-4] if key.count('/') >= 4 else key}: {payload.decode()}" for key, payload in replies]
+    ns = config.system.namespace
+    lines = [f"{key[len(ns) + 1:].split('/')[0]}: {payload.decode()}" for key, payload in replies]
     errors = [e.decode(errors="replace") for e in getattr(replies, "errors", [])]
     lines += [f"refused: {e}" for e in errors]
     if not replies and not errors:

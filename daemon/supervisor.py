@@ -27,7 +27,7 @@ from daemon.runtime.host import NODE_NAMES
 WATCHDOG_S = 2.0  # as WatchdogSec= in the shipped units
 STOP_TIMEOUT_S = 3.0  # as TimeoutStopSec=: SIGKILL after this
 BACKOFF_START_S, BACKOFF_MAX_S = 0.5, 8.0
-HEALTHY_RESET_S = 30.0  # a child up this long has its back-off reset
+HEALTHY_RESET_S = 2.0  # a child ready this long has its back-off reset (crash loops still back off)
 PR_SET_PDEATHSIG = 1
 
 
@@ -106,7 +106,7 @@ class Supervisor:
         code = c.proc.poll()
         hung = c.ready and now - c.last_watchdog > self.watchdog_s
         if code is None and not hung:
-            if now - c.started > HEALTHY_RESET_S:
+            if c.ready and now - c.started > HEALTHY_RESET_S:
                 c.backoff = BACKOFF_START_S
             return
         if hung:

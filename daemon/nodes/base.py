@@ -22,9 +22,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from daemon.config import ConfigError, parse_override
+import dataclasses
+import zlib
+
+from daemon.config import LINKS, ConfigError, LatencyParams, parse_override
+from daemon.runtime.shaping import LinkLatency, LinkShaper
 from daemon.messages import DecodeError
-from daemon.params import ParamError
+from daemon.params import ParamError, build
 
 log = logging.getLogger("ttc_assist")
 
@@ -51,7 +55,7 @@ class Subscription:
     """
 
     __slots__ = ("key", "msg_type", "_mailbox", "received", "rejected", "last_error", "last_arrival_ns",
-                 "last", "_lat", "_n", "_last_log_ns")
+                 "last", "_lat", "_n", "_last_log_ns", "out_of_order", "_first_seq", "_delivered0")
 
     def __init__(self, bus, key: str, msg_type):
         self.key, self.msg_type = key, msg_type
@@ -63,6 +67,9 @@ class Subscription:
         self._lat = array.array("q", bytes(8 * LATENCY_WINDOW))
         self._n = 0
         self._last_log_ns = -REJECT_LOG_INTERVAL_NS
+        self.out_of_order = 0  # replayed or older than the last accepted message: dropped
+        self._first_seq: int | None = None
+        self._delivered0 = 0
 
     def poll(self):
         """The newest valid message that arrived since the last poll, else None."""
@@ -73,18 +80,37 @@ class Subscription:
         try:
             msg = self.msg_type.from_bytes(payload)
         except DecodeError as err:
-            self.rejected += 1
-            self.last_error = str(err)
-            if arrival - self._last_log_ns >= REJECT_LOG_INTERVAL_NS:
-                self._last_log_ns = arrival
-                log.warning("rejected payload on %s: %s (%d rejected so far)", self.key, err, self.rejected)
+            self._reject(arrival, str(err))
             return None
+        last = self.last
+        if last is not None and msg.seq <= last.seq and msg.t <= last.t:
+            # a replay or an overtaken message (a restarted sender has a newer stamp): never acted on
+            self.out_of_order += 1
+            self._reject(arrival, f"seq {msg.seq} not newer than {last.seq}")
+            return None
+        if last is None or msg.seq < last.seq:  # first message, or the sender restarted
+            self._first_seq, self._delivered0 = msg.seq, self._mailbox.received - 1
         self.received += 1
         self.last_arrival_ns = arrival
         self.last = msg
         self._lat[self._n % LATENCY_WINDOW] = arrival - msg.t
         self._n += 1
         return msg
+
+    def _reject(self, arrival: int, reason: str) -> None:
+        self.rejected += 1
+        self.last_error = reason
+        if arrival - self._last_log_ns >= REJECT_LOG_INTERVAL_NS:
+            self._last_log_ns = arrival
+            log.warning("rejected payload on %s: %s (%d rejected so far)", self.key, reason, self.rejected)
+
+    def loss(self) -> float | None:
+        """Share of the sender's messages (by seq) since the first one seen that never arrived."""
+        if self.last is None or self._first_seq is None:
+            return None
+        expected = self.last.seq - self._first_seq + 1
+        delivered = self._mailbox.received - self._delivered0 - self.rejected
+        return min(1.0, max(0.0, 1.0 - delivered / expected)) if expected > 0 else None
 
     def age_s(self, now_ns: int) -> float:
         """Seconds since the last valid message arrived (inf if none ever did)."""
@@ -98,6 +124,8 @@ class Subscription:
             "latency_ms_p99": json_float(float(np.percentile(lat, 99))) if lat.size else None,
             "received": self.received,
             "rejected": self.rejected,
+            "out_of_order": self.out_of_order,
+            "loss": json_float(self.loss()) if self.loss() is not None else None,
             "last_error": self.last_error,
         }
 
@@ -124,6 +152,7 @@ class Node:
         self.started_ns = clock.now_ns()
         self.loop_stats: Callable[[], dict] = lambda: {}
         self.service_hooks: list[Callable[[int], None]] = []
+        self.shapers: dict[str, LinkShaper] = {}  # links this node sends on, with injection
         self._status_q = bus.queryable(self.key(f"{self.name}/status"))
         self._config_q = bus.queryable(self.key(f"{self.name}/config/**"))
 
@@ -137,7 +166,15 @@ class Node:
         return sub
 
     def publisher(self, suffix: str):
-        return self.bus.publisher(self.key(suffix))
+        """A publisher on ``{ns}/{suffix}``.  On a link of the latency table, and on a bus that
+        injects on the sending side (the real-time ZenohBus), messages pass through the link's
+        :class:`LinkShaper`; the virtual-time bus applies the same rule on its event queue."""
+        key = self.key(suffix)
+        if suffix in LINKS and getattr(self.bus, "supports_shaping", False):
+            shaper = LinkShaper(self.config.latency.of(suffix), np.random.default_rng(zlib.crc32(key.encode())))
+            self.shapers[suffix] = shaper
+            return self.bus.publisher(key, shaper=shaper)
+        return self.bus.publisher(key)
 
     def all_tasks(self) -> list[Task]:
         return [*self.tasks(), Task("service", SERVICE_PERIOD_S, self.service)]
@@ -183,6 +220,7 @@ class Node:
             "loop": self.loop_stats(),
             "links": {suffix: sub.status(now_ns) for suffix, sub in self.links.items()},
             "rejected": {suffix: sub.rejected for suffix, sub in self.links.items()},
+            "injected": {link: sh.status() for link, sh in self.shapers.items()},
             **self.node_status(now_ns),
         }
 
@@ -198,6 +236,9 @@ class Node:
         # the query may name this node or a wildcard ({ns}/*/config/...): take what follows
         rest = q.key[len(self.ns) + 1:].split("/config", 1)
         path = rest[1].strip("/").split("/") if len(rest) == 2 else []
+        if path[:1] == ["latency"]:
+            self._answer_latency(q, prefix, path[1:])
+            return
         params = self.runtime_params()
         if path in ([], [""], ["**"]) and not q.payload:
             q.reply(json.dumps(params).encode(), key=f"{prefix}/**")
@@ -225,6 +266,35 @@ class Node:
         new = getattr(getattr(self.config, section), name)
         log.info("runtime parameter %s.%s = %r", section, name, new)
         q.reply(json.dumps({f"{section}.{name}": new, "ok": True}).encode(), key=f"{prefix}/{section}/{name}")
+
+    def _answer_latency(self, q, prefix: str, path: list[str]) -> None:
+        """``.../config/latency/<link>/<key>``: read or change the injection of a link this node
+        sends on (other nodes stay silent, so exactly the sender answers)."""
+        link, name = "/".join(path[:-1]), (path[-1] if path else "")
+        if link not in self.shapers:
+            if (not path or path == ["**"]) and self.shapers:
+                q.reply(json.dumps({k: dataclasses.asdict(sh.params) for k, sh in self.shapers.items()}).encode(),
+                        key=f"{prefix}/latency")
+            return
+        current = dataclasses.asdict(self.shapers[link].params)
+        if name not in current:
+            q.reply_err(f"latency.{link}.{name}: unknown key (known: {', '.join(current)})")
+            return
+        key = f"{prefix}/latency/{link}/{name}"
+        if not q.payload:
+            q.reply(json.dumps({f"latency.{link}.{name}": current[name]}).encode(), key=key)
+            return
+        try:
+            _, value = parse_override(f"latency.{link}.{name}={q.payload.decode()}")
+            new = build(LinkLatency, {**current, name: value}, f'latency."{link}"')
+        except (ConfigError, ParamError, UnicodeDecodeError, ValueError) as err:
+            q.reply_err(f"latency.{link}.{name}: refused: {getattr(err, 'message', err)}")
+            return
+        links = {**self.config.latency.links, link: new}
+        self.config = dataclasses.replace(self.config, latency=LatencyParams(links=links))
+        self.shapers[link].params = new
+        log.info("latency injection %s: %s", link, new)
+        q.reply(json.dumps({f"latency.{link}.{name}": getattr(new, name), "ok": True}).encode(), key=key)
 
 
 class NodeRunner:

@@ -20,6 +20,7 @@ from robot_sim.world import load_world
 
 PUBLISH_PERIOD_S = 0.01  # cmd_vel and state at 100 Hz (DESIGN §2)
 OPERATOR_PERIOD_S = 0.01  # the simulated operator looks at the display at 100 Hz
+SCALE_SNAP = 0.999  # a force scale this close to 1 is 1 (the first-order ramp never gets there)
 
 
 class DeviceNode(Node):
@@ -68,11 +69,18 @@ class DeviceNode(Node):
         msg = self.force_in.poll()
         if msg is not None:
             self.f_target = (msg.f_v, msg.f_omega) if msg.state == "ok" else (0.0, 0.0)
-        fresh = self.force_in.age_s(t_ns) <= self.config.timeouts.force
-        ramp = self.config.timeouts.force_ramp
-        step = dt / ramp if ramp > 0 else 1.0
+        # Staleness on arrival: the force is ramped linearly to zero over the last force_ramp
+        # seconds of the timeout, so it is exactly zero once timeouts.force has passed.
+        t = self.config.timeouts
+        age = self.force_in.age_s(t_ns)
+        cap = 1.0 if age <= t.force - t.force_ramp else max(0.0, (t.force - age) / t.force_ramp)
         s = self.force_scale
-        s = min(1.0, s + step) if fresh else max(0.0, s - step)
+        if cap < 1.0:
+            s = min(s, cap)
+        else:
+            # back in through the assist's own low-pass (eq. 30): no step the LPF would not make
+            s += (1.0 - math.exp(-self.config.proposed.G_LPF * dt)) * (1.0 - s)
+            s = 1.0 if s > SCALE_SNAP else s
         self.force_scale = s
         if self.state != "active":
             self.activate(t_ns)

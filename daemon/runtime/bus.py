@@ -445,6 +445,8 @@ class ZenohBus:
     queries are answered from whichever thread polls the :class:`QueryInbox`.
     """
 
+    supports_shaping = True  # publisher(key, shaper=...) injects latency on the sending side
+
     def __init__(self, zenoh_cfg: Any = None, node: str | None = None):
         import zenoh  # the only import of zenoh in the project
 

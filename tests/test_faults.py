@@ -1,0 +1,133 @@
+"""Issue 5: injected latency and loss, cut links, killed and reappearing nodes — over real processes."""
+
+import math
+import os
+import signal
+import time
+
+import pytest
+
+from daemon.messages import AssistForce, CmdVel
+from system import node_pids, wait_for
+
+
+def test_injected_delay_shows_in_status_at_start_and_at_run_time(make_system):
+    sut = make_system("latency.robot/scan.delay_ms=40")
+    sut.run_nodes()
+    link = lambda: sut.node("assist")["links"]["robot/scan"]
+    wait_for(lambda: link()["received"] > 40 and 38.0 < link()["latency_ms_p50"] < 60.0, what="~40 ms on robot/scan")
+    assert sut.node("robot")["injected"]["robot/scan"]["delay_ms"] == 40.0
+    # at run time, through the CLI: the measured latency follows
+    proc = sut.cli("set", "latency.robot/scan.delay_ms", "120")
+    assert proc.returncode == 0, proc.stderr
+    wait_for(lambda: 118.0 < link()["latency_ms_p50"] < 145.0, what="~120 ms after set")
+    bad = sut.cli("set", "latency.robot/scan.loss", "1.5")
+    assert bad.returncode == 2 and "must be <=" in bad.stderr
+    assert sut.node("robot")["injected"]["robot/scan"]["loss"] == 0.0
+    table = sut.cli("status").stdout
+    assert "INJECTED delay 120 ms" in table
+
+
+def test_a_cut_command_link_stops_the_robot_until_commands_return(make_system):
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.3")
+    sut.run_nodes()
+    wait_for(lambda: sut.node("robot")["v"] > 0.25, what="robot driving")
+    assert sut.cli("set", "latency.device/cmd_vel.loss", "1.0").returncode == 0
+    wait_for(lambda: (r := sut.node("robot"))["v"] == 0.0 and not r["cmd_fresh"], what="robot stopped")
+    d0 = sut.node("robot")["distance_m"]
+    # stays stopped while the link is cut (the device keeps commanding 0.3 m/s into the void)
+    wait_for(lambda: sut.node("device")["v_cmd"] > 0.25, what="device still commanding")
+    assert sut.node("robot")["distance_m"] == pytest.approx(d0, abs=1e-6)
+    assert sut.cli("set", "latency.device/cmd_vel.loss", "0.0").returncode == 0
+    wait_for(lambda: sut.node("robot")["v"] > 0.2, what="robot moving again on fresh commands")
+
+
+def test_a_cut_force_link_zeroes_the_force_and_it_returns_smoothly(make_system):
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.25")
+    sut.run_nodes()
+    wait_for(lambda: abs(sut.node("device").get("force_target_N", [0, 0])[1]) > 0.05, what="assist force")
+    assert sut.cli("set", "latency.assist/force.loss", "1.0").returncode == 0
+    dev = wait_for(lambda: (d := sut.node("device"))["force_cmd_N"] == [0.0, 0.0] and d, what="force zero")
+    assert dev["assist"] == "stale"
+    assert sut.cli("set", "latency.assist/force.loss", "0.0").returncode == 0
+    # the force comes back through the assist's low-pass (G_LPF = 1 rad/s), never faster:
+    # between two status samples the scale s may rise at most by (1 - exp(-G dt)) (1 - s)
+    samples = []
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        d = sut.node("device")
+        samples.append((d["uptime_s"], d["force_scale"]))
+    rising = [(t, x) for t, x in samples if x > 0.0]
+    assert rising and sut.node("device")["assist"] == "fresh"
+    assert rising[-1][1] > 0.8  # it does come back
+    for (t1, s1), (t2, s2) in zip(samples, samples[1:]):
+        assert s2 - s1 <= (1.0 - math.exp(-1.0 * (t2 - t1))) * (1.0 - s1) + 1e-6, (t1, s1, t2, s2)
+
+
+def test_killed_robot_makes_the_assist_stale_and_the_device_keeps_its_loop(make_system):
+    sut = make_system()
+    procs = sut.run_nodes()
+    wait_for(lambda: sut.status()["healthy"], what="healthy")
+    ticks0 = sut.node("device")["loop"]["ticks_total"]
+    procs["robot"].send_signal(signal.SIGKILL)
+    wait_for(lambda: sut.node("assist")["assist_state"] == "stale", what="assist stale")
+    force_box = sut.bus.latest(sut.key("assist/force"))
+    msg = AssistForce.from_bytes(wait_for(lambda: force_box.take(), what="a force message")[0])
+    assert msg.state == "stale" and (msg.f_v, msg.f_omega) == (0.0, 0.0)
+    wait_for(lambda: sut.node("device")["loop"]["ticks_total"] > ticks0 + 500, what="device loop running")
+    assert sut.node("device")["loop"]["rate_hz"] > 500.0
+
+
+def test_under_up_every_killed_node_is_back_and_healthy_within_3_s_ten_times(make_system):
+    sut = make_system()
+    sut.up()
+    wait_for(lambda: sut.status()["healthy"], what="healthy")
+    for k in range(10):
+        name = ("device", "robot", "assist")[k % 3]
+        pid = node_pids(sut.status())[name]
+        t0 = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+        wait_for(lambda: (s := sut.status())["healthy"] and node_pids(s)[name] != pid, timeout_s=10.0,
+                 interval_s=0.05, what=f"{name} back (round {k})")
+        assert time.monotonic() - t0 < 3.0, f"round {k}: {name} took {time.monotonic() - t0:.2f} s"
+
+
+def test_a_peer_that_disappears_and_reappears_is_reconnected(make_system):
+    sut = make_system()
+    procs = sut.run_nodes()
+    before = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy"))
+    procs["robot"].send_signal(signal.SIGKILL)
+    procs["robot"].wait(5)
+    wait_for(lambda: not sut.status()["nodes"]["robot"]["alive"], what="robot gone")
+    sut.start("run", "robot")  # a new session on the same endpoint
+    after = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy again"))
+    assert after["device"] == before["device"] and after["assist"] == before["assist"]
+    assert after["robot"] != before["robot"]
+
+
+def test_two_systems_do_not_see_each_other(make_system):
+    a = make_system("operator.intent=hold", "operator.hold_v=0.3")
+    b = make_system("operator.intent=hold", "operator.hold_v=0.0")
+    a.run_nodes()
+    b.run_nodes()
+    wait_for(lambda: a.node("robot")["v"] > 0.25 and b.status()["healthy"], what="both running")
+    # b's robot only ever heard b's device (which commands 0): it never moved
+    assert b.node("robot")["distance_m"] == 0.0
+    assert len(a.status()["nodes"]) == 3 and a.node("device")["pid"] != b.node("device")["pid"]
+    cmd_box = a.bus.latest(a.key("device/cmd_vel"))
+    m = CmdVel.from_bytes(wait_for(lambda: cmd_box.take(), what="a's command")[0])
+    assert m.v > 0.25
+
+
+def test_bad_config_exits_2_before_any_process_starts(tmp_path):
+    import subprocess
+    import sys
+    from system import ROOT
+
+    for args in (["up", "--set", "robot.V_max=fast"], ["run", "robot", "--set", "timeouts.cmd_vel=-1"],
+                 ["demo", "--set", "latency.robot/scan.jitter_ms=-3"], ["up", "--set", "nosuch.key=1"]):
+        proc = subprocess.run([sys.executable, "-m", "daemon", *args], capture_output=True, text=True, cwd=ROOT,
+                              timeout=30)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+        assert "started" not in proc.stderr
