@@ -38,6 +38,10 @@ from .velocity_command import VelocityCommandGenerator
 
 __all__ = ["DeviceOutput", "HapticDevice"]
 
+_exp = math.exp
+_tanh = math.tanh
+_tuple_new = tuple.__new__  # DeviceOutput(...) without the NamedTuple __new__ frame
+
 
 def _check_coupled(p: DeviceParams, o: OperatorParams) -> None:
     """The simulated plant with the hand attached must stay stable at the 1/rate_hz sub-step."""
@@ -79,7 +83,8 @@ class HapticDevice:
 
     __slots__ = ("params", "operator", "plant1", "plant2", "encoder", "vel1", "vel2",
                  "dob1", "dob2", "rfob1", "rfob2", "force", "vcmd", "hand",
-                 "active", "current1", "current2", "t_active", "ramp_s", "_K_h", "_B_h")
+                 "active", "current1", "current2", "t_active", "ramp_s", "_K_h", "_B_h",
+                 "_dt", "_alphas", "_one_substep")
 
     def __init__(self, params: DeviceParams | None = None, operator: OperatorParams | None = None,
                  *, V_max: float, Omega_max: float):
@@ -106,6 +111,9 @@ class HapticDevice:
         self._K_h = o.K_h
         self._B_h = o.B_h
         self.ramp_s = p.ramp_s
+        self._dt = -1.0  # dt the per-dt constants below were computed for (see _prepare)
+        self._alphas = ()
+        self._one_substep = False
         self.configure()
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -171,7 +179,170 @@ class HapticDevice:
 
         ``f_cmd_v``/``f_cmd_omega`` (N): assist force commands (positive pushes the handle
         toward +x); ``x_des1``/``x_des2`` (m): where the operator's hand wants each handle.
+
+        This is :meth:`_step_plain` with the component methods inlined (a dozen calls per tick
+        cost more than the arithmetic): the same IEEE double operations in the same order on
+        the same state, read from and written back to the components, so the output and the
+        state are bit-identical (tests/test_virtual_fastpaths.py).  Per-dt constants (filter
+        gains ``1 − e^{−g·dt}``, plant sub-steps) are computed once per distinct dt.  A dt that
+        needs more than one plant sub-step takes the plain path.
         """
+        if not dt > 0.0:
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        if dt != self._dt:
+            self._prepare(dt)
+        if not self._one_substep:
+            return self._step_plain(dt, f_cmd_v, f_cmd_omega, x_des1, x_des2)
+        a_vel1, a_vel2, a_dob1, a_dob2, a_rfob1, a_rfob2 = self._alphas
+        K_h = self._K_h
+        B_h = self._B_h
+        i1 = self.current1
+        i2 = self.current2
+        # 1. world over dt, current held from the previous tick: LinearMotorAxis.advance with
+        #    one sub-step h = dt (semi-implicit Euler; end stops are push-only pads)
+        p = self.plant1
+        x = p.x
+        v = p.v
+        L = p.L_max
+        f = p.K_t * i1 + K_h * x_des1 + 0.0 - K_h * x - B_h * v - p.F_c * _tanh(v / p.v_eps) - p.B * v
+        if x > L:
+            fs = -p.k_stop * (x - L) - p.b_stop * v
+            if fs < 0.0:
+                f += fs
+        elif x < -L:
+            fs = -p.k_stop * (x + L) - p.b_stop * v
+            if fs > 0.0:
+                f += fs
+        v += dt * f / p.M
+        x += dt * v
+        p.x = x
+        p.v = v
+        fh1 = K_h * (x_des1 - x) - B_h * v
+        p.f_hand = fh1
+        xt1 = x
+        p = self.plant2
+        x = p.x
+        v = p.v
+        L = p.L_max
+        f = p.K_t * i2 + K_h * x_des2 + 0.0 - K_h * x - B_h * v - p.F_c * _tanh(v / p.v_eps) - p.B * v
+        if x > L:
+            fs = -p.k_stop * (x - L) - p.b_stop * v
+            if fs < 0.0:
+                f += fs
+        elif x < -L:
+            fs = -p.k_stop * (x + L) - p.b_stop * v
+            if fs > 0.0:
+                f += fs
+        v += dt * f / p.M
+        x += dt * v
+        p.x = x
+        p.v = v
+        fh2 = K_h * (x_des2 - x) - B_h * v
+        p.f_hand = fh2
+        # 2. measurement: encoder counts · resolution, then the pseudo-derivative g·s/(s+g)
+        r = self.encoder.resolution
+        x1 = round(xt1 / r) * r
+        x2 = round(x / r) * r
+        pd = self.vel1
+        v1 = pd.v
+        v1 += a_vel1 * ((x1 - pd.x_prev) / dt - v1)
+        pd.x_prev = x1
+        pd.v = v1
+        pd = self.vel2
+        v2 = pd.v
+        v2 += a_vel2 * ((x2 - pd.x_prev) / dt - v2)
+        pd.x_prev = x2
+        pd.v = v2
+        # 3. observers with the current that acted over the interval:
+        #    f̂ += a·(K_tn·I − M_n·(v_k − v_{k−1})/dt − f̂_fric(v_k) − f̂)   (_ForceObserver.update)
+        ob = self.dob1
+        fric = ob.F_c * _tanh(v1 / ob.v_eps) + ob.B * v1 if (ob.F_c or ob.B) else 0.0
+        f = ob.f_hat
+        f += a_dob1 * (ob.K_tn * i1 - ob.M_n * (v1 - ob.v_prev) / dt - fric - f)
+        ob.v_prev = v1
+        ob.f_hat = fdis1 = f
+        ob = self.dob2
+        fric = ob.F_c * _tanh(v2 / ob.v_eps) + ob.B * v2 if (ob.F_c or ob.B) else 0.0
+        f = ob.f_hat
+        f += a_dob2 * (ob.K_tn * i2 - ob.M_n * (v2 - ob.v_prev) / dt - fric - f)
+        ob.v_prev = v2
+        ob.f_hat = fdis2 = f
+        ob = self.rfob1
+        fric = ob.F_c * _tanh(v1 / ob.v_eps) + ob.B * v1 if (ob.F_c or ob.B) else 0.0
+        f = ob.f_hat
+        f += a_rfob1 * (ob.K_tn * i1 - ob.M_n * (v1 - ob.v_prev) / dt - fric - f)
+        ob.v_prev = v1
+        ob.f_hat = fext1 = f
+        ob = self.rfob2
+        fric = ob.F_c * _tanh(v2 / ob.v_eps) + ob.B * v2 if (ob.F_c or ob.B) else 0.0
+        f = ob.f_hat
+        f += a_rfob2 * (ob.K_tn * i2 - ob.M_n * (v2 - ob.v_prev) / dt - fric - f)
+        ob.v_prev = v2
+        ob.f_hat = fext2 = f
+        # 4. force control (eq. 9-10) + acceleration control (DOB)
+        if self.active:
+            fc = self.force
+            t = self.t_active
+            ramp = self.ramp_s
+            s = 1.0 if t >= ramp else t / ramp
+            self.t_active = t + dt
+            lim = fc.f_max  # saturate(f, f_max): clamp, NaN -> 0
+            f1 = f_cmd_v if -lim <= f_cmd_v <= lim else lim if f_cmd_v > lim else -lim if f_cmd_v < -lim else 0.0
+            f2 = f_cmd_omega if -lim <= f_cmd_omega <= lim else (
+                lim if f_cmd_omega > lim else -lim if f_cmd_omega < -lim else 0.0)
+            f1 = s * f1
+            f2 = s * f2
+            M_n = fc.M_n
+            K_f = fc.K_f
+            c = fc.B_v / M_n
+            K_tn = self.dob1.K_tn
+            # ẍ_ref = K_f·(f_cmd − f̂_ext) − B_v·ẋ/M_n        (9), (10) + virtual damping
+            a1 = K_f * (f1 - fext1) - c * v1
+            a2 = K_f * (f2 - fext2) - c * v2
+            # I_ref = (M_n·ẍ_ref + f̂_dis)/K_tn, |I| ≤ I_max   (acceleration control)
+            lim = fc.I_max
+            u = (M_n * a1 + fdis1) / K_tn
+            self.current1 = u if -lim <= u <= lim else lim if u > lim else -lim if u < -lim else 0.0
+            u = (M_n * a2 + fdis2) / K_tn
+            self.current2 = u if -lim <= u <= lim else lim if u > lim else -lim if u < -lim else 0.0
+            active = True
+        else:
+            f1 = 0.0
+            f2 = 0.0
+            active = False
+        # 5. eq. 7-8 from the measured positions, saturated at ±V_max, ±Ω_max
+        vg = self.vcmd
+        vc = vg._kv * x1  # (7)
+        wc = vg._kw * x2  # (8)
+        lim = vg.V_max
+        if vc > lim:
+            vc = lim
+        elif vc < -lim:
+            vc = -lim
+        lim = vg.Omega_max
+        if wc > lim:
+            wc = lim
+        elif wc < -lim:
+            wc = -lim
+        return _tuple_new(DeviceOutput, (x1, x2, v1, v2, fh1, fh2, -fext1, -fext2, f1, f2, vc, wc, active))
+
+    def _prepare(self, dt: float) -> None:
+        """Constants of a tick of ``dt`` s: each filter's gain ``1 − e^{−g·dt}`` (also stored in
+        the component's own cache, as its update would) and whether one plant sub-step covers
+        it (LinearMotorAxis.advance's rule)."""
+        alphas = []
+        for obj in (self.vel1, self.vel2, self.dob1, self.dob2, self.rfob1, self.rfob2):
+            if dt != obj._dt:
+                obj._dt = dt
+                obj._a = 1.0 - _exp(-obj.g * dt)
+            alphas.append(obj._a)
+        self._alphas = tuple(alphas)
+        self._one_substep = all(dt <= p.h_max * 1.000001 for p in (self.plant1, self.plant2))
+        self._dt = dt
+
+    def _step_plain(self, dt: float, f_cmd_v: float, f_cmd_omega: float,
+                    x_des1: float, x_des2: float) -> DeviceOutput:
+        """:meth:`step` through the component methods (the reference form; any dt)."""
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         K_h = self._K_h

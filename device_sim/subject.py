@@ -22,6 +22,8 @@ from .params import OperatorParams
 
 WANDER_WAVELENGTHS_M = (3.1, 7.3)  # two incommensurate wavelengths: a smooth, non-repeating wander
 WANDER_WEIGHTS = (0.6, 0.4)
+SIDE_LOOK_RAD = math.pi / 4  # a scared operator glances 45 degrees to each side ...
+TURN_AWAY_RAD_S = 0.5  # ... and turns toward the side with more room while pulling back
 
 
 class DelayedView:
@@ -82,6 +84,8 @@ class SimulatedOperator:
         self.view = DelayedView(params.reaction_delay)
         self.wander = Wander(params.sloppiness, params.seed)
         self.backing_until_ns: int | None = None
+        self.calm_until_ns: int | None = None
+        self.turn_away = 0.0
         self.backoffs = 0
         self.yielded = [0.0, 0.0]  # handle offset the operator has accepted from the assist (m)
 
@@ -98,12 +102,21 @@ class SimulatedOperator:
         off = self.wander.offset(self.follower.progress)
         v, omega = self.follower.intent(x + off * math.sin(th), y - off * math.cos(th), th)
         if self.backing_until_ns is not None and t_ns < self.backing_until_ns:
-            return -p.back_speed, omega
-        self.backing_until_ns = None
-        if p.panic_gap > 0.0 and v > 0.0 and gap_ahead(self.world, pose, self.half_width, self.front) < p.panic_gap:
+            return -p.back_speed, self.turn_away
+        if self.backing_until_ns is not None:
+            # scared once: not again before a second back_time has passed (no endless backing
+            # when the robot cannot reverse, V_min = 0), pushing on with the route's steering
+            self.calm_until_ns, self.backing_until_ns = t_ns + int(p.back_time * 1e9), None
+        calm = self.calm_until_ns is not None and t_ns < self.calm_until_ns
+        if (p.panic_gap > 0.0 and v > 0.0 and not calm
+                and gap_ahead(self.world, pose, self.half_width, self.front) < p.panic_gap):
             self.backing_until_ns = t_ns + int(p.back_time * 1e9)
             self.backoffs += 1
-            return -p.back_speed, omega
+            # pull back and turn toward the side with more room
+            left = gap_ahead(self.world, (x, y, th + SIDE_LOOK_RAD), self.half_width, self.front)
+            right = gap_ahead(self.world, (x, y, th - SIDE_LOOK_RAD), self.half_width, self.front)
+            self.turn_away = TURN_AWAY_RAD_S if left >= right else -TURN_AWAY_RAD_S
+            return -p.back_speed, self.turn_away
         return v, omega
 
     def hand_targets(self, dt: float, intended: tuple[float, float], handle: tuple[float, float]) -> tuple[float, float]:

@@ -131,3 +131,46 @@ def test_bad_config_exits_2_before_any_process_starts(tmp_path):
         assert proc.returncode == 2, (args, proc.stderr)
         assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
         assert "started" not in proc.stderr
+
+
+def test_fuzzing_a_running_device_keeps_its_loop(make_system):
+    """Hostile payloads over real Zenoh at ~1 kHz: the device keeps its loop (ticks within 5 % of
+    the rate it had just before; on this shared VM even an idle 1 kHz Python loop loses a few
+    per cent of its ticks, see `ttc-assist bench`), counts the rejections and never applies a bad
+    force."""
+    import msgpack
+    import numpy as np
+
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.2")
+    sut.run_nodes()
+    wait_for(lambda: sut.status()["healthy"], what="healthy")
+
+    def ticks_over(seconds, work=None):
+        d0 = sut.node("device")["loop"]
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            if work:
+                work()
+            else:
+                time.sleep(0.01)
+        d1 = sut.node("device")["loop"]
+        return (d1["ticks_total"] - d0["ticks_total"]) / max(d1["heartbeat_ns"] - d0["heartbeat_ns"], 1) * 1e9
+
+    rng = np.random.default_rng(5)
+    pubs = [sut.bus.publisher(sut.key(k)) for k in ("assist/force", "robot/odom")]
+    hostile = [b"", b"\xc1", msgpack.packb({"fv": float("nan")}), msgpack.packb({"n": -1, "t": 0}),
+               msgpack.packb([1, 2, 3]), msgpack.packb({"n": 1, "t": 1, "fv": 1e308, "fw": 0.0, "k": 5})]
+
+    def blast():
+        for _ in range(20):
+            p = pubs[rng.integers(2)]
+            p.put(hostile[rng.integers(len(hostile))] if rng.random() < 0.7 else rng.bytes(int(rng.integers(1, 80))))
+        time.sleep(0.02)
+
+    base = ticks_over(3.0)
+    fuzzed = ticks_over(3.0, blast)
+    dev = sut.node("device")
+    assert fuzzed >= 0.95 * base, (base, fuzzed)
+    assert dev["rejected"]["assist/force"] > 20 and dev["rejected"]["robot/odom"] > 20
+    assert all(abs(f) <= sut.config.device.f_max for f in dev["force_cmd_N"])
+    assert sut.status()["healthy"]
