@@ -121,3 +121,19 @@ def test_virtual_and_real_time_agree_on_the_dead_end(make_system):
     assert robot["collisions"] == 0 and virtual.robot.collisions == 0
     assert robot["pose"][0] == pytest.approx(virtual.robot.state_xy.x, abs=0.1)
     assert real_cases == virtual_cases and 2 in real_cases, (real_cases, virtual_cases)
+
+
+def test_latency_compensation_keeps_the_dead_end_stop_at_400_ms():
+    """One-way 400 ms on the scan and the force links: the proposed assist (yielding hand) hits
+    the wall without compensation and stops short of it with compensation."""
+    results = {}
+    for comp in (False, True):
+        cfg = config.load(None, [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3",
+                                 "operator.trust=1.0", "assist.method=proposed", "lrf.noise_sigma=0.0",
+                                 "latency.robot/scan.delay_ms=400", "latency.assist/force.delay_ms=400",
+                                 f"assist.latency_compensation={'true' if comp else 'false'}",
+                                 "assist.force_delay_ms=400"])
+        system = VirtualSystem(cfg, seed=0)
+        system.run(30.0)
+        results[comp] = system.robot.collisions
+    assert results == {False: 1, True: 0}
