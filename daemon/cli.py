@@ -16,7 +16,7 @@ import sys
 from daemon import config as config_mod
 
 # Modules that add commands: each has ``register(subparsers, add_common_options)``.
-EXTRA_COMMAND_MODULES = ()
+EXTRA_COMMAND_MODULES = ("daemon.viz.cli", "daemon.net.cli")
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
@@ -140,7 +140,7 @@ def cmd_experiment(args, cfg) -> int:
     out = Path(args.out)
     result = run_experiment(cfg, args.config, overrides, methods=methods, subjects=subjects, out_dir=out,
                             seed=args.seed, sweep=sweep, compare_compensation=args.compare_compensation,
-                            workers=args.workers, time_limit_s=args.time_limit)
+                            workers=args.workers, time_limit_s=args.time_limit, record=args.record)
     print(f"\nttc-assist experiment: {len(result['rows'])} runs; wrote:")
     for path in result["written"]:
         print(f"  {path}")
@@ -241,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare-compensation", action="store_true", help="also run with assist.latency_compensation")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: up to 2 cores)")
     p.add_argument("--time-limit", type=float, default=240.0, metavar="S", help="virtual seconds per run at most (default 240)")
+    p.add_argument("--record", action="store_true", help="also record every run as MCAP into OUT/mcap/ (opens in Foxglove)")
     _common(p)
     p.set_defaults(func=cmd_experiment)
 

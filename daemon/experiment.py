@@ -66,8 +66,8 @@ def events_from(data: dict) -> list[dict]:
     return sorted(events, key=lambda e: e["t"])
 
 
-def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tuple = ()):
-    """One run in virtual time -> RunTrace."""
+def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tuple = (), record_dir: str | None = None):
+    """One run in virtual time -> RunTrace (and, with ``record_dir``, an MCAP of the run)."""
     from daemon.report.trace import RunTrace
     from daemon.virtual import VirtualSystem
     from robot_sim.collision import clearance
@@ -83,9 +83,18 @@ def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tupl
         clear_v.append(clearance(s.robot.world, s.robot.state_xy.pose, r.D, r.length))
 
     system.on_sample(CLEARANCE_PERIOD_S, sample_clearance)
+    mcap = None
+    if record_dir:
+        from daemon.viz.record import record_virtual_run
+
+        name = f"{spec.subject}_{spec.method}_{spec.latency_ms:g}ms{'_comp' if spec.compensation else ''}.mcap"
+        mcap = record_virtual_run(system, Path(record_dir) / name, metadata={
+            "subject": spec.subject, "method": spec.method, "latency_ms": spec.latency_ms})
     result = system.run(spec.time_limit_s, stop=finished)
     data = rec.data()
     system.close()
+    if mcap is not None:
+        mcap.close()  # after close(): the safe-stop messages are in the file too
     t = data["t"]
     clear = np.full(t.shape, np.nan)
     idx = np.clip(np.searchsorted(t, np.asarray(clear_t) - 1e-9), 0, max(len(t) - 1, 0))
@@ -102,11 +111,11 @@ def _simulate_star(args):
     return simulate(*args)
 
 
-def run_all(specs: list[RunSpec], config_path, base_overrides, *, workers: int, progress=sys.stderr):
+def run_all(specs: list[RunSpec], config_path, base_overrides, *, workers: int, record_dir=None, progress=sys.stderr):
     """Run every spec (in a process pool when workers > 1); yields traces in spec order."""
     from daemon.report.metrics import run_metrics
 
-    jobs = [(s, config_path, tuple(base_overrides)) for s in specs]
+    jobs = [(s, config_path, tuple(base_overrides), record_dir) for s in specs]
     t0 = time.monotonic()
     traces = []
     mapper = map if workers <= 1 else ProcessPoolExecutor(max_workers=workers).map
@@ -124,7 +133,8 @@ def run_all(specs: list[RunSpec], config_path, base_overrides, *, workers: int, 
 
 def run_experiment(config, config_path, base_overrides, *, methods, subjects, out_dir: Path, seed: int = 0,
                    sweep: list[float] | None = None, compare_compensation: bool = False, workers: int | None = None,
-                   save_traces: bool = True, time_limit_s: float = TIME_LIMIT_S, progress=sys.stderr) -> dict:
+                   save_traces: bool = True, time_limit_s: float = TIME_LIMIT_S, record: bool = False,
+                   progress=sys.stderr) -> dict:
     from daemon.report import figures, stats, tables
     from daemon.report.metrics import METRIC_KEYS, run_metrics
     from robot_sim.world import load_world
@@ -134,7 +144,8 @@ def run_experiment(config, config_path, base_overrides, *, methods, subjects, ou
     comps = [False, True] if compare_compensation else [None]
     specs = [RunSpec(s, m, seed, d, c, time_limit_s) for d in delays for c in comps for m in methods for s in subjects]
     workers = workers or min(os.cpu_count() or 1, 2 if len(specs) > 1 else 1)
-    traces = run_all(specs, config_path, base_overrides, workers=workers, progress=progress)
+    traces = run_all(specs, config_path, base_overrides, workers=workers,
+                     record_dir=str(out_dir / "mcap") if record else None, progress=progress)
     rows = [run_metrics(tr) for tr in traces]
     for row, tr in zip(rows, traces):
         row["compensation"] = tr.meta["compensation"]

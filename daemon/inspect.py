@@ -15,8 +15,9 @@ def open_client(config) -> ZenohBus:
     return ZenohBus(zenoh_settings(config, None))
 
 
-def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S) -> dict:
-    """Liveliness and status document of every node."""
+def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S, net: bool = False) -> dict:
+    """Liveliness and status document of every node; ``net``: also each node's network view
+    (``{ns}/{node}/net``: host, links, round trips to the other nodes; see daemon.net.probe)."""
     ns = config.system.namespace
     alive = {k.rsplit("/", 1)[-1] for k in bus.liveliness_get(f"{ns}/alive/*", timeout_s=timeout_s)}
     docs = {}
@@ -29,8 +30,17 @@ def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S) -> dict:
     nodes = {}
     for name in NODE_NAMES:
         doc = docs.get(name)
-        nodes[name] = {"alive": name in alive, "fresh": bool(doc) and is_fresh(name, doc, config), "status": doc}
-    return {"namespace": ns, "nodes": nodes, "healthy": all(n["alive"] and n["fresh"] for n in nodes.values())}
+        nodes[name] = {"alive": name in alive, "fresh": bool(doc) and is_fresh(name, doc, config), "status": doc,
+                       "host": (doc or {}).get("host")}
+    out = {"namespace": ns, "nodes": nodes, "healthy": all(n["alive"] and n["fresh"] for n in nodes.values())}
+    if net:
+        from daemon.net.probe import collect_net, host_label
+
+        out["net"] = collect_net(bus, ns, timeout_s=min(timeout_s, 1.0))
+        for name, n in nodes.items():
+            if name in out["net"]:
+                n["host"] = host_label(out["net"][name])
+    return out
 
 
 FRESH_LINKS = {"device": ("assist/force", "robot/odom"), "robot": ("device/cmd_vel",), "assist": ("robot/scan",)}
@@ -54,11 +64,12 @@ def _fmt(x, spec=".2f") -> str:
 
 def format_status(s: dict) -> str:
     lines = [f"namespace {s['namespace']}: {'healthy' if s['healthy'] else 'NOT healthy'}"]
-    lines.append(f"{'node':<8} {'alive':<6} {'fresh':<6} {'pid':>7} {'uptime':>8} {'loop Hz':>8} {'p99 us':>8} {'missed':>7}  details")
+    width = max([4, *(len(str(n.get("host") or "-")) for n in s["nodes"].values())])
+    lines.append(f"{'node':<8} {'host':<{width}} {'alive':<6} {'fresh':<6} {'pid':>7} {'uptime':>8} {'loop Hz':>8} {'p99 us':>8} {'missed':>7}  details")
     for name, n in s["nodes"].items():
         d = n["status"] or {}
         loop = d.get("loop", {})
-        lines.append(f"{name:<8} {'yes' if n['alive'] else 'NO':<6} {'yes' if n['fresh'] else 'NO':<6} "
+        lines.append(f"{name:<8} {str(n.get('host') or '-'):<{width}} {'yes' if n['alive'] else 'NO':<6} {'yes' if n['fresh'] else 'NO':<6} "
                      f"{d.get('pid', '-'):>7} {_fmt(d.get('uptime_s', '-'), '.1f'):>8} "
                      f"{_fmt(loop.get('rate_hz', '-'), '.1f'):>8} {_fmt(loop.get('latency_p99_us', '-'), '.0f'):>8} "
                      f"{loop.get('missed', '-'):>7}  {details(name, d)}")
@@ -72,6 +83,10 @@ def format_status(s: dict) -> str:
                 lines.append(f"{'':<8} -> {link:<16} INJECTED delay {inj['delay_ms']:g} ms + U(0, {inj['jitter_ms']:g}) ms, "
                              f"loss {inj['loss']:.0%}, outage {inj['outage_s']:g} s every {inj['outage_every_s']:g} s; "
                              f"dropped {inj['dropped']} of {inj['sent']}")
+    if s.get("net"):
+        from daemon.net.probe import format_net
+
+        lines += format_net(s["net"])
     return "\n".join(lines)
 
 
@@ -94,7 +109,7 @@ def status(config, as_json: bool, watch: float | None, out) -> int:
     bus = open_client(config)
     try:
         while True:
-            s = collect_status(bus, config)
+            s = collect_status(bus, config, net=True)
             text = json.dumps(s, indent=2) if as_json else format_status(s)
             if watch:
                 out.write("\x1b[2J\x1b[H" if out.isatty() else "")

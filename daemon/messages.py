@@ -42,6 +42,8 @@ __all__ = [
 
 MAX_ARRAY_LEN = 65536
 _INF32 = np.float32(np.inf)
+_min_reduce = np.minimum.reduce
+_max_reduce = np.maximum.reduce
 
 
 class DecodeError(ValueError):
@@ -152,15 +154,16 @@ def _array_kind(values: str = "finite") -> _Kind:
         a = np.frombuffer(v, "<f4")
         if a.shape[0]:
             # fast acceptance: min/max propagate NaN, so one or two reductions decide validity;
-            # anything they do not accept goes through the checks below (same errors)
-            lo = a.min()
+            # anything they do not accept goes through the checks below (same errors).  The
+            # ufunc reductions are a.min() / a.max() without their Python-level wrappers.
+            lo = _min_reduce(a)
             if values == "ttc":
                 if lo >= 0.0:
                     return a
             elif values == "positive":
-                if lo > 0.0 and a.max() < _INF32:
+                if lo > 0.0 and _max_reduce(a) < _INF32:
                     return a
-            elif lo > -_INF32 and a.max() < _INF32:
+            elif lo > -_INF32 and _max_reduce(a) < _INF32:
                 return a
         if values == "ttc":
             if np.isnan(a).any() or (a < 0).any():
@@ -303,7 +306,11 @@ def _message(cls):
 #   which gives the same bytes as msgpack.packb;
 # * _fast_fields(obj): the decoded field values when the map has exactly the expected keys and
 #   every value passes its kind's inline ``fast`` test (or its check), else None, and then the
-#   generic _from_map_checked runs and raises its precise DecodeError.
+#   generic _from_map_checked runs and raises its precise DecodeError;
+# * __init__: the frozen dataclass __init__ (same signature) storing the fields straight into
+#   the instance __dict__ instead of one object.__setattr__ call per field;
+# * from_bytes remembers its last successful decode: the same bytes object (one payload
+#   delivered to several subscribers of a process) gives the same immutable message again.
 _tls = threading.local()
 
 
@@ -333,7 +340,20 @@ def _codegen(cls) -> None:
         else:
             lines += ["    try:", f"        v{i} = c{i}(v{i})", "    except _Bad:", "        return None"]
     lines.append("    return {" + ", ".join(f"{name!r}: v{i}" for i, (name, _, _) in enumerate(table)) + "}")
-    exec(compile(enc_src + "\n".join(lines) + "\n", f"<codec {cls.__name__}>", "exec"), env)
+    fields = dataclasses.fields(cls)
+    plain_init = any(f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+                     or not f.init or f.kw_only for f in fields) or hasattr(cls, "__post_init__")
+    names = [f.name for f in fields]
+    init_src = "" if plain_init else (
+        f"def __init__(self, {', '.join(names)}):\n    d = self.__dict__\n"
+        + "".join(f"    d[{n!r}] = {n}\n" for n in names))
+    exec(compile(enc_src + "\n".join(lines) + "\n" + init_src, f"<codec {cls.__name__}>", "exec"), env)
+    if init_src:
+        init = env["__init__"]
+        init.__qualname__ = f"{cls.__name__}.__init__"
+        init.__doc__ = cls.__init__.__doc__
+        init.__annotations__ = dict(cls.__init__.__annotations__)
+        cls.__init__ = init
     to_bytes = env["to_bytes"]
     to_bytes.__doc__ = Message.to_bytes.__doc__
     to_bytes.__qualname__ = f"{cls.__name__}.to_bytes"
@@ -346,9 +366,13 @@ def _codegen(cls) -> None:
     check_extra = cls._check_extra
     unpackb = msgpack.unpackb
     new = object.__new__
+    last = [(None, None)]  # (payload, message) of the last successful fast decode
 
     def from_bytes(cls_, data):
         if type(data) is bytes and cls_ is cls:
+            seen = last[0]
+            if seen[0] is data:  # the same (immutable) payload object: the same message
+                return seen[1]
             try:
                 obj = unpackb(data, raw=False, use_list=False, strict_map_key=True)
             except Exception:
@@ -368,6 +392,7 @@ def _codegen(cls) -> None:
                     if ok:
                         msg = new(cls)
                         msg.__dict__.update(vals)
+                        last[0] = (data, msg)
                         return msg
         return generic(cls_, data)  # the generic decoder: precise errors, other input types
 

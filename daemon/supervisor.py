@@ -26,7 +26,7 @@ from daemon.runtime.host import NODE_NAMES
 
 WATCHDOG_S = 2.0  # as WatchdogSec= in the shipped units
 STOP_TIMEOUT_S = 3.0  # as TimeoutStopSec=: SIGKILL after this
-BACKOFF_START_S, BACKOFF_MAX_S = 0.5, 8.0
+BACKOFF_START_S, BACKOFF_MAX_S = 0.1, 8.0  # first restart at once; doubling for crash loops
 HEALTHY_RESET_S = 2.0  # a child ready this long has its back-off reset (crash loops still back off)
 PR_SET_PDEATHSIG = 1
 

@@ -543,26 +543,37 @@ class VirtualSystem:
         return r
 
     def _send(self, key: str, payload: bytes, link: _Link | None) -> None:
+        # (every published message passes here: _Link.arrival's inactive case and _route's
+        # cache hit are written out)
         t = self.clock._t
         if link is None:
+            arrival = t
+        elif not link.active:  # _Link.arrival: delivered at the send time
+            link.stats.sent += 1
             arrival = t
         else:
             arrival = link.arrival(t)
             if arrival is None:
                 return
-        if arrival == t and not self._route(key):
-            # nobody subscribed, and nobody can subscribe before this instant's deliveries run
-            # (a subscriber created later in this instant, or between runs, would not get it)
-            if link is not None:
-                link.stats.delivered += 1
-            return
+        if arrival == t:
+            r = self._routes.get(key) if self._routes_version == self.network.version else None
+            if r is None:
+                r = self._route(key)
+            if not r:
+                # nobody subscribed, and nobody can subscribe before this instant's deliveries
+                # run (a subscriber created later in this instant, or between runs, would not
+                # get it)
+                if link is not None:
+                    link.stats.delivered += 1
+                return
         heapq.heappush(self._q, (arrival, _DELIVERY, next(self._count), self._deliver, (key, payload, link)))
 
     def _deliver(self, arg) -> None:
         key, payload, link = arg
         if link is not None:
             link.stats.delivered += 1
-        for d in self._route(key):
+        r = self._routes.get(key) if self._routes_version == self.network.version else None
+        for d in self._route(key) if r is None else r:
             d(key, payload)
 
     # ---- links ----------------------------------------------------------------------------
@@ -601,22 +612,28 @@ class VirtualSystem:
         q, pop, clock, srcs = self._q, heapq.heappop, self.clock, self._sources
         n = 0
         while True:
-            # the earliest tick source (ties: lower order first; few sources)
+            # the earliest tick source (ties: lower order first; srcs are sorted by order)
             src = None
+            st = so = 0
             for s_ in srcs:
-                if src is None or s_.t < src.t:
-                    src = s_
-            if q:
+                if src is None or s_.t < st:
+                    src, st, so = s_, s_.t, s_.order
+            if src is None:
+                st, so = t_end + 1, 0  # heap events only
+            # the heap events before that tick (none of them moves a tick source)
+            while q:
                 top = q[0]
-                if src is None or top[0] < src.t or (top[0] == src.t and top[1] < src.order):
-                    if top[0] > t_end:
-                        break
-                    t, _o, _s, fn, arg = pop(q)
-                    clock._t = t
-                    fn(arg)
-                    n += 1
-                    continue
-            if src is None or src.t > t_end:
+                tt = top[0]
+                if not (tt < st or (tt == st and top[1] < so)):
+                    break
+                if tt > t_end:
+                    src = None
+                    break
+                t, _o, _s, fn, arg = pop(q)
+                clock._t = t
+                fn(arg)
+                n += 1
+            if src is None or st > t_end:
                 break
             # run this source while it stays the earliest: other sources' next ticks and the
             # heap's top (re-read after every tick: a tick schedules deliveries) bound it
@@ -624,19 +641,19 @@ class VirtualSystem:
             for s_ in srcs:
                 if s_ is not src and (s_.t < bound_t or (s_.t == bound_t and s_.order < bound_o)):
                     bound_t, bound_o = s_.t, s_.order
-            order, period, tick, dt = src.order, src.period_ns, src.tick, src.dt
-            t = src.t
+            period, tick, dt = src.period_ns, src.tick, src.dt
+            t = st
             while True:
                 clock._t = t
                 src.t = t + period  # first: a tick that raises is not run again
                 tick(t, dt)
                 n += 1
                 t += period
-                if t > bound_t or (t == bound_t and order > bound_o):
+                if t > bound_t or (t == bound_t and so > bound_o):
                     break
                 if q:
                     top = q[0]
-                    if top[0] < t or (top[0] == t and top[1] < order):
+                    if top[0] < t or (top[0] == t and top[1] < so):
                         break
         self._events += n
         if clock._t < t_end:

@@ -41,6 +41,12 @@ __all__ = ["DeviceOutput", "HapticDevice"]
 _exp = math.exp
 _tanh = math.tanh
 _tuple_new = tuple.__new__  # DeviceOutput(...) without the NamedTuple __new__ frame
+# round(q) (ties to even) as a float, without the int object: for |q| < 2^51, q + 1.5·2^52 lies
+# in [2^52, 2^53), where doubles are the integers, so the addition rounds q to the nearest
+# integer (ties to even, M being even) and subtracting M back is exact.  Then n·r is the same
+# product as round(q)·r (int n converted exactly).  Other q (huge, inf, NaN) use round() itself.
+_ROUND_MAGIC = 6755399441055744.0  # 1.5 * 2**52
+_ROUND_LIMIT = 2.0 ** 51
 
 
 def _check_coupled(p: DeviceParams, o: OperatorParams) -> None:
@@ -84,7 +90,7 @@ class HapticDevice:
     __slots__ = ("params", "operator", "plant1", "plant2", "encoder", "vel1", "vel2",
                  "dob1", "dob2", "rfob1", "rfob2", "force", "vcmd", "hand",
                  "active", "current1", "current2", "t_active", "ramp_s", "_K_h", "_B_h",
-                 "_dt", "_alphas", "_one_substep")
+                 "_dt", "_consts", "_one_substep")
 
     def __init__(self, params: DeviceParams | None = None, operator: OperatorParams | None = None,
                  *, V_max: float, Omega_max: float):
@@ -111,8 +117,8 @@ class HapticDevice:
         self._K_h = o.K_h
         self._B_h = o.B_h
         self.ramp_s = p.ramp_s
-        self._dt = -1.0  # dt the per-dt constants below were computed for (see _prepare)
-        self._alphas = ()
+        self._dt = -1.0  # dt the per-tick constants below were gathered for (see _prepare)
+        self._consts = ()
         self._one_substep = False
         self.configure()
 
@@ -121,6 +127,7 @@ class HapticDevice:
         """Reset plant (handle at rest at ``x1``, ``x2``, m) and estimators; motor off."""
         self.plant1.reset(x1)
         self.plant2.reset(x2)
+        self._dt = -1.0  # gather step()'s constants again
         self.active = False
         self.current1 = 0.0
         self.current2 = 0.0
@@ -165,6 +172,7 @@ class HapticDevice:
         self.hand = Hand(operator)
         self._K_h = operator.K_h
         self._B_h = operator.B_h
+        self._dt = -1.0  # gather step()'s constants again
 
     def deactivate(self) -> None:
         """Zero force at once: force command 0 and motor current 0 from now on."""
@@ -183,9 +191,10 @@ class HapticDevice:
         This is :meth:`_step_plain` with the component methods inlined (a dozen calls per tick
         cost more than the arithmetic): the same IEEE double operations in the same order on
         the same state, read from and written back to the components, so the output and the
-        state are bit-identical (tests/test_virtual_fastpaths.py).  Per-dt constants (filter
-        gains ``1 − e^{−g·dt}``, plant sub-steps) are computed once per distinct dt.  A dt that
-        needs more than one plant sub-step takes the plain path.
+        state are bit-identical (tests/test_virtual_fastpaths.py).  The constants of a tick
+        (filter gains ``1 − e^{−g·dt}``, the plant sub-step rule, the components' parameters)
+        are gathered once per distinct dt by :meth:`_prepare`.  A dt that needs more than one
+        plant sub-step takes the plain path.
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
@@ -193,27 +202,30 @@ class HapticDevice:
             self._prepare(dt)
         if not self._one_substep:
             return self._step_plain(dt, f_cmd_v, f_cmd_omega, x_des1, x_des2)
-        a_vel1, a_vel2, a_dob1, a_dob2, a_rfob1, a_rfob2 = self._alphas
+        (a_vel1, a_vel2, a_dob1, a_dob2, a_rfob1, a_rfob2,
+         K_t1, F_c1, v_eps1, B1, M1, L1, k_stop1, b_stop1,
+         K_t2, F_c2, v_eps2, B2, M2, L2, k_stop2, b_stop2, res,
+         dob1, dob2, rfob1, rfob2,
+         f_max, M_n, K_f, c, K_tn, I_max, kv, kw, V_max, W_max) = self._consts
         K_h = self._K_h
         B_h = self._B_h
         i1 = self.current1
         i2 = self.current2
         # 1. world over dt, current held from the previous tick: LinearMotorAxis.advance with
-        #    one sub-step h = dt (semi-implicit Euler; end stops are push-only pads)
+        #    one sub-step h = dt (semi-implicit Euler; end stops are push-only pads; f_dist = 0)
         p = self.plant1
         x = p.x
         v = p.v
-        L = p.L_max
-        f = p.K_t * i1 + K_h * x_des1 + 0.0 - K_h * x - B_h * v - p.F_c * _tanh(v / p.v_eps) - p.B * v
-        if x > L:
-            fs = -p.k_stop * (x - L) - p.b_stop * v
+        f = K_t1 * i1 + K_h * x_des1 + 0.0 - K_h * x - B_h * v - F_c1 * _tanh(v / v_eps1) - B1 * v
+        if x > L1:
+            fs = -k_stop1 * (x - L1) - b_stop1 * v
             if fs < 0.0:
                 f += fs
-        elif x < -L:
-            fs = -p.k_stop * (x + L) - p.b_stop * v
+        elif x < -L1:
+            fs = -k_stop1 * (x + L1) - b_stop1 * v
             if fs > 0.0:
                 f += fs
-        v += dt * f / p.M
+        v += dt * f / M1
         x += dt * v
         p.x = x
         p.v = v
@@ -223,26 +235,27 @@ class HapticDevice:
         p = self.plant2
         x = p.x
         v = p.v
-        L = p.L_max
-        f = p.K_t * i2 + K_h * x_des2 + 0.0 - K_h * x - B_h * v - p.F_c * _tanh(v / p.v_eps) - p.B * v
-        if x > L:
-            fs = -p.k_stop * (x - L) - p.b_stop * v
+        f = K_t2 * i2 + K_h * x_des2 + 0.0 - K_h * x - B_h * v - F_c2 * _tanh(v / v_eps2) - B2 * v
+        if x > L2:
+            fs = -k_stop2 * (x - L2) - b_stop2 * v
             if fs < 0.0:
                 f += fs
-        elif x < -L:
-            fs = -p.k_stop * (x + L) - p.b_stop * v
+        elif x < -L2:
+            fs = -k_stop2 * (x + L2) - b_stop2 * v
             if fs > 0.0:
                 f += fs
-        v += dt * f / p.M
+        v += dt * f / M2
         x += dt * v
         p.x = x
         p.v = v
         fh2 = K_h * (x_des2 - x) - B_h * v
         p.f_hand = fh2
-        # 2. measurement: encoder counts · resolution, then the pseudo-derivative g·s/(s+g)
-        r = self.encoder.resolution
-        x1 = round(xt1 / r) * r
-        x2 = round(x / r) * r
+        # 2. measurement: encoder counts · resolution (Encoder.measure: round(x/r)·r, see
+        #    _ROUND_MAGIC), then the pseudo-derivative g·s/(s+g)
+        q = xt1 / res
+        x1 = (q + _ROUND_MAGIC - _ROUND_MAGIC) * res if -_ROUND_LIMIT < q < _ROUND_LIMIT else round(q) * res
+        q = x / res
+        x2 = (q + _ROUND_MAGIC - _ROUND_MAGIC) * res if -_ROUND_LIMIT < q < _ROUND_LIMIT else round(q) * res
         pd = self.vel1
         v1 = pd.v
         v1 += a_vel1 * ((x1 - pd.x_prev) / dt - v1)
@@ -253,91 +266,100 @@ class HapticDevice:
         v2 += a_vel2 * ((x2 - pd.x_prev) / dt - v2)
         pd.x_prev = x2
         pd.v = v2
-        # 3. observers with the current that acted over the interval:
-        #    f̂ += a·(K_tn·I − M_n·(v_k − v_{k−1})/dt − f̂_fric(v_k) − f̂)   (_ForceObserver.update)
+        # 3. observers with the current that acted over the interval (_ForceObserver.update):
+        #    f̂ += a·(K_tn·I − M_n·(v_k − v_{k−1})/dt − f̂_fric(v_k) − f̂); obs = (K_tn, M_n, F_c, B,
+        #    v_eps, has friction model)
+        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = dob1
+        fric = F_c_o * _tanh(v1 / v_eps_o) + B_o * v1 if fric_o else 0.0
         ob = self.dob1
-        fric = ob.F_c * _tanh(v1 / ob.v_eps) + ob.B * v1 if (ob.F_c or ob.B) else 0.0
         f = ob.f_hat
-        f += a_dob1 * (ob.K_tn * i1 - ob.M_n * (v1 - ob.v_prev) / dt - fric - f)
+        f += a_dob1 * (K_tn_o * i1 - M_n_o * (v1 - ob.v_prev) / dt - fric - f)
         ob.v_prev = v1
         ob.f_hat = fdis1 = f
+        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = dob2
+        fric = F_c_o * _tanh(v2 / v_eps_o) + B_o * v2 if fric_o else 0.0
         ob = self.dob2
-        fric = ob.F_c * _tanh(v2 / ob.v_eps) + ob.B * v2 if (ob.F_c or ob.B) else 0.0
         f = ob.f_hat
-        f += a_dob2 * (ob.K_tn * i2 - ob.M_n * (v2 - ob.v_prev) / dt - fric - f)
+        f += a_dob2 * (K_tn_o * i2 - M_n_o * (v2 - ob.v_prev) / dt - fric - f)
         ob.v_prev = v2
         ob.f_hat = fdis2 = f
+        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = rfob1
+        fric = F_c_o * _tanh(v1 / v_eps_o) + B_o * v1 if fric_o else 0.0
         ob = self.rfob1
-        fric = ob.F_c * _tanh(v1 / ob.v_eps) + ob.B * v1 if (ob.F_c or ob.B) else 0.0
         f = ob.f_hat
-        f += a_rfob1 * (ob.K_tn * i1 - ob.M_n * (v1 - ob.v_prev) / dt - fric - f)
+        f += a_rfob1 * (K_tn_o * i1 - M_n_o * (v1 - ob.v_prev) / dt - fric - f)
         ob.v_prev = v1
         ob.f_hat = fext1 = f
+        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = rfob2
+        fric = F_c_o * _tanh(v2 / v_eps_o) + B_o * v2 if fric_o else 0.0
         ob = self.rfob2
-        fric = ob.F_c * _tanh(v2 / ob.v_eps) + ob.B * v2 if (ob.F_c or ob.B) else 0.0
         f = ob.f_hat
-        f += a_rfob2 * (ob.K_tn * i2 - ob.M_n * (v2 - ob.v_prev) / dt - fric - f)
+        f += a_rfob2 * (K_tn_o * i2 - M_n_o * (v2 - ob.v_prev) / dt - fric - f)
         ob.v_prev = v2
         ob.f_hat = fext2 = f
         # 4. force control (eq. 9-10) + acceleration control (DOB)
         if self.active:
-            fc = self.force
             t = self.t_active
             ramp = self.ramp_s
             s = 1.0 if t >= ramp else t / ramp
             self.t_active = t + dt
-            lim = fc.f_max  # saturate(f, f_max): clamp, NaN -> 0
-            f1 = f_cmd_v if -lim <= f_cmd_v <= lim else lim if f_cmd_v > lim else -lim if f_cmd_v < -lim else 0.0
-            f2 = f_cmd_omega if -lim <= f_cmd_omega <= lim else (
-                lim if f_cmd_omega > lim else -lim if f_cmd_omega < -lim else 0.0)
+            # saturate(f, f_max): clamp, NaN -> 0
+            f1 = f_cmd_v if -f_max <= f_cmd_v <= f_max else (
+                f_max if f_cmd_v > f_max else -f_max if f_cmd_v < -f_max else 0.0)
+            f2 = f_cmd_omega if -f_max <= f_cmd_omega <= f_max else (
+                f_max if f_cmd_omega > f_max else -f_max if f_cmd_omega < -f_max else 0.0)
             f1 = s * f1
             f2 = s * f2
-            M_n = fc.M_n
-            K_f = fc.K_f
-            c = fc.B_v / M_n
-            K_tn = self.dob1.K_tn
-            # ẍ_ref = K_f·(f_cmd − f̂_ext) − B_v·ẋ/M_n        (9), (10) + virtual damping
+            # ẍ_ref = K_f·(f_cmd − f̂_ext) − B_v·ẋ/M_n        (9), (10) + virtual damping; c = B_v/M_n
             a1 = K_f * (f1 - fext1) - c * v1
             a2 = K_f * (f2 - fext2) - c * v2
             # I_ref = (M_n·ẍ_ref + f̂_dis)/K_tn, |I| ≤ I_max   (acceleration control)
-            lim = fc.I_max
             u = (M_n * a1 + fdis1) / K_tn
-            self.current1 = u if -lim <= u <= lim else lim if u > lim else -lim if u < -lim else 0.0
+            self.current1 = u if -I_max <= u <= I_max else I_max if u > I_max else -I_max if u < -I_max else 0.0
             u = (M_n * a2 + fdis2) / K_tn
-            self.current2 = u if -lim <= u <= lim else lim if u > lim else -lim if u < -lim else 0.0
+            self.current2 = u if -I_max <= u <= I_max else I_max if u > I_max else -I_max if u < -I_max else 0.0
             active = True
         else:
             f1 = 0.0
             f2 = 0.0
             active = False
         # 5. eq. 7-8 from the measured positions, saturated at ±V_max, ±Ω_max
-        vg = self.vcmd
-        vc = vg._kv * x1  # (7)
-        wc = vg._kw * x2  # (8)
-        lim = vg.V_max
-        if vc > lim:
-            vc = lim
-        elif vc < -lim:
-            vc = -lim
-        lim = vg.Omega_max
-        if wc > lim:
-            wc = lim
-        elif wc < -lim:
-            wc = -lim
+        vc = kv * x1  # (7)
+        wc = kw * x2  # (8)
+        if vc > V_max:
+            vc = V_max
+        elif vc < -V_max:
+            vc = -V_max
+        if wc > W_max:
+            wc = W_max
+        elif wc < -W_max:
+            wc = -W_max
         return _tuple_new(DeviceOutput, (x1, x2, v1, v2, fh1, fh2, -fext1, -fext2, f1, f2, vc, wc, active))
 
     def _prepare(self, dt: float) -> None:
-        """Constants of a tick of ``dt`` s: each filter's gain ``1 − e^{−g·dt}`` (also stored in
-        the component's own cache, as its update would) and whether one plant sub-step covers
-        it (LinearMotorAxis.advance's rule)."""
+        """Constants of a tick of ``dt`` s for :meth:`step`: each filter's gain
+        ``1 − e^{−g·dt}`` (also stored in the component's own cache, as its update would),
+        whether one plant sub-step covers dt (LinearMotorAxis.advance's rule), and the
+        components' parameters.  Those are fixed after construction (copied from the frozen
+        DeviceParams; the hand's K_h, B_h, which set_operator changes, are read every tick), so
+        they are gathered here, like the gains, rather than read attribute by attribute on
+        every tick; :meth:`configure` and :meth:`set_operator` gather them again."""
         alphas = []
         for obj in (self.vel1, self.vel2, self.dob1, self.dob2, self.rfob1, self.rfob2):
             if dt != obj._dt:
                 obj._dt = dt
                 obj._a = 1.0 - _exp(-obj.g * dt)
             alphas.append(obj._a)
-        self._alphas = tuple(alphas)
-        self._one_substep = all(dt <= p.h_max * 1.000001 for p in (self.plant1, self.plant2))
+        p1, p2, fc, vg = self.plant1, self.plant2, self.force, self.vcmd
+        obs = tuple((o.K_tn, o.M_n, o.F_c, o.B, o.v_eps, bool(o.F_c or o.B))
+                    for o in (self.dob1, self.dob2, self.rfob1, self.rfob2))
+        self._consts = (*alphas,
+                        p1.K_t, p1.F_c, p1.v_eps, p1.B, p1.M, p1.L_max, p1.k_stop, p1.b_stop,
+                        p2.K_t, p2.F_c, p2.v_eps, p2.B, p2.M, p2.L_max, p2.k_stop, p2.b_stop,
+                        self.encoder.resolution, *obs,
+                        fc.f_max, fc.M_n, fc.K_f, fc.B_v / fc.M_n, self.dob1.K_tn, fc.I_max,
+                        vg._kv, vg._kw, vg.V_max, vg.Omega_max)
+        self._one_substep = all(dt <= p.h_max * 1.000001 for p in (p1, p2))
         self._dt = dt
 
     def _step_plain(self, dt: float, f_cmd_v: float, f_cmd_omega: float,

@@ -270,8 +270,24 @@ def _circle_of(kind: int, d: tuple) -> tuple[float, float, float]:
     return cx, cy, math.hypot(hx, hy)
 
 
+_near_last: list = [None]  # (weak reference to the world, D, length, tol, index) of the last lookup
+
+
 def _near_index(world: World, D: float, length: float, tol: float) -> "_NearIndex | None":
-    """The cached prefilter for (world, D, length, tol); None when it cannot be used."""
+    """The cached prefilter for (world, D, length, tol); None when it cannot be used.  The last
+    one found is kept aside (every motion step asks for the same one)."""
+    last = _near_last[0]
+    if last is not None and last[0]() is world and last[1] == D and last[2] == length and last[3] == tol:
+        return last[4]
+    index = _near_index_lookup(world, D, length, tol)
+    try:
+        _near_last[0] = (weakref.ref(world), D, length, tol, index)
+    except TypeError:  # not weak-referenceable: no shortcut
+        _near_last[0] = None
+    return index
+
+
+def _near_index_lookup(world: World, D: float, length: float, tol: float) -> "_NearIndex | None":
     try:
         per_world = _near_cache.get(world)
     except TypeError:  # not weak-referenceable / hashable: no cache, no prefilter

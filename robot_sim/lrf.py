@@ -107,7 +107,11 @@ def cast(world: World, pose_xytheta, params: LrfParams,
         if rng is None:
             raise ValueError("cast: an rng is required when noise_sigma > 0")
         ranges = ranges + rng.normal(0.0, params.noise_sigma, ranges.shape[0])
-    keep = np.flatnonzero((ranges >= params.range_min) & (ranges <= params.range_max))
+    valid = ranges >= params.range_min
+    valid &= ranges <= params.range_max
+    keep = valid.nonzero()[0]  # np.flatnonzero without its Python wrapper
+    if keep.shape[0] == ranges.shape[0]:  # every beam returned: angles[keep], ranges[keep] without the gathers
+        return Scan(angles=angles.copy(), ranges=ranges, index=keep)
     return Scan(angles=angles[keep], ranges=ranges[keep], index=keep)
 
 
@@ -171,6 +175,21 @@ def _segment_terms(segments: np.ndarray):
     if not segments.flags.writeable:
         _seg_cache[0], _seg_cache[1] = segments, out
     return out
+
+
+_arange_cache: dict = {}
+
+
+def _segment_index(n: int) -> np.ndarray:
+    """np.arange(n), read-only, cached."""
+    a = _arange_cache.get(n)
+    if a is None:
+        a = np.arange(n)
+        a.flags.writeable = False
+        if len(_arange_cache) > 64:
+            _arange_cache.clear()
+        _arange_cache[n] = a
+    return a
 
 
 _circ_cache: list = [None, None]
@@ -238,8 +257,8 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
                 chunks.append(ext_beam[first:last])
                 counts.append(last - first)
             bk = np.concatenate(chunks)
-            if bk.size:
-                si = np.repeat(np.arange(S), counts)
+            if bk.shape[0]:
+                si = _segment_index(S).repeat(np.array(counts))  # np.repeat(np.arange(S), counts)
                 dx = cos_d.take(bk)
                 dy = sin_d.take(bk)
                 denom = dx * ey.take(si) - dy * ex.take(si)
@@ -288,13 +307,41 @@ def make_rng(params: LrfParams) -> np.random.Generator:
 def scan_to_points(angles, ranges, mount_x: float = 0.0, mount_y: float = 0.0,
                    mount_yaw: float = 0.0) -> np.ndarray:
     """Sensor-frame returns -> (M, 2) points in the robot frame Sigma_LC (x forward, y left)."""
-    a = np.asarray(angles, dtype=float) + mount_yaw
     r = np.asarray(ranges, dtype=float)
-    out = np.empty((r.shape[0] if r.ndim else 1, 2)) if a.ndim <= 1 and r.ndim <= 1 and a.shape == r.shape else None
-    if out is None:  # unusual shapes: the general (broadcasting) form
-        return np.column_stack([mount_x + r * np.cos(a), mount_y + r * np.sin(a)])
-    np.multiply(r, np.cos(a), out=out[:, 0])
+    trig = _beam_trig(angles, mount_yaw) if r.ndim == 1 else None
+    if trig is not None and trig[0].shape == r.shape:
+        cos_a, sin_a = trig
+    else:
+        a = np.asarray(angles, dtype=float) + mount_yaw
+        if not (a.ndim <= 1 and r.ndim <= 1 and a.shape == r.shape):  # unusual shapes: the general (broadcasting) form
+            return np.column_stack([mount_x + r * np.cos(a), mount_y + r * np.sin(a)])
+        cos_a, sin_a = np.cos(a), np.sin(a)
+    out = np.empty((r.shape[0] if r.ndim else 1, 2))
+    np.multiply(r, cos_a, out=out[:, 0])
     out[:, 0] += mount_x
-    np.multiply(r, np.sin(a), out=out[:, 1])
+    np.multiply(r, sin_a, out=out[:, 1])
     out[:, 1] += mount_y
     return out
+
+
+# Consecutive scans usually return the same beams, so the same angle array: its cos and sin
+# (of ``float64(angles) + mount_yaw``, exactly as computed above) are kept for the last angle
+# array seen, recognised by its bytes, dtype and the mount yaw (with the sign of a zero yaw).
+_trig_cache: list = [None]  # (angle bytes, dtype, yaw, sign of yaw, cos, sin)
+
+
+def _beam_trig(angles, mount_yaw):
+    """(cos, sin) of ``float64(angles) + mount_yaw`` for a 1-D angle array (read-only arrays,
+    cached for the last angles), or None for other input."""
+    if type(angles) is not np.ndarray or angles.ndim != 1 or angles.dtype.kind not in "fiu" or type(mount_yaw) is not float:
+        return None
+    key = angles.tobytes()
+    c = _trig_cache[0]
+    sign = math.copysign(1.0, mount_yaw)
+    if c is not None and c[0] == key and c[1] == angles.dtype and c[2] == mount_yaw and c[3] == sign:
+        return c[4], c[5]
+    a = np.asarray(angles, dtype=float) + mount_yaw
+    cos_a, sin_a = np.cos(a), np.sin(a)
+    cos_a.flags.writeable = sin_a.flags.writeable = False
+    _trig_cache[0] = (key, angles.dtype, mount_yaw, sign, cos_a, sin_a)
+    return cos_a, sin_a

@@ -228,26 +228,45 @@ class World:
 
     def crosses_start(self, p0, p1) -> bool:
         """Whether the move p0 -> p1 crosses the start line."""
-        return segments_cross(self.start_line, p0, p1)
+        return _cross(*self._line_floats[0], float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
 
     def crosses_finish(self, p0, p1) -> bool:
         """Whether the move p0 -> p1 crosses the finish line."""
-        return segments_cross(self.finish_line, p0, p1)
+        return _cross(*self._line_floats[1], float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
+
+    @property
+    def _line_floats(self) -> tuple:
+        """((ax, ay, bx, by) of the start line, the same of the finish line) as Python floats:
+        what :func:`segments_cross` reads from the arrays, without the per-call array
+        conversion (the robot asks twice per motion step).  Cached while the arrays are the
+        read-only ones of a loaded world; writable arrays are read afresh every time."""
+        c = self.__dict__.get("_line_floats_cache")
+        if c is not None and c[0] is self.start_line and c[1] is self.finish_line:
+            return c[2]
+        lines = (_line_floats(self.start_line), _line_floats(self.finish_line))
+        if all(isinstance(a, np.ndarray) and not a.flags.writeable for a in (self.start_line, self.finish_line)):
+            self.__dict__["_line_floats_cache"] = (self.start_line, self.finish_line, lines)  # frozen: no setattr
+        return lines
+
+
+def _line_floats(line) -> tuple[float, float, float, float]:
+    (ax, ay), (bx, by) = np.asarray(line, dtype=float).tolist()
+    return ax, ay, bx, by
 
 
 def segments_cross(line, p0, p1) -> bool:
     """Whether segment p0-p1 intersects segment ``line`` ((2, 2)); touching counts."""
-    (ax, ay), (bx, by) = np.asarray(line, dtype=float)
-    px, py = float(p0[0]), float(p0[1])
-    qx, qy = float(p1[0]), float(p1[1])
+    return _cross(*_line_floats(line), float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
 
-    def orient(ux, uy, vx, vy, wx, wy):
-        return (vx - ux) * (wy - uy) - (vy - uy) * (wx - ux)
 
-    d1 = orient(ax, ay, bx, by, px, py)
-    d2 = orient(ax, ay, bx, by, qx, qy)
-    d3 = orient(px, py, qx, qy, ax, ay)
-    d4 = orient(px, py, qx, qy, bx, by)
+def _cross(ax: float, ay: float, bx: float, by: float, px: float, py: float, qx: float, qy: float) -> bool:
+    """:func:`segments_cross` on floats: line a-b against the move p-q.  The orientation
+    ``orient(u, v, w) = (vx - ux)·(wy - uy) - (vy - uy)·(wx - ux)`` is written out four times
+    (once per end point) rather than called: this runs on every motion step."""
+    d1 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)  # orient(a, b, p)
+    d2 = (bx - ax) * (qy - ay) - (by - ay) * (qx - ax)  # orient(a, b, q)
+    d3 = (qx - px) * (ay - py) - (qy - py) * (ax - px)  # orient(p, q, a)
+    d4 = (qx - px) * (by - py) - (qy - py) * (bx - px)  # orient(p, q, b)
     if d1 * d2 > 0 or d3 * d4 > 0:
         return False
     if d1 == 0 and d2 == 0:  # collinear: do the projections overlap?

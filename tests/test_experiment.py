@@ -79,7 +79,7 @@ def test_metrics_of_a_hand_checkable_run():
 def test_the_experiment_command_writes_csv_table_and_figures(tmp_path):
     out = tmp_path / "exp"
     proc = subprocess.run([sys.executable, "-m", "daemon", "experiment", "--subjects", "B,C",
-                           "--methods", "conventional,proposed", "--time-limit", "8", "--workers", "2",
+                           "--methods", "conventional,proposed", "--time-limit", "8", "--workers", "2", "--record",
                            "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     csv_text = (out / "metrics.csv").read_text()
@@ -94,6 +94,13 @@ def test_the_experiment_command_writes_csv_table_and_figures(tmp_path):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert np.var(mpimg.imread(p)) > 0.0, p.name
     assert len(list((out / "runs").glob("*.npz"))) == 4
+    from mcap.reader import make_reader
+
+    mcaps = sorted((out / "mcap").glob("*.mcap"))
+    assert len(mcaps) == 4
+    with open(mcaps[0], "rb") as fh:
+        topics = {ch.topic for ch in make_reader(fh).get_summary().channels.values()}
+    assert {"/scan", "/tf", "/assist/force", "/device/state"} <= topics
 
 
 def test_bad_experiment_arguments_are_one_line():

@@ -226,4 +226,10 @@ def test_more_beams_than_configured_are_accepted_and_used():
                  mount_yaw=0.0).to_bytes())
     h.tick()
     assert h.node.links["robot/scan"].rejected == 0
-    assert h.node.out.ttc == pytest.approx((1.15 - CFG.robot.length / 2) / 0.4, rel=1e-3)
+    # the nearest point in the |y| < D band of the 1 m arc, from the front edge, at 0.4 m/s
+    from reference_ttc import reference_ttc
+
+    a32, r32 = angles.astype("<f4").astype(float), ranges.astype("<f4").astype(float)
+    pts = [(0.15 + r * math.cos(a), r * math.sin(a)) for a, r in zip(a32, r32)]
+    assert h.node.out.ttc == pytest.approx(reference_ttc(pts, 0.4, 0.0, CFG.robot.D, 0.01, CFG.robot.length), rel=1e-6)
+    assert h.node.out.ttc < (1.15 - CFG.robot.length / 2) / 0.4  # the arc's sides are nearer than its middle

@@ -121,27 +121,29 @@ class ProposedAssist:
         # Step 2: no force while the collision possibility is low.
         in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)
         arc_omega = v_res * self._curvature  # eq. 26: omega_i = v_res / r_i
-        arc_ttc = np.full(arc_omega.shape, math.inf)
         chosen, v_avo = -1, math.nan
         target_v = target_omega = 0.0
         if not in_danger:
             self.case = 0
+            arc_ttc = np.full(arc_omega.shape, math.inf)
         else:
             # Step 3 (eq. 24-27): TTC of every candidate arc at the same v_res.
             arc_ttc = arcs_time_to_collision(pts, v_res, arc_omega, max_length=self._ranges, **kw)
             # Step 4, with hysteresis when coming out of Case 2.
             safe = arc_ttc >= (p.T_th * band if self.case == 2 else p.T_th)
             change = np.abs(arc_omega - omega_res)
-            if safe.any():
+            # (reductions through the ufunc / ndarray methods: np.any, np.argmin, .max() without
+            # their Python wrappers, the same results)
+            if np.logical_or.reduce(safe):
                 # Case 1 (eq. 28-29): the safe arc closest to the current motion.
                 self.case = 1
-                chosen = int(np.argmin(np.where(safe, change, np.inf)))
+                chosen = int(np.where(safe, change, np.inf).argmin())
             else:
                 # Case 2 (eq. 31-33): the arc with the largest TTC (ties: least change),
                 # and the speed at which that TTC would equal T_th.
                 self.case = 2
-                best = arc_ttc == arc_ttc.max()
-                chosen = int(np.argmin(np.where(best, change, np.inf)))
+                best = arc_ttc == np.maximum.reduce(arc_ttc)
+                chosen = int(np.where(best, change, np.inf).argmin())
                 # eq. 31, capped at v_res: inside the hysteresis band TTC_q may exceed T_th,
                 # and Case 2 must never push toward more speed.
                 v_avo = v_res * min(float(arc_ttc[chosen]) / p.T_th, 1.0)

@@ -32,7 +32,7 @@ def as_points(points) -> np.ndarray:
         return pts.reshape(0, 2)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"points must be an (M, 2) array, got shape {pts.shape}")
-    if not np.all(np.isfinite(pts)):
+    if not np.logical_and.reduce(np.isfinite(pts), axis=None):  # np.all without its Python wrapper
         raise ValueError("points must be finite (drop no-return beams before calling)")
     return pts
 
@@ -72,22 +72,31 @@ def arc_path_lengths(points: np.ndarray, radii: np.ndarray, half_width: float) -
 # * the annulus test runs on all pairs, the angle (atan2, mod) only on the pairs inside it;
 # * with a finite max_length, pairs whose point is provably out of range are skipped (see
 #   _arcs_ttc);
-# * the points are validated once per scan (PreparedPoints) when several TTCs are wanted.
+# * the points are validated once per scan (PreparedPoints) when several TTCs are wanted;
+# * reductions and index searches call the ufunc / ndarray methods directly (ufunc.reduce for
+#   .min() / .any(), a.nonzero()[0] for np.flatnonzero, a.take(a.nonzero()[0]) for a[mask]):
+#   the same results without numpy's Python-level wrappers, which cost as much as the work on
+#   these array sizes.
 def _columns(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+    cols = points.T.copy()  # both columns, each contiguous, in one copy
+    return cols[0], cols[1]
 
 
 def _touched(px: np.ndarray, py: np.ndarray, half_width: float, length: float) -> bool:
     if px.shape[0] == 0:
         return False
-    return bool(((np.abs(px) <= 0.5 * length) & (np.abs(py) <= half_width)).any())
+    inside = np.abs(px) <= 0.5 * length
+    inside &= np.abs(py) <= half_width
+    return bool(np.logical_or.reduce(inside))
 
 
 def _straight(px: np.ndarray, py: np.ndarray, half_width: float) -> float:
     if px.shape[0] == 0:
         return math.inf
     # min of x over the band (points are finite, so inf means an empty band)
-    return float(np.where((np.abs(py) < half_width) & (px > 0.0), px, np.inf).min())
+    band = np.abs(py) < half_width
+    band &= px > 0.0
+    return float(np.minimum.reduce(np.where(band, px, np.inf)))
 
 
 def _swept_angles(sgn, ymr_s: np.ndarray, px_s: np.ndarray) -> np.ndarray:
@@ -116,21 +125,23 @@ def _arc_lengths(px: np.ndarray, py: np.ndarray, r: np.ndarray, half_width: floa
         if dist2 is None:
             dist2 = px2 + py * py
         reach2 = reach * reach
-        near = dist2 <= reach2.max(initial=-np.inf)
+        near = dist2 <= np.maximum.reduce(reach2, initial=-np.inf)
         if x_min is not None:
             near &= px >= x_min
-        if not near.all():
-            px, py, px2, dist2 = px[near], py[near], px2[near], dist2[near]
+        keep = near.nonzero()[0]
+        if keep.shape[0] != near.shape[0]:
+            px, py, px2, dist2 = px.take(keep), py.take(keep), px2.take(keep), dist2.take(keep)
     m = px.shape[0]
     ymr = py - r  # (N, M): y - r
     d2 = ymr * ymr  # numpy's ymr ** 2 is this square
     d2 += px2  # x * x + (y - r) ** 2
     abs_r = np.abs(r)
     inner = np.maximum(abs_r - half_width, 0.0)
-    swept = (d2 > inner * inner) & (d2 < (abs_r + half_width) ** 2)
+    swept = d2 > inner * inner
+    swept &= d2 < (abs_r + half_width) ** 2
     if reach is not None:
         swept &= dist2 <= reach2[:, None]
-    idx = np.flatnonzero(swept)
+    idx = swept.ravel().nonzero()[0]
     theta_min = np.full(n, np.inf)
     if idx.size:
         ai = idx // m
@@ -147,12 +158,13 @@ def _arc_length_one(prep: "PreparedPoints", r: float, half_width: float) -> floa
     abs_r = abs(r)
     inner = max(abs_r - half_width, 0.0)
     outer = abs_r + half_width
-    swept = (d2 > inner * inner) & (d2 < outer * outer)
-    idx = np.flatnonzero(swept)
+    swept = d2 > inner * inner
+    swept &= d2 < outer * outer
+    idx = swept.nonzero()[0]
     if not idx.size:
         return abs_r * math.inf
     sgn = 1.0 if r > 0.0 else -1.0 if r < 0.0 else float(np.sign(r))
-    return abs_r * float(_swept_angles(sgn, ymr.take(idx), prep.px.take(idx)).min())
+    return abs_r * float(np.minimum.reduce(_swept_angles(sgn, ymr.take(idx), prep.px.take(idx))))
 
 
 class PreparedPoints:
@@ -204,38 +216,65 @@ def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: fl
     if n > 64:  # the array form
         return _arcs_ttc_arrays(prep, v, omegas, half_width, omega_th, length, limit)
     # Per-arc bookkeeping with Python floats (the same IEEE double operations as the array
-    # form below, fewer numpy calls for the usual few tens of arcs).
+    # form below, fewer numpy calls for the usual few tens of arcs).  One pass gathers the
+    # arcs, their radii (eq. 17), limits, reaches and the bound of _behind_limit (inlined, see
+    # there).
     oms = omegas.tolist()
     lims = limit.tolist()
     vf = float(v)
-    # Step 1-1: |omega| < Omega_th is straight motion (Step 1-2A), otherwise an arc (1-2B).
-    straight = [abs(w) < omega_th for w in oms]
     lengths = [math.inf] * n
-    if any(straight):
+    straight, arcs, radii, lim, reach = [], [], [], [], []
+    any_finite = False
+    behind = True  # the _behind_limit bound exists (every limit finite, T < 3 pi / 2)
+    lowest = 0.0
+    isfinite, pi, sin = math.isfinite, math.pi, math.sin
+    for i, w in enumerate(oms):
+        # Step 1-1: |omega| < Omega_th is straight motion (Step 1-2A), otherwise an arc (1-2B).
+        if abs(w) < omega_th:
+            straight.append(i)
+            continue
+        r = vf / w  # eq. 17
+        x = lims[i]
+        arcs.append(i)
+        radii.append(r)
+        lim.append(x)
+        if isfinite(x):
+            any_finite = True
+            reach.append((x + half_width) * (1.0 + 1e-9) + 1e-9)
+            if behind:
+                ar = abs(r)
+                if not ar > 0.0:
+                    behind = False
+                else:
+                    t = x / ar * (1.0 + 1e-9) + 1e-9
+                    if t >= 1.5 * pi:
+                        behind = False
+                    elif t > pi:
+                        lowest = min(lowest, (ar + half_width) * sin(t))
+        else:
+            reach.append(math.inf)
+            behind = False
+    if straight:
         sl = _straight(prep.px, prep.py, half_width)
-        for i, st in enumerate(straight):
-            if st:
-                lengths[i] = sl
-    arcs = [i for i in range(n) if not straight[i]]
+        for i in straight:
+            lengths[i] = sl
     if arcs:
-        radii = [vf / oms[i] for i in arcs]  # eq. 17
         # A point in arc i's annulus whose centre-path length l is within the arc's limit lies
         # within l + D of the robot centre (|P| <= l for the centre-path point P at the same
         # angle, |Q - P| < D), so farther points are skipped for that arc: the result is the
         # same (a 1e-9 relative margin covers rounding).
-        lim = [lims[i] for i in arcs]
-        reach = x_min = None
-        if any(math.isfinite(x) for x in lim):
-            reach = np.array([(x + half_width) * (1.0 + 1e-9) + 1e-9 if math.isfinite(x) else math.inf for x in lim])
-            x_min = _behind_limit(lim, radii, half_width)
-        rows = _arc_lengths(prep.px, prep.py, np.array(radii)[:, None], half_width, reach, prep.px2(),
-                            prep.dist2() if reach is not None else None, x_min).tolist()
+        if any_finite:
+            x_min = lowest - (1e-6 * (max(map(abs, radii)) + half_width) + 1e-12) if behind else None
+            rows = _arc_lengths(prep.px, prep.py, np.array(radii)[:, None], half_width, np.array(reach),
+                                prep.px2(), prep.dist2(), x_min).tolist()
+        else:
+            rows = _arc_lengths(prep.px, prep.py, np.array(radii)[:, None], half_width, None, prep.px2()).tolist()
         for i, l in zip(arcs, rows):
             lengths[i] = l
     out = [math.inf] * n
     half_len = 0.5 * length
     for i, l in enumerate(lengths):
-        if l <= lims[i] and math.isfinite(l):
+        if l <= lims[i] and isfinite(l):
             # Eq. 21, from the front edge of the footprint (length/2 ahead of the centre).
             out[i] = max(l - half_len, 0.0) / vf
     return np.array(out, dtype=float).reshape(omegas.shape)

@@ -85,6 +85,8 @@ def run_node(name: str, config) -> int:
     clock = RealClock()
     bus = ZenohBus(zenoh_settings(config, name))
     node = node_class(name)(config, bus, clock)
+    from daemon.net.probe import start_probe  # {ns}/{name}/net: host and link round trips (status)
+    probe = start_probe(bus, config, name)
     runner = NodeRunner(node)
     hang = Hang()
     loop = LoopRunner(clock, runner.base_period_s, hang.wrap(runner.tick), name=f"{name}-loop")
@@ -120,6 +122,7 @@ def run_node(name: str, config) -> int:
         time.sleep(FLUSH_S)
     if token is not None:
         token.close()
+    probe.close()
     bus.close()
     notifier.close()
     if failed:

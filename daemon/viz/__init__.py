@@ -15,3 +15,6 @@
 
 Nothing here is imported by the nodes: the viz code is a Zenoh client like ``status``/``set``.
 """
+
+DEFAULT_HOST = "127.0.0.1"  # the live server listens on loopback unless told otherwise
+DEFAULT_PORT = 8765  # Foxglove's usual WebSocket port

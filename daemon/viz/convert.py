@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import msgpack
 import numpy as np
+from foxglove import messages as fm
 
 from daemon.messages import AssistDebug, AssistForce, CmdVel, DecodeError, DeviceState, Odom, RobotEvent, Scan
 
@@ -55,6 +56,7 @@ TRAIL_PERIOD_NS = 500_000_000  # /robot/trail at 2 Hz
 TRAIL_MIN_STEP_M = 0.02
 TRAIL_MAX_POINTS = 4000
 ARC_POINTS = 16
+COLOR_LEVELS = 20  # TTC colour steps of T_th / 20
 
 
 @dataclass(frozen=True)
@@ -81,14 +83,8 @@ class Out:
 
 
 # --------------------------------------------------------------------------- channel table
-def _fox(name: str):
-    from foxglove import messages as fm
-
-    return getattr(fm, name)
-
-
 def _proto(topic: str, cls: str, source: str, doc: str) -> ChannelSpec:
-    s = _fox(cls).get_schema()
+    s = getattr(fm, cls).get_schema()
     return ChannelSpec(topic, "protobuf", s.name, s.encoding, bytes(s.data), source, doc)
 
 
@@ -167,23 +163,23 @@ def generic_spec(suffix: str) -> ChannelSpec:
 # --------------------------------------------------------------------------- small helpers
 def _ts(ns: int):
     ns = max(0, int(ns))
-    return _fox("Timestamp")(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+    return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
 
 
 def _quat(yaw: float):
-    return _fox("Quaternion")(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
+    return fm.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
 
 
 def _pose(x=0.0, y=0.0, z=0.0, yaw=0.0):
-    return _fox("Pose")(position=_fox("Vector3")(x=float(x), y=float(y), z=float(z)), orientation=_quat(yaw))
+    return fm.Pose(position=fm.Vector3(x=float(x), y=float(y), z=float(z)), orientation=_quat(yaw))
 
 
 def _color(r, g, b, a=1.0):
-    return _fox("Color")(r=float(r), g=float(g), b=float(b), a=float(a))
+    return fm.Color(r=float(r), g=float(g), b=float(b), a=float(a))
 
 
 def _pt(x, y, z=0.0):
-    return _fox("Point3")(x=float(x), y=float(y), z=float(z))
+    return fm.Point3(x=float(x), y=float(y), z=float(z))
 
 
 def _finite_or_none(x: float):
@@ -390,7 +386,7 @@ class Converter:
 
     def _scan(self, m: Scan, pub: int) -> bytes:
         start, end, ranges = self.beam_grid(np.asarray(m.angles, dtype=float), np.asarray(m.ranges, dtype=float))
-        return _fox("LaserScan")(timestamp=_ts(pub), frame_id=BASE_FRAME,
+        return fm.LaserScan(timestamp=_ts(pub), frame_id=BASE_FRAME,
                                  pose=_pose(m.mount_x, m.mount_y, 0.05, m.mount_yaw),
                                  start_angle=start, end_angle=end, ranges=ranges).encode()
 
@@ -401,7 +397,8 @@ class Converter:
         if angles.size == 0:
             g = self._grid
             return float(g[0]), float(g[-1]), [math.nan] * g.size
-        for grid in (self._grid, _own_grid(angles)):
+        for make in (lambda: self._grid, lambda: _own_grid(angles)):
+            grid = make()
             idx = _grid_index(grid, angles)
             if idx is not None:
                 full = np.full(grid.size, np.nan)
@@ -411,8 +408,8 @@ class Converter:
 
     def _odom(self, m: Odom, log_time: int, pub: int) -> list[Out]:
         self.last_odom = m
-        fm_ft = _fox("FrameTransform")(timestamp=_ts(pub), parent_frame_id=WORLD_FRAME, child_frame_id=BASE_FRAME,
-                                       translation=_fox("Vector3")(x=m.x, y=m.y, z=0.0), rotation=_quat(m.theta))
+        fm_ft = fm.FrameTransform(timestamp=_ts(pub), parent_frame_id=WORLD_FRAME, child_frame_id=BASE_FRAME,
+                                       translation=fm.Vector3(x=m.x, y=m.y, z=0.0), rotation=_quat(m.theta))
         outs = [Out("/robot/odom", _dumps({"t": m.t, "seq": m.seq, "x": m.x, "y": m.y, "theta": m.theta, "v": m.v,
                                            "omega": m.omega, "collided": m.collided}), log_time, pub),
                 Out("/tf", fm_ft.encode(), log_time, pub)]
@@ -438,8 +435,8 @@ class Converter:
         outs.append(Out("/assist/arcs", self._motion_scene(m, pub), log_time, pub))
         if m.state != "ok" and self._arcs_shown:
             self._arcs_shown = False
-            dele = _fox("SceneEntityDeletion")(timestamp=_ts(pub), id="arcs")
-            outs.append(Out("/assist/arcs", _fox("SceneUpdate")(deletions=[dele]).encode(), log_time, pub))
+            dele = fm.SceneEntityDeletion(timestamp=_ts(pub), id="arcs")
+            outs.append(Out("/assist/arcs", fm.SceneUpdate(deletions=[dele]).encode(), log_time, pub))
         return outs
 
     def _debug(self, m: AssistDebug, log_time: int, pub: int) -> list[Out]:
@@ -452,7 +449,6 @@ class Converter:
 
     # ---- scenes ---------------------------------------------------------------------------
     def _world_scene(self, t: int) -> bytes:
-        F = _fox
         w = self.world
         grey = _color(0.55, 0.57, 0.62, 1.0)
         cubes = []
@@ -460,90 +456,101 @@ class Converter:
             L = math.hypot(bx - ax, by - ay)
             if L <= 1e-9:
                 continue
-            cubes.append(F("CubePrimitive")(pose=_pose(0.5 * (ax + bx), 0.5 * (ay + by), 0.1, math.atan2(by - ay, bx - ax)),
-                                            size=F("Vector3")(x=L, y=0.03, z=0.2), color=grey))
-        cylinders = [F("CylinderPrimitive")(pose=_pose(cx, cy, 0.1), size=F("Vector3")(x=2 * r, y=2 * r, z=0.2),
+            cubes.append(fm.CubePrimitive(pose=_pose(0.5 * (ax + bx), 0.5 * (ay + by), 0.1, math.atan2(by - ay, bx - ax)),
+                                            size=fm.Vector3(x=L, y=0.03, z=0.2), color=grey))
+        cylinders = [fm.CylinderPrimitive(pose=_pose(cx, cy, 0.1), size=fm.Vector3(x=2 * r, y=2 * r, z=0.2),
                                             bottom_scale=1.0, top_scale=1.0, color=grey)
                      for cx, cy, r in np.asarray(w.circles, float).tolist()]
         lines, texts = [], []
         for name, seg, col in (("start", w.start_line, _color(0.1, 0.8, 0.2)), ("finish", w.finish_line, _color(0.9, 0.2, 0.2))):
             (x0, y0), (x1, y1) = np.asarray(seg, float).tolist()
-            lines.append(F("LinePrimitive")(type=F("LinePrimitiveLineType").LineStrip, thickness=0.04,
+            lines.append(fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.04,
                                             points=[_pt(x0, y0, 0.01), _pt(x1, y1, 0.01)], color=col))
-            texts.append(F("TextPrimitive")(pose=_pose(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.3), billboard=True,
+            texts.append(fm.TextPrimitive(pose=_pose(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.3), billboard=True,
                                             font_size=14.0, scale_invariant=True, color=col, text=name))
         route = np.asarray(w.route, float)
         if route.shape[0] > 1:
-            lines.append(F("LinePrimitive")(type=F("LinePrimitiveLineType").LineStrip, thickness=0.01,
+            lines.append(fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.01,
                                             points=[_pt(x, y, 0.005) for x, y in route.tolist()],
                                             color=_color(0.4, 0.6, 1.0, 0.5)))
-        ent = F("SceneEntity")(timestamp=_ts(t), frame_id=WORLD_FRAME, id="world", cubes=cubes, cylinders=cylinders,
+        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=WORLD_FRAME, id="world", cubes=cubes, cylinders=cylinders,
                                lines=lines, texts=texts)
-        return F("SceneUpdate")(entities=[ent]).encode()
+        return fm.SceneUpdate(entities=[ent]).encode()
 
     def _footprint(self, collided: bool, t: int) -> bytes:
-        F = _fox
         hx, hy = 0.5 * self.length, self.D
         rgb = (0.95, 0.15, 0.15) if collided else (0.2, 0.5, 1.0)
         col = _color(*rgb, 0.9)
-        body = F("CubePrimitive")(pose=_pose(0.0, 0.0, 0.025), size=F("Vector3")(x=2 * hx, y=2 * hy, z=0.05),
+        body = fm.CubePrimitive(pose=_pose(0.0, 0.0, 0.025), size=fm.Vector3(x=2 * hx, y=2 * hy, z=0.05),
                                   color=_color(*rgb, 0.35))
-        outline = F("LinePrimitive")(type=F("LinePrimitiveLineType").LineLoop, thickness=0.015,
+        outline = fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineLoop, thickness=0.015,
                                      points=[_pt(hx, hy, 0.05), _pt(-hx, hy, 0.05), _pt(-hx, -hy, 0.05), _pt(hx, -hy, 0.05)],
                                      color=col)
-        heading = F("ArrowPrimitive")(pose=_pose(0.0, 0.0, 0.06), shaft_length=0.6 * hx, shaft_diameter=0.02,
+        heading = fm.ArrowPrimitive(pose=_pose(0.0, 0.0, 0.06), shaft_length=0.6 * hx, shaft_diameter=0.02,
                                       head_length=0.4 * hx, head_diameter=0.06, color=col)
         lrf = self.config.lrf
-        sensor = F("CylinderPrimitive")(pose=_pose(lrf.mount_x, lrf.mount_y, 0.05), size=F("Vector3")(x=0.06, y=0.06, z=0.05),
+        sensor = fm.CylinderPrimitive(pose=_pose(lrf.mount_x, lrf.mount_y, 0.05), size=fm.Vector3(x=0.06, y=0.06, z=0.05),
                                         bottom_scale=1.0, top_scale=1.0, color=_color(0.1, 0.1, 0.1, 1.0))
-        ent = F("SceneEntity")(timestamp=_ts(t), frame_id=BASE_FRAME, id="footprint", frame_locked=True,
+        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=BASE_FRAME, id="footprint", frame_locked=True,
                                cubes=[body], lines=[outline], arrows=[heading], cylinders=[sensor])
-        return F("SceneUpdate")(entities=[ent]).encode()
+        return fm.SceneUpdate(entities=[ent]).encode()
 
     def _trail_scene(self, t: int) -> bytes:
-        F = _fox
-        line = F("LinePrimitive")(type=F("LinePrimitiveLineType").LineStrip, thickness=0.02,
+        line = fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.02,
                                   points=[_pt(x, y, 0.01) for x, y in self._trail], color=_color(1.0, 0.5, 0.0, 0.9))
-        ent = F("SceneEntity")(timestamp=_ts(t), frame_id=WORLD_FRAME, id="trail", lines=[line])
-        return F("SceneUpdate")(entities=[ent]).encode()
+        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=WORLD_FRAME, id="trail", lines=[line])
+        return fm.SceneUpdate(entities=[ent]).encode()
 
-    def _arc_geometry(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        if self._arc_cache is None or self._arc_cache[0] != (n, self.R_th):
-            curv, ranges = self._candidate
-            self._arc_cache = ((n, self.R_th), curv(n, self.R_th), ranges(n, self.R_th) + 0.5 * self.length)
-        return self._arc_cache[1], self._arc_cache[2]
+    def _arc_lines(self, n: int) -> list:
+        """Per candidate arc: its points (base_link, static) and a cache of its line primitive
+        per colour level, so a scene at 40 Hz costs list look-ups, not geometry."""
+        key = (n, self.R_th, self.T_th)
+        if self._arc_cache is None or self._arc_cache[0] != key:
+            curv_fn, ranges_fn = self._candidate
+            curv, lengths = curv_fn(n, self.R_th), ranges_fn(n, self.R_th) + 0.5 * self.length
+            pts = [arc_points(float(curv[i]), float(lengths[i]), z=0.02) for i in range(n)]
+            chosen = [fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.035,
+                                       points=arc_points(float(curv[i]), float(lengths[i]), z=0.03),
+                                       color=_color(0.0, 0.9, 1.0, 1.0)) for i in range(n)]
+            self._arc_cache = (key, pts, chosen, {})
+        return self._arc_cache
 
     def _arcs_scene(self, m: AssistDebug, t: int) -> bytes:
-        F = _fox
         n = len(m.arc_omega)
         lines = []
         if n >= 3:
-            curv, lengths = self._arc_geometry(n)
+            _key, pts, chosen_lines, by_level = self._arc_lines(n)
             ttc = np.asarray(m.arc_ttc, float)
+            with np.errstate(invalid="ignore"):
+                levels = np.where(np.isfinite(ttc), np.clip(np.rint(ttc / self.T_th * COLOR_LEVELS), 0, COLOR_LEVELS),
+                                  COLOR_LEVELS).astype(int).tolist()
             for i in range(n):
-                chosen = i == m.chosen
-                lines.append(F("LinePrimitive")(
-                    type=F("LinePrimitiveLineType").LineStrip, thickness=0.035 if chosen else 0.012,
-                    points=arc_points(float(curv[i]), float(lengths[i]), z=0.03 if chosen else 0.02),
-                    color=_color(0.0, 0.9, 1.0, 1.0) if chosen else ttc_color(float(ttc[i]), self.T_th)))
-        ent = F("SceneEntity")(timestamp=_ts(t), frame_id=BASE_FRAME, id="arcs", frame_locked=True, lines=lines)
-        return F("SceneUpdate")(entities=[ent]).encode()
+                if i == m.chosen:
+                    lines.append(chosen_lines[i])
+                    continue
+                line = by_level.get((i, levels[i]))
+                if line is None:
+                    line = by_level[(i, levels[i])] = fm.LinePrimitive(
+                        type=fm.LinePrimitiveLineType.LineStrip, thickness=0.012, points=pts[i],
+                        color=ttc_color(levels[i] / COLOR_LEVELS * self.T_th, self.T_th))
+                lines.append(line)
+        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=BASE_FRAME, id="arcs", frame_locked=True, lines=lines)
+        return fm.SceneUpdate(entities=[ent]).encode()
 
     def _motion_scene(self, m: AssistForce, t: int) -> bytes:
         """The current motion's arc, to its collision point (v * TTC; v * T_th if farther),
         and a label with the case and TTC."""
-        F = _fox
         lines, texts = [], []
         o = self.last_odom
         if o is not None and abs(o.v) > 1e-3:
             reach = abs(o.v) * (min(m.ttc, self.T_th) if math.isfinite(m.ttc) else self.T_th)
             k = o.omega / o.v
             pts = arc_points(k, math.copysign(min(reach, 5.0), o.v), z=0.04)  # reversing: drawn backwards
-            lines.append(F("LinePrimitive")(type=F("LinePrimitiveLineType").LineStrip, thickness=0.02, points=pts,
+            lines.append(fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.02, points=pts,
                                             color=_color(1.0, 0.85, 0.0, 1.0)))
         ttc_txt = "inf" if not math.isfinite(m.ttc) else f"{m.ttc:.1f} s"
-        texts.append(F("TextPrimitive")(pose=_pose(0.0, 0.0, 0.5), billboard=True, font_size=14.0, scale_invariant=True,
+        texts.append(fm.TextPrimitive(pose=_pose(0.0, 0.0, 0.5), billboard=True, font_size=14.0, scale_invariant=True,
                                         color=_color(1.0, 1.0, 1.0, 1.0),
                                         text=f"{m.method} · case {m.case} · TTC {ttc_txt}" + ("" if m.state == "ok" else f" · {m.state}")))
-        ent = F("SceneEntity")(timestamp=_ts(t), frame_id=BASE_FRAME, id="motion", frame_locked=True, lines=lines, texts=texts)
-        return F("SceneUpdate")(entities=[ent]).encode()
+        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=BASE_FRAME, id="motion", frame_locked=True, lines=lines, texts=texts)
+        return fm.SceneUpdate(entities=[ent]).encode()

@@ -1,0 +1,345 @@
+"""Recording runs as MCAP files that open in Foxglove.
+
+* :class:`McapRecorder` -- an MCAP writer fed with bus payloads (or decoded messages) and their
+  log time; the channels are :mod:`daemon.viz.convert`'s (the same as the live view).
+* :func:`record_live` -- ``ttc-assist record FILE.mcap [--duration S]``: a Zenoh client that
+  subscribes to every key under the namespace (``{ns}/**``) while the system runs in real time.
+  Log time = arrival on this host (wall clock, ns since the epoch); publish time = the
+  sender's stamp moved onto the wall clock (same host: a shared monotonic clock).
+* :func:`record_virtual_run` -- the same for a :class:`daemon.virtual.VirtualSystem`: a probe
+  bus on the system subscribes to ``{ns}/**`` and a virtual-time sampler writes what arrived;
+  log time = virtual ns.  Usage (e.g. in ``daemon.experiment.simulate``)::
+
+      system = VirtualSystem(cfg, seed=spec.seed)
+      rec = record_virtual_run(system, out_dir / "runs" / f"{spec.subject}_{spec.method}.mcap",
+                               metadata={"subject": spec.subject, "method": spec.method})
+      ...  system.run(...); system.close()
+      rec.close()                   # after system.close(): the safe-stop messages are recorded too
+
+Every file carries an MCAP metadata record ``ttc-assist`` (namespace, world, method, T_th, source
+real|virtual, the effective configuration as TOML, plus the caller's metadata), which
+``ttc-assist plot`` reads back.  Log times are non-decreasing within the file.
+"""
+
+from __future__ import annotations
+
+import datetime
+import signal
+import sys
+import time
+from pathlib import Path
+
+from daemon.viz.convert import Converter, Out, channels, runtime_params_from_config
+
+INBOX_SIZE = 8192
+METADATA_NAME = "ttc-assist"
+LIVE_POLL_S = 0.01
+PROGRESS_PERIOD_S = 0.5
+
+
+class RecordError(RuntimeError):
+    """The recording could not be written (bad path, disk full...)."""
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("ttc-assist")
+    except Exception:
+        return "dev"
+
+
+class McapRecorder:
+    """Writes one run into ``path`` (zstd-compressed chunks, full index and statistics).
+
+    ``record(suffix, payload, log_time_ns)`` converts one bus sample (``suffix`` = its key
+    under the namespace); ``record_message`` takes an already decoded message; ``params``
+    logs ``/system/params``; ``close()`` finishes the file and returns a summary.  Channels and
+    schemas are registered when their first message is written.  A log time earlier than the
+    previous one is raised to it, so log times never decrease.
+    """
+
+    def __init__(self, path, config, *, source: str, stamp_offset_ns: int = 0, metadata: dict | None = None,
+                 world=None, compression: str = "zstd"):
+        from mcap.writer import CompressionType, Writer
+
+        self.path = Path(path)
+        if self.path.suffix != ".mcap":
+            raise RecordError(f"{self.path}: the file name must end in .mcap")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "wb")
+        except OSError as e:
+            raise RecordError(f"{self.path}: cannot write ({e.strerror or e})") from None
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self._w = Writer(self._fh, compression=comp)
+        self._w.start(profile="", library=f"ttc-assist {_version()} (mcap-python)")
+        self.config = config
+        self.converter = Converter(config, stamp_offset_ns=stamp_offset_ns, world=world)
+        self._schemas: dict[tuple, int] = {}
+        self._channels: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self.bytes_in = 0
+        self._last_log = 0
+        self._closed = False
+        meta = {"namespace": config.system.namespace, "world": str(config.robot.world),
+                "method": config.assist.method, "T_th": repr(float(config.proposed.T_th)), "source": source,
+                "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                "ttc_assist": _version()}
+        try:
+            from daemon.config import to_toml
+
+            meta["config"] = to_toml(config, with_doc=False)
+        except Exception:
+            pass
+        meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
+        self.metadata = meta
+        self._w.add_metadata(METADATA_NAME, meta)
+
+    # ---- writing --------------------------------------------------------------------------
+    def _channel_id(self, topic: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is not None:
+            return cid
+        spec = channels().get(topic) or next((s for s in self.converter.extra.values() if s.topic == topic), None)
+        if spec is None:
+            raise KeyError(f"no channel for {topic}")
+        sid = 0
+        if spec.schema_name:
+            k = (spec.schema_name, spec.schema_encoding, spec.schema_data)
+            sid = self._schemas.get(k)
+            if sid is None:
+                sid = self._schemas[k] = self._w.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_data)
+        cid = self._channels[topic] = self._w.register_channel(topic, spec.message_encoding, sid,
+                                                               {"source": spec.source})
+        return cid
+
+    def write(self, outs: list[Out]) -> None:
+        if self._closed:
+            raise RecordError("recording already closed")
+        for o in outs:
+            cid = self._channel_id(o.topic)
+            lt = o.log_time if o.log_time >= self._last_log else self._last_log
+            self._last_log = lt
+            n = self.counts.get(o.topic, 0)
+            try:
+                self._w.add_message(cid, log_time=lt, data=o.data, publish_time=max(0, o.publish_time), sequence=n)
+            except OSError as e:
+                raise RecordError(f"{self.path}: write failed ({e.strerror or e})") from None
+            self.counts[o.topic] = n + 1
+
+    def start(self, log_time: int) -> None:
+        """The static scene (world, footprint) at the start of the recording."""
+        self.write(self.converter.initial(log_time))
+
+    def record(self, suffix: str, payload: bytes, log_time: int) -> None:
+        self.bytes_in += len(payload)
+        self.write(self.converter.convert(suffix, payload, log_time))
+
+    def record_message(self, suffix: str, msg, log_time: int) -> None:
+        self.write(self.converter.convert_message(suffix, msg, log_time))
+
+    def params(self, nested: dict, log_time: int) -> None:
+        self.write(self.converter.params(nested, log_time))
+
+    @property
+    def messages(self) -> int:
+        return sum(self.counts.values())
+
+    def close(self) -> dict:
+        """Finish the file (summary, index, statistics); returns a summary of what was written."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self._w.finish()
+            finally:
+                self._fh.close()
+        return {"path": str(self.path), "messages": self.messages, "counts": dict(sorted(self.counts.items())),
+                "rejected": dict(self.converter.rejected), "bytes": self.path.stat().st_size if self.path.exists() else 0}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# ================================================================== real time
+def _fmt_bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000.0
+    return f"{n:.1f} GB"
+
+
+def format_summary(summary: dict, duration_s: float) -> str:
+    lines = [f"ttc-assist record: wrote {summary['path']}: {summary['messages']} messages in {duration_s:.1f} s, "
+             f"{_fmt_bytes(summary['bytes'])}"]
+    for topic, n in summary["counts"].items():
+        lines.append(f"  {topic:<18} {n:>7}")
+    if summary.get("rejected"):
+        lines.append("  rejected payloads: " + ", ".join(f"{k} {v}" for k, v in summary["rejected"].items()))
+    if summary.get("dropped"):
+        lines.append(f"  dropped (recorder too slow): {summary['dropped']}")
+    return "\n".join(lines)
+
+
+class _Progress:
+    """One refreshed line on a terminal; a plain line every few seconds otherwise."""
+
+    def __init__(self, out, duration_s: float | None):
+        self.out, self.duration = out, duration_s
+        self.tty = bool(getattr(out, "isatty", lambda: False)())
+        self._last = -1e9
+
+    def show(self, elapsed: float, rec: McapRecorder, force: bool = False) -> None:
+        period = PROGRESS_PERIOD_S if self.tty else 5.0
+        if not force and elapsed - self._last < period:
+            return
+        self._last = elapsed
+        c = rec.counts
+        what = (f"{rec.messages} msgs (scan {c.get('/scan', 0)}, odom {c.get('/robot/odom', 0)}, "
+                f"force {c.get('/assist/force', 0)}, device {c.get('/device/state', 0)})")
+        if self.duration:
+            frac = min(1.0, elapsed / self.duration)
+            bar = "#" * int(24 * frac)
+            line = f"[{bar:<24}] {elapsed:5.1f}/{self.duration:.1f} s  {what}"
+        else:
+            line = f"{elapsed:6.1f} s  {what}  (Ctrl-C stops)"
+        if self.tty:
+            self.out.write("\r\x1b[K" + line)
+        else:
+            self.out.write(line + "\n")
+        self.out.flush()
+
+    def done(self) -> None:
+        if self.tty:
+            self.out.write("\n")
+            self.out.flush()
+
+
+def record_live(config, path, *, duration_s: float | None = None, out=sys.stderr, stop=None) -> dict:
+    """Record every key under the namespace until ``duration_s`` (None: until SIGINT/SIGTERM or
+    ``stop()`` returns True).  Returns the summary (see :meth:`McapRecorder.close`)."""
+    from daemon.inspect import open_client
+    from daemon.viz.params import ParamWatcher
+
+    ns = config.system.namespace
+    flag = {"stop": False}
+    old = {}
+    if stop is None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                old[sig] = signal.signal(sig, lambda *_: flag.update(stop=True))
+            except ValueError:  # not the main thread
+                pass
+    offset = time.time_ns() - time.monotonic_ns()
+    rec = McapRecorder(path, config, source="real", stamp_offset_ns=offset)
+    bus = watcher = None
+    progress = _Progress(out, duration_s)
+    t0 = time.monotonic()
+    try:
+        bus = open_client(config)
+        inbox = bus.inbox(f"{ns}/**", size=INBOX_SIZE)
+        rec.start(time.time_ns())
+        alive = sorted(k.rsplit("/", 1)[-1] for k in bus.liveliness_get(f"{ns}/alive/*", timeout_s=1.0))
+        print(f"ttc-assist record: recording {ns} into {rec.path}"
+              + (f" for {duration_s:g} s" if duration_s else " (Ctrl-C stops)")
+              + (f"; nodes up: {', '.join(alive)}" if alive else "; no node is up yet (recording anyway)"),
+              file=out, flush=True)
+        watcher = ParamWatcher(bus, config).start()
+        seen_version = 0
+        t0 = time.monotonic()
+        while True:
+            elapsed = time.monotonic() - t0
+            if flag["stop"] or (stop is not None and stop()) or (duration_s is not None and elapsed >= duration_s):
+                break
+            _drain(inbox, ns, rec, offset)
+            if watcher.version != seen_version and watcher.latest:
+                seen_version = watcher.version
+                rec.params(watcher.latest, time.time_ns())
+            progress.show(elapsed, rec)
+            time.sleep(LIVE_POLL_S)
+        _drain(inbox, ns, rec, offset)
+        progress.show(time.monotonic() - t0, rec, force=True)
+        progress.done()
+        dropped = inbox.dropped
+    finally:
+        if watcher is not None:
+            watcher.stop()
+        summary = rec.close()
+        if bus is not None:
+            bus.close()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    summary["dropped"] = dropped
+    summary["duration_s"] = time.monotonic() - t0
+    return summary
+
+
+def _drain(inbox, ns: str, rec: McapRecorder, offset_ns: int) -> None:
+    cut = len(ns) + 1
+    while (item := inbox.try_recv()) is not None:
+        key, payload, arrival = item
+        rec.record(key[cut:], payload, arrival + offset_ns)
+
+
+# ================================================================== virtual time
+class VirtualRecording:
+    """A :class:`McapRecorder` attached to a :class:`~daemon.virtual.VirtualSystem` (see
+    :func:`record_virtual_run`).  ``close()`` after ``system.close()``."""
+
+    def __init__(self, system, path, *, period_s: float = 0.01, metadata: dict | None = None, world=None):
+        cfg = system.config
+        self.system = system
+        self.ns = cfg.system.namespace
+        meta = {"seed": system.seed, **(metadata or {})}
+        self.recorder = McapRecorder(path, cfg, source="virtual", stamp_offset_ns=0, metadata=meta,
+                                     world=world if world is not None else _system_world(system))
+        self._bus = system.bus()
+        self._inbox = self._bus.inbox(f"{self.ns}/**", size=INBOX_SIZE)
+        now = system.now_ns
+        self.recorder.start(now)
+        self.recorder.params(runtime_params_from_config(cfg), now)
+        self._handle = system.on_sample(period_s, self._sample)
+        self._closed = False
+        self.summary: dict | None = None
+
+    def _sample(self, _system) -> None:
+        _drain(self._inbox, self.ns, self.recorder, 0)
+
+    def close(self) -> dict:
+        if self._closed:
+            return self.summary
+        self._closed = True
+        self._handle.cancel()
+        _drain(self._inbox, self.ns, self.recorder, 0)
+        self.summary = self.recorder.close()
+        self.summary["dropped"] = self._inbox.dropped
+        try:
+            self._bus.close()
+        except Exception:
+            pass
+        return self.summary
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _system_world(system):
+    robot = getattr(system, "nodes", {}).get("robot")
+    return getattr(robot, "world", None)
+
+
+def record_virtual_run(system, path, *, period_s: float = 0.01, metadata: dict | None = None) -> VirtualRecording:
+    """Record a virtual-time run into ``path`` (an ``.mcap``), from now until ``close()``.
+
+    Attach before ``system.run(...)``; call ``close()`` after ``system.close()``.  Writes
+    every ``period_s`` of virtual time what arrived on ``{ns}/**``, with virtual log times.
+    ``metadata`` (e.g. subject, method) is stored in the file's ``ttc-assist`` metadata."""
+    return VirtualRecording(system, path, period_s=period_s, metadata=metadata)
