@@ -42,6 +42,7 @@ __all__ = [
 
 MAX_ARRAY_LEN = 65536
 _INF32 = np.float32(np.inf)
+_F4 = np.dtype("<f4")  # arrays travel as little-endian float32 (a dtype object: no string to parse per call)
 _min_reduce = np.minimum.reduce
 _max_reduce = np.maximum.reduce
 
@@ -151,7 +152,7 @@ def _array_kind(values: str = "finite") -> _Kind:
             raise _Bad(f"byte length {len(v)} is not a multiple of 4")
         if len(v) > 4 * MAX_ARRAY_LEN:
             raise _Bad(f"length {len(v) // 4} exceeds {MAX_ARRAY_LEN}")
-        a = np.frombuffer(v, "<f4")
+        a = np.frombuffer(v, _F4)
         if a.shape[0]:
             # fast acceptance: min/max propagate NaN, so one or two reductions decide validity;
             # anything they do not accept goes through the checks below (same errors).  The
@@ -175,7 +176,7 @@ def _array_kind(values: str = "finite") -> _Kind:
         return a
 
     def enc(a):
-        b = np.asarray(a, "<f4")
+        b = np.asarray(a, _F4)
         if b.ndim != 1:
             b = b.reshape(-1)
         return b.tobytes()

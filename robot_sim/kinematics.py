@@ -16,6 +16,7 @@ tends smoothly to the straight line ``v*dt`` as omega -> 0 (a series is used whe
 from __future__ import annotations
 
 import math
+from operator import itemgetter as _itemgetter
 from typing import NamedTuple, Protocol
 
 
@@ -42,9 +43,8 @@ class RobotState(NamedTuple):
     v: float = 0.0
     omega: float = 0.0
 
-    @property
-    def pose(self) -> tuple[float, float, float]:
-        return (self.x, self.y, self.theta)
+    # (x, y, theta): self[0:3] through a C-level getter (asked several times per motion step)
+    pose = property(_itemgetter(slice(0, 3)), doc="(x, y, theta)")
 
 
 def wrap_angle(a: float) -> float:

@@ -124,6 +124,18 @@ def cast(world: World, pose_xytheta, params: LrfParams,
 # test every beam: the sensor within _NEAR_M of a segment's line or of a circle, or a wedge of
 # almost pi.  Few circles are cast exactly as in ray_ranges (the pair bookkeeping costs more).
 _WEDGE_MARGIN = 1e-6  # rad; float error of the wedge angles is ~1e-15 rad at these distances
+_max_reduce = np.maximum.reduce
+
+
+def _const(x: float) -> np.ndarray:
+    """A read-only 0-d float64 array: as an operand of a float64 array operation it gives the
+    same result as the Python float, without numpy's per-call conversion of a Python scalar."""
+    a = np.array(x, dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
+_ZERO, _ONE, _INF = _const(0.0), _const(1.0), _const(math.inf)
 _NEAR_M = 1e-3  # m
 _WIDE = math.pi - 1e-3  # rad
 _angles_cache: dict = {}
@@ -205,6 +217,25 @@ def _circle_rows(circles: np.ndarray) -> list:
     return rows
 
 
+_dir_cache: list = [None]  # (sth, sign of sth, angles, cos, sin) of the last call
+
+
+def _directions(sth: float, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin) of the global beam directions ``sth + angles`` (read-only); the last ones are
+    reused while the sensor heading stays the same (a robot driving straight)."""
+    c = _dir_cache[0]
+    sign = math.copysign(1.0, sth)
+    if c is not None and c[0] == sth and c[1] == sign and c[2] is angles:
+        return c[3], c[4]
+    directions = sth + angles
+    cos_d = np.cos(directions)
+    sin_d = np.sin(directions)
+    cos_d.flags.writeable = sin_d.flags.writeable = False
+    if not angles.flags.writeable:  # only a read-only array can be recognised again by identity
+        _dir_cache[0] = (sth, sign, angles, cos_d, sin_d)
+    return cos_d, sin_d
+
+
 def _beam_range(ext_list: list, K: int, lo: float, width: float, full: bool) -> tuple[int, int]:
     """[first, last) in the extended beam list of the beams whose angle lies in the wedge
     [lo, lo + width] (+- margin) modulo 2 pi; ``lo`` relative to the sensor heading in
@@ -229,10 +260,9 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
         return ray_ranges(origin, sth + angles, segments, circles)
     ext_list, ext_beam = ext
     K = angles.shape[0]
-    directions = sth + angles
-    cos_d = np.cos(directions)
-    sin_d = np.sin(directions)
-    best = np.full(K, np.inf)
+    cos_d, sin_d = _directions(sth, angles)
+    best = np.empty(K)
+    best.fill(np.inf)  # np.full(K, inf) without its Python wrapper
     with np.errstate(divide="ignore", invalid="ignore"):
         S = segments.shape[0]
         if S:
@@ -265,8 +295,10 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
                 t = num_t_s.take(si) / denom
                 u = (wx.take(si) * dy - wy.take(si) * dx) / denom
                 # ray_ranges also asks denom != 0; 0 <= u <= 1 implies it (x / 0 is inf or nan)
-                hit = (t > 0.0) & (u >= 0.0) & (u <= 1.0)
-                np.minimum.at(best, bk, np.where(hit, t, np.inf))
+                hit = t > _ZERO
+                hit &= u >= _ZERO
+                hit &= u <= _ONE
+                np.minimum.at(best, bk, np.where(hit, t, _INF))
         if circles.shape[0]:  # ray_ranges' circle arithmetic, one circle and its beams at a time
             for cx, cy, rad in _circle_rows(circles):
                 wx = ox - cx
@@ -274,7 +306,8 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
                 c = wx * wx + wy * wy - rad * rad  # as numpy: (wx*wx + wy*wy) - r**2, r**2 = r*r
                 rad = abs(rad)
                 rho = math.hypot(wx, wy)
-                if not (rho - rad >= _NEAR_M):
+                outside = rho - rad >= _NEAR_M
+                if not outside:
                     first, last = K, 2 * K
                 else:
                     half = math.asin(min(rad / rho, 1.0))
@@ -282,11 +315,15 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
                                               not (2.0 * half < _WIDE))
                 # the range is contiguous in the extended list: at most two runs of beams
                 split = (first // K + 1) * K
-                for f, l in ((first, min(last, split)), (split, last)):
-                    if l <= f:
+                runs = [(f % K, f % K + (l - f)) for f, l in ((first, min(last, split)), (split, last)) if l > f]
+                if outside:
+                    # Hidden behind nearer obstacles: from outside, no ray meets the circle before
+                    # rho - rad (computed within ~1e-7 rho of it even for grazing rays), so when
+                    # every beam of the wedge already has a nearer hit the circle changes nothing.
+                    hidden = rho - rad - 1e-6 * (rho + rad) - 1e-9
+                    if all(_max_reduce(best[k0:k1]) < hidden for k0, k1 in runs):
                         continue
-                    k0 = f % K
-                    k1 = k0 + (l - f)
+                for k0, k1 in runs:
                     nb = cos_d[k0:k1] * wx
                     nb += sin_d[k0:k1] * wy  # b = dx * wx + dy * wy
                     disc = nb * nb - c
@@ -294,7 +331,7 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
                     np.negative(nb, out=nb)  # -b
                     t1 = nb - sq
                     t2 = nb + sq
-                    t = np.where(t1 > 0.0, t1, np.where(t2 > 0.0, t2, np.inf))
+                    t = np.where(t1 > _ZERO, t1, np.where(t2 > _ZERO, t2, _INF))
                     np.minimum(best[k0:k1], t, out=best[k0:k1])
     return best
 

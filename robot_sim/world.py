@@ -226,27 +226,30 @@ class World:
             return (0.0, 0.0, 0.0, 0.0)
         return (float(x.min()), float(y.min()), float(x.max()), float(y.max()))
 
+    def __post_init__(self):
+        # The start and finish lines as Python floats, (ax, ay, bx, by) each: what
+        # segments_cross reads from the arrays, without the per-call array conversion (the robot
+        # asks twice per motion step).  Kept only for the read-only arrays of a loaded world;
+        # writable arrays are read afresh on every call.
+        lines = None
+        if all(isinstance(a, np.ndarray) and not a.flags.writeable for a in (self.start_line, self.finish_line)):
+            try:
+                lines = (_line_floats(self.start_line), _line_floats(self.finish_line))
+            except (TypeError, ValueError):  # not (2, 2): the calls raise as they always did
+                pass
+        object.__setattr__(self, "_lines", lines)  # frozen dataclass: no plain setattr
+
     def crosses_start(self, p0, p1) -> bool:
         """Whether the move p0 -> p1 crosses the start line."""
-        return _cross(*self._line_floats[0], float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
+        lines = self._lines
+        line = _line_floats(self.start_line) if lines is None else lines[0]
+        return _cross(*line, float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
 
     def crosses_finish(self, p0, p1) -> bool:
         """Whether the move p0 -> p1 crosses the finish line."""
-        return _cross(*self._line_floats[1], float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
-
-    @property
-    def _line_floats(self) -> tuple:
-        """((ax, ay, bx, by) of the start line, the same of the finish line) as Python floats:
-        what :func:`segments_cross` reads from the arrays, without the per-call array
-        conversion (the robot asks twice per motion step).  Cached while the arrays are the
-        read-only ones of a loaded world; writable arrays are read afresh every time."""
-        c = self.__dict__.get("_line_floats_cache")
-        if c is not None and c[0] is self.start_line and c[1] is self.finish_line:
-            return c[2]
-        lines = (_line_floats(self.start_line), _line_floats(self.finish_line))
-        if all(isinstance(a, np.ndarray) and not a.flags.writeable for a in (self.start_line, self.finish_line)):
-            self.__dict__["_line_floats_cache"] = (self.start_line, self.finish_line, lines)  # frozen: no setattr
-        return lines
+        lines = self._lines
+        line = _line_floats(self.finish_line) if lines is None else lines[1]
+        return _cross(*line, float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
 
 
 def _line_floats(line) -> tuple[float, float, float, float]:

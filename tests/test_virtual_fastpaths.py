@@ -448,3 +448,413 @@ def test_node_runner_schedule_matches_the_plain_loop(periods):
         fast.tick(t, 0.0)
         plain.tick(t, 0.0)
     assert calls["fast"] == calls["plain"] and len(calls["fast"]) >= 100
+
+
+# ================================================================== second round of fast paths
+# (device tick, kinematics, start/finish lines, message construction and decode reuse, scan
+# points and LRF shortcuts, footprint prefilter, virtual executor), each against the plain form.
+def same_tuple(a, b) -> bool:
+    """Bit-identical tuples of floats/bools (NaN == NaN, -0.0 != 0.0)."""
+    return len(a) == len(b) and all(
+        type(x) is type(y) and (x == y if isinstance(x, bool) else same(x, y)) for x, y in zip(a, b))
+
+
+# ------------------------------------------------------------------ device (1 kHz)
+def _device(**over):
+    from daemon import config
+    from device_sim.device import HapticDevice
+
+    cfg = config.load(None, [f"{k}={v}" for k, v in over.items()])
+    return HapticDevice(cfg.device, cfg.operator, V_max=cfg.robot.V_max, Omega_max=cfg.robot.Omega_max)
+
+
+def _device_state(d) -> tuple:
+    return (d.plant1.x, d.plant1.v, d.plant1.f_hand, d.plant2.x, d.plant2.v, d.plant2.f_hand,
+            d.vel1.x_prev, d.vel1.v, d.vel2.x_prev, d.vel2.v,
+            *(o.v_prev for o in (d.dob1, d.dob2, d.rfob1, d.rfob2)),
+            *(o.f_hat for o in (d.dob1, d.dob2, d.rfob1, d.rfob2)),
+            d.current1, d.current2, d.t_active, d.active)
+
+
+@pytest.mark.parametrize("over", [{}, {"operator.K_h": 500.0}, {"device.fric_comp_coulomb": 0.0, "device.fric_comp_viscous": 0.0}])
+def test_device_step_identical_to_the_plain_step(over):
+    """HapticDevice.step (inlined) against _step_plain (the component methods) on seeded random
+    inputs: outputs and every piece of state, through activation, deactivation, end stops,
+    saturated and NaN force commands, and dt changes (one with several plant sub-steps)."""
+    rng = np.random.default_rng(51)
+    fast, plain = _device(**over), _device(**over)
+    for k in range(6000):
+        if k == 200:
+            fast.activate(), plain.activate()
+        if k == 4000:
+            fast.deactivate(), plain.deactivate()
+        if k == 4500:
+            fast.activate(0.01, -0.02), plain.activate(0.01, -0.02)
+        dt = 0.001 if k % 700 else float(rng.choice([0.0005, 0.0023, 0.001]))
+        f1, f2 = rng.normal(0.0, 4.0, 2)
+        if k % 97 == 0:
+            f1 = float(rng.choice([np.nan, 1e6, -1e6]))
+        xd1, xd2 = rng.normal(0.0, 0.04, 2) * (3.0 if k % 1000 < 100 else 1.0)  # past the end stops at times
+        a = fast.step(dt, float(f1), float(f2), float(xd1), float(xd2))
+        b = plain._step_plain(dt, float(f1), float(f2), float(xd1), float(xd2))
+        assert type(a) is type(b) and same_tuple(a, b), k
+        assert same_tuple(_device_state(fast), _device_state(plain)), k
+    with pytest.raises(ValueError):
+        fast.step(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_device_encoder_rounding_trick():
+    """x1 = round(x/r)*r as in Encoder.measure, for halves, negatives, zeros and huge values."""
+    from device_sim.plant import Encoder
+
+    rng = np.random.default_rng(52)
+    res = 1e-6
+    qs = np.concatenate([rng.uniform(-1e5, 1e5, 20000), np.arange(-10, 10) + 0.5, [0.0, -0.0, 0.49999999999999994,
+                         -0.5, 2.0**51 - 0.5, -(2.0**51) + 0.5, 2.0**52, 1e300]])
+    d = _device()
+    d.activate()
+    enc = Encoder(res)
+    for q in qs.tolist():
+        x = q * res
+        d.plant1.x, d.plant1.v = x, 0.0  # one tick from here: the encoder reads x after the step
+        fast_x = d.step(0.001, 0.0, 0.0, x, 0.0).x1
+        assert same(fast_x, enc.measure(d.plant1.x))
+
+
+# ------------------------------------------------------------------ kinematics
+def test_kinematics_step_identical_to_the_composed_form():
+    from robot_sim import kinematics
+    from robot_sim.params import RobotParams
+
+    rng = np.random.default_rng(53)
+    lim = RobotParams()
+    for _ in range(30000):
+        s = kinematics.RobotState(*rng.uniform(-8, 8, 2), float(rng.uniform(-4, 4)),
+                                  float(rng.choice([rng.uniform(-1, 1), 0.0, -0.0])),
+                                  float(rng.choice([rng.uniform(-2, 2), 0.0, 1e-12])))
+        v = float(rng.choice([rng.uniform(-1, 1), 0.0, 2.0, -0.0]))
+        w = float(rng.choice([rng.uniform(-3, 3), 0.0, 1e-9, -2e-2, 5.0]))
+        dt = float(rng.choice([0.01, 0.005, 0.0, 1e-3, 0.1]))
+        a, b = kinematics.step(s, v, w, dt, lim), kinematics._step_plain(s, v, w, dt, lim)
+        assert type(a) is type(b) is kinematics.RobotState and same_tuple(a, b)
+        assert a.pose == (a.x, a.y, a.theta) and type(a.pose) is tuple
+    for bad in ((math.nan, 0.0, 0.01), (0.0, math.inf, 0.01), (0.0, 0.0, -1.0)):
+        with pytest.raises(ValueError):
+            kinematics.step(kinematics.RobotState(), *bad, lim)
+
+
+# ------------------------------------------------------------------ start / finish lines
+def ref_segments_cross(line, p0, p1) -> bool:
+    """segments_cross before the float fast path (verbatim)."""
+    (ax, ay), (bx, by) = np.asarray(line, dtype=float)
+    px, py = float(p0[0]), float(p0[1])
+    qx, qy = float(p1[0]), float(p1[1])
+
+    def orient(ux, uy, vx, vy, wx, wy):
+        return (vx - ux) * (wy - uy) - (vy - uy) * (wx - ux)
+
+    d1 = orient(ax, ay, bx, by, px, py)
+    d2 = orient(ax, ay, bx, by, qx, qy)
+    d3 = orient(px, py, qx, qy, ax, ay)
+    d4 = orient(px, py, qx, qy, bx, by)
+    if d1 * d2 > 0 or d3 * d4 > 0:
+        return False
+    if d1 == 0 and d2 == 0:
+        return (min(px, qx) <= max(ax, bx) and min(ax, bx) <= max(px, qx)
+                and min(py, qy) <= max(ay, by) and min(ay, by) <= max(py, qy))
+    return True
+
+
+def test_line_crossings_identical():
+    from robot_sim.world import segments_cross
+
+    rng = np.random.default_rng(54)
+    course = load_world("course")
+    grid = np.round(rng.uniform(-2, 2, (4000, 6)) * 2) / 2  # many collinear, touching and shared points
+    free = rng.uniform(-2, 2, (4000, 6))
+    hits = 0
+    for row in np.concatenate([grid, free]):
+        line = row[:4].reshape(2, 2)
+        p0, p1 = tuple(row[2:4]), tuple(row[4:6])
+        want = ref_segments_cross(line, p0, p1)
+        assert segments_cross(line, p0, p1) == want
+        w = World.from_arrays(start_line=line, finish_line=line[::-1])
+        assert w.crosses_start(p0, p1) == want and w.crosses_finish(p0, p1) == ref_segments_cross(line[::-1], p0, p1)
+        hits += want
+        q0, q1 = tuple(course.start_line[0] + row[2:4]), tuple(course.start_line[1] + row[4:6])
+        assert course.crosses_start(q0, q1) == ref_segments_cross(course.start_line, q0, q1)
+        assert course.crosses_finish(q0, q1) == ref_segments_cross(course.finish_line, q0, q1)
+    assert hits > 500
+    # writable line arrays are read afresh on every call
+    w = World(segments=np.zeros((0, 4)), circles=np.zeros((0, 3)), start_pose=np.zeros(3),
+              start_line=np.array([[0.0, -1.0], [0.0, 1.0]]), finish_line=np.array([[1.0, -1.0], [1.0, 1.0]]),
+              route=np.zeros((2, 2)))
+    assert w.crosses_start((-1, 0), (1, 0))
+    w.start_line[:] = [[5.0, -1.0], [5.0, 1.0]]
+    assert not w.crosses_start((-1, 0), (1, 0))
+
+
+# ------------------------------------------------------------------ message construction and decode reuse
+def test_generated_message_init_is_the_dataclass_init():
+    rng = np.random.default_rng(55)
+    for msg in sample_messages(rng):
+        cls = type(msg)
+        names = [f.name for f in dataclasses.fields(cls)]
+        vals = [getattr(msg, n) for n in names]
+        by_pos, by_kw = cls(*vals), cls(**dict(zip(names, vals)))
+        for m in (by_pos, by_kw, dataclasses.replace(msg)):
+            assert type(m) is cls and list(m.__dict__) == names
+            assert all(m.__dict__[n] is v for n, v in zip(names, vals))
+            assert m.to_bytes() == msg.to_bytes() == generic_to_bytes(m)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            by_pos.seq = 5
+        with pytest.raises(TypeError):
+            cls(*vals[:-1])
+        with pytest.raises(TypeError):
+            cls(*vals, 1)
+
+
+def test_decode_reuse_of_the_same_payload():
+    """One payload object decoded twice (two subscribers) gives the same message; equal bytes in
+    another object, and other payloads in between, are decoded afresh, with the same values."""
+    rng = np.random.default_rng(56)
+    for msg in sample_messages(rng):
+        cls = type(msg)
+        data = msg.to_bytes()
+        first = cls.from_bytes(data)
+        assert cls.from_bytes(data) is first
+        copy = bytes(bytearray(data))
+        again = cls.from_bytes(copy)
+        assert again is not first and again == first == generic_decode(cls, data)
+        assert cls.from_bytes(data) == first  # after another payload: decoded again, equal
+        with pytest.raises(messages.DecodeError):
+            cls.from_bytes(data[:-1])
+        assert cls.from_bytes(copy) == first
+
+
+# ------------------------------------------------------------------ scan points, LRF shortcuts
+def ref_scan_to_points(angles, ranges, mount_x=0.0, mount_y=0.0, mount_yaw=0.0):
+    """scan_to_points before the cos/sin cache (verbatim)."""
+    a = np.asarray(angles, dtype=float) + mount_yaw
+    r = np.asarray(ranges, dtype=float)
+    out = np.empty((r.shape[0] if r.ndim else 1, 2)) if a.ndim <= 1 and r.ndim <= 1 and a.shape == r.shape else None
+    if out is None:
+        return np.column_stack([mount_x + r * np.cos(a), mount_y + r * np.sin(a)])
+    np.multiply(r, np.cos(a), out=out[:, 0])
+    out[:, 0] += mount_x
+    np.multiply(r, np.sin(a), out=out[:, 1])
+    out[:, 1] += mount_y
+    return out
+
+
+def test_scan_to_points_reuses_only_identical_angles():
+    rng = np.random.default_rng(57)
+    a32 = np.linspace(-2.35, 2.35, 1081).astype(np.float32)
+    cases = []
+    for k in range(60):
+        r = rng.uniform(0.05, 30, 1081).astype(np.float32)
+        a = a32 if k % 3 else a32.copy()  # the same array object, or equal values in a new one
+        yaw = [0.0, -0.0, 0.0, 0.1, float("nan")][k % 5]
+        cases.append((a, r, 0.15, float(rng.choice([0.0, -0.0, 0.2])), yaw))
+    cases.append((a32.astype(np.float64), cases[0][1], 0.15, 0.0, 0.0))  # same values, other dtype
+    w = a32.copy()
+    cases += [(w, cases[0][1], 0.0, 0.0, 0.0), (w, cases[0][1], 0.0, 0.0, 0.0)]
+    for i, (a, r, mx, my, yaw) in enumerate(cases):
+        if i == len(cases) - 1:
+            w[5] += 0.25  # a writable angle array changed in place: recognised by its bytes
+        assert same(lrf.scan_to_points(a, r, mx, my, yaw), ref_scan_to_points(a, r, mx, my, yaw))
+    for a, r in ((np.float32(0.3), np.float32(2.0)), ([0.1, 0.2], [1.0, 2.0]), (np.zeros((2, 3)), np.ones((2, 3)))):
+        assert same(lrf.scan_to_points(a, r, 0.1, 0.0, 0.0), ref_scan_to_points(a, r, 0.1, 0.0, 0.0))
+
+
+def ref_cast(world, pose, params, rng):
+    """cast() on the plain caster (ray_ranges) and the plain gathers (verbatim otherwise)."""
+    angles = lrf.beam_angles(params)
+    sx, sy, sth = lrf.sensor_pose(pose, params)
+    ranges = lrf.ray_ranges((sx, sy), sth + angles, world.segments, world.circles)
+    if params.noise_sigma > 0.0:
+        ranges = ranges + rng.normal(0.0, params.noise_sigma, ranges.shape[0])
+    keep = np.flatnonzero((ranges >= params.range_min) & (ranges <= params.range_max))
+    return lrf.Scan(angles=angles[keep], ranges=ranges[keep], index=keep)
+
+
+def test_cast_shortcuts_identical():
+    """Every beam kept (no gathers), the same heading twice (cos/sin reused), circles hidden
+    behind walls (skipped), partly hidden or grazed; Scan fields as the plain cast's."""
+    rng = np.random.default_rng(58)
+    course = load_world("course")
+    walls = [[-4, -4, 4, -4], [4, -4, 4, 4], [4, 4, -4, 4], [-4, 4, -4, -4], [0.5, -1.0, 0.5, 1.0]]
+    circles = [[1.5, 0.0, 0.3], [1.5, 1.2, 0.25], [0.6, 0.0, 0.05], [2.5, -0.9, 0.4], [0.5, 1.3, 0.3]]
+    box_world = World.from_arrays(walls, circles)
+    for world in (course, box_world):
+        x0, y0, x1, y1 = world.bounds()
+        for p in (LrfParams(), LrfParams(noise_sigma=0.0, range_max=3.0), LrfParams(fov_deg=360.0, beams=720)):
+            for k in range(120):
+                if k % 2 == 0:  # every other pose keeps the heading
+                    th = float(rng.uniform(-4, 4))
+                pose = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)), th)
+                if world is box_world and k % 4 == 1:  # aimed past the edge of the wall at a circle behind it
+                    pose = (-1.0, float(rng.choice([1.0, 1.0 + 1e-9, 0.999999])), math.atan2(0.0, 1.0))
+                seed = int(rng.integers(1 << 30))
+                a = lrf.cast(world, pose, p, np.random.default_rng(seed))
+                b = ref_cast(world, pose, p, np.random.default_rng(seed))
+                for f in ("angles", "ranges", "index"):
+                    x, y = getattr(a, f), getattr(b, f)
+                    assert x.dtype == y.dtype and x.tobytes() == y.tobytes() and x.flags.writeable, (f, pose)
+                assert a.angles is not lrf._beam_angles_cached(p)
+
+
+# ------------------------------------------------------------------ footprint prefilter, arcs with huge radii
+def test_prepared_points_touched_identical():
+    """PreparedPoints.touched (dist2 prefilter, then the rectangle test) against the plain test,
+    with points on the rectangle's edges and corners and just outside them."""
+    rng = np.random.default_rng(59)
+    for _ in range(3000):
+        hw = float(rng.choice([0.19, 0.3, 0.0, 1e-3]))
+        length = float(rng.choice([0.45, 0.0, 0.2]))
+        pts = random_scene(rng)
+        if pts.shape[0] and rng.random() < 0.5:
+            k = min(pts.shape[0], 8)
+            sx, sy = rng.choice([-1.0, 1.0], (2, k))
+            eps = rng.choice([0.0, 1e-12, -1e-12, 1e-3], (2, k))
+            pts[:k] = np.column_stack([sx * (0.5 * length + eps[0]), sy * (hw + eps[1]) * rng.choice([1.0, 0.3], k)])
+        prep = ttc.PreparedPoints(pts)
+        assert prep.touched(hw, length) == ref_footprint_touched(ref_as_points(pts), hw, length)
+
+
+def test_arcs_with_huge_radii_keep_the_reach_test():
+    """Radii beyond _PAIR_REACH_FREE_R (fast robot, tiny turn rates) take the per-arc reach test;
+    the result is the reference TTC either way."""
+    rng = np.random.default_rng(60)
+    for _ in range(300):
+        pts = random_scene(rng) * float(rng.choice([1.0, 30.0]))
+        v = float(rng.choice([1e3, 50.0, 0.3]))
+        omegas = rng.choice([1, -1], 12) * rng.uniform(0.0101, 0.02, 12)
+        ml = rng.uniform(0.0, 40.0, 12)
+        kw = dict(half_width=0.19, omega_th=0.01, length=0.45)
+        assert same(ttc.arcs_time_to_collision(pts, v, omegas, max_length=ml, **kw),
+                    ref_arcs_ttc(pts, v, omegas, max_length=ml, **kw))
+
+
+def test_near_index_cache_alternating_worlds():
+    rng = np.random.default_rng(61)
+    worlds = [load_world("course"), World.from_arrays([[0, 0, 2, 0], [2, 0, 2, 2]], [[1.0, 1.0, 0.3]])]
+    for _ in range(3000):
+        world = worlds[int(rng.integers(2))]
+        D, L = (0.19, 0.45) if rng.random() < 0.7 else (0.3, 0.1)
+        x0, y0, x1, y1 = world.bounds()
+        pose = (rng.uniform(x0 - 0.5, x1 + 0.5), rng.uniform(y0 - 0.5, y1 + 0.5), rng.uniform(-4, 4))
+        assert collision.collides(world, pose, D, L) == (collision.clearance(world, pose, D, L) <= collision.TOUCH_TOL)
+
+
+# ------------------------------------------------------------------ virtual executor
+def ref_run_to(self, t_end: int) -> None:
+    """VirtualSystem._run_to before the second round (verbatim): the source choice is redone
+    after every heap event."""
+    import heapq
+
+    q, pop, clock, srcs = self._q, heapq.heappop, self.clock, self._sources
+    n = 0
+    while True:
+        src = None
+        for s_ in srcs:
+            if src is None or s_.t < src.t:
+                src = s_
+        if q:
+            top = q[0]
+            if src is None or top[0] < src.t or (top[0] == src.t and top[1] < src.order):
+                if top[0] > t_end:
+                    break
+                t, _o, _s, fn, arg = pop(q)
+                clock._t = t
+                fn(arg)
+                n += 1
+                continue
+        if src is None or src.t > t_end:
+            break
+        bound_t, bound_o = t_end + 1, -1
+        for s_ in srcs:
+            if s_ is not src and (s_.t < bound_t or (s_.t == bound_t and s_.order < bound_o)):
+                bound_t, bound_o = s_.t, s_.order
+        order, period, tick, dt = src.order, src.period_ns, src.tick, src.dt
+        t = src.t
+        while True:
+            clock._t = t
+            src.t = t + period
+            tick(t, dt)
+            n += 1
+            t += period
+            if t > bound_t or (t == bound_t and order > bound_o):
+                break
+            if q:
+                top = q[0]
+                if top[0] < t or (top[0] == t and top[1] < order):
+                    break
+    self._events += n
+    if clock._t < t_end:
+        clock._t = t_end
+
+
+def ref_send(self, key, payload, link) -> None:
+    """VirtualSystem._send before the second round (verbatim)."""
+    import heapq
+
+    t = self.clock._t
+    if link is None:
+        arrival = t
+    else:
+        arrival = link.arrival(t)
+        if arrival is None:
+            return
+    if arrival == t and not self._route(key):
+        if link is not None:
+            link.stats.delivered += 1
+        return
+    heapq.heappush(self._q, (arrival, 10, next(self._count), self._deliver, (key, payload, link)))
+
+
+def ref_deliver(self, arg) -> None:
+    key, payload, link = arg
+    if link is not None:
+        link.stats.delivered += 1
+    for d in self._route(key):
+        d(key, payload)
+
+
+def _trace_run(monkeypatch, plain):
+    import hashlib
+
+    from daemon import config
+    from daemon.virtual import _DELIVERY, VirtualSystem
+
+    if plain:
+        assert _DELIVERY == 10
+        monkeypatch.setattr(VirtualSystem, "_run_to", ref_run_to)
+        monkeypatch.setattr(VirtualSystem, "_send", ref_send)
+        monkeypatch.setattr(VirtualSystem, "_deliver", ref_deliver)
+    cfg = config.load(None, ['latency."robot/scan".delay_ms=30', 'latency."robot/scan".jitter_ms=10',
+                             'latency."device/cmd_vel".delay_ms=3', 'latency."assist/force".loss=0.1'])
+    vs = VirtualSystem(cfg, seed=3)
+    rec = vs.recorder(0.01)
+    h = hashlib.sha256()
+    order = []
+
+    def seen(k, p):
+        h.update(vs.clock._t.to_bytes(8, "little") + k.encode() + p)
+
+    vs.bus()._subscribe(f"{vs.ns}/**", seen)
+    vs.on_sample(0.0037, lambda s: order.append(("sample", s.clock._t)))
+    vs.at(1.5, lambda s: s.cut("robot/odom"))
+    vs.at(2.5, lambda s: s.restore("robot/odom"))
+    r1 = vs.run(2.0)
+    r2 = vs.run(4.0, stop=lambda s: s.robot.distance_m > 1.0)
+    st = vs.query(f"{vs.ns}/assist/status")
+    return rec.data(), h.hexdigest(), order, (r1.events, r2.events, r2.stopped, vs.t_s), len(st), vs.link_stats()
+
+
+def test_virtual_executor_identical_to_the_plain_loop(monkeypatch):
+    fast = _trace_run(monkeypatch, False)
+    plain = _trace_run(monkeypatch, True)
+    data_f, data_p = fast[0], plain[0]
+    assert set(data_f) == set(data_p) and all(same(data_f[k], data_p[k]) for k in data_f)
+    assert fast[1:] == plain[1:]

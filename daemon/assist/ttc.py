@@ -25,6 +25,17 @@ import numpy as np
 TWO_PI = 2.0 * math.pi
 
 
+def _const(x: float) -> np.ndarray:
+    """A read-only 0-d float64 array: as an operand of a float64 array operation it gives the
+    same result as the Python float, without numpy's per-call conversion of a Python scalar."""
+    a = np.array(x, dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
+_ZERO, _INF, _HALF_PI, _TWO_PI = _const(0.0), _const(math.inf), _const(0.5 * math.pi), _const(TWO_PI)
+
+
 def as_points(points) -> np.ndarray:
     """Return ``points`` as a float (M, 2) array; raise ValueError naming the problem."""
     pts = np.asarray(points, dtype=float)
@@ -95,8 +106,8 @@ def _straight(px: np.ndarray, py: np.ndarray, half_width: float) -> float:
         return math.inf
     # min of x over the band (points are finite, so inf means an empty band)
     band = np.abs(py) < half_width
-    band &= px > 0.0
-    return float(np.minimum.reduce(np.where(band, px, np.inf)))
+    band &= px > _ZERO
+    return float(np.minimum.reduce(np.where(band, px, _INF)))
 
 
 def _swept_angles(sgn, ymr_s: np.ndarray, px_s: np.ndarray) -> np.ndarray:
@@ -106,18 +117,25 @@ def _swept_angles(sgn, ymr_s: np.ndarray, px_s: np.ndarray) -> np.ndarray:
     ``sum + 2 pi if sum < 0 else sum`` (fmod is exact there): that form is used.
     """
     theta = sgn * np.arctan2(ymr_s, px_s)
-    theta += 0.5 * math.pi
-    np.add(theta, TWO_PI, out=theta, where=theta < 0.0)
+    theta += _HALF_PI  # (0-d constants: see _const)
+    np.add(theta, _TWO_PI, out=theta, where=theta < _ZERO)
     return theta
 
 
 def _arc_lengths(px: np.ndarray, py: np.ndarray, r: np.ndarray, half_width: float, reach=None,
-                 px2=None, dist2=None, x_min=None) -> np.ndarray:
+                 px2=None, dist2=None, x_min=None, pair_reach: bool = True) -> np.ndarray:
     """Centre-path lengths for radii ``r`` (N, 1).  ``reach`` (N,) or None: a point farther
     than ``reach[i]`` from the robot centre is skipped for arc i; ``x_min`` or None: points
     with x < x_min are skipped for every arc (the caller guarantees that such points cannot
     be the first one within an arc's range).  ``px2`` = px * px and ``dist2`` = px * px +
-    py * py may be passed in (precomputed)."""
+    py * py may be passed in (precomputed).
+
+    ``pair_reach=False`` skips the per-arc reach test (points beyond every reach are still
+    skipped): an arc's length is then the same whenever it is within the arc's limit (a swept
+    point beyond reach[i] is farther along arc i than any point within its limit, so it is never
+    the first one when such a point exists) and stays beyond the limit otherwise, which is all
+    the TTC reads.  The caller allows it only for |r| <= _PAIR_REACH_FREE_R, where the 1e-9
+    margins of the reach cover the rounding of the computed length (~1e-15 |r|)."""
     n = r.shape[0]
     if px2 is None:
         px2 = px * px
@@ -130,7 +148,8 @@ def _arc_lengths(px: np.ndarray, py: np.ndarray, r: np.ndarray, half_width: floa
             near &= px >= x_min
         keep = near.nonzero()[0]
         if keep.shape[0] != near.shape[0]:
-            px, py, px2, dist2 = px.take(keep), py.take(keep), px2.take(keep), dist2.take(keep)
+            px, py, px2 = px.take(keep), py.take(keep), px2.take(keep)
+            dist2 = dist2.take(keep) if pair_reach else None
     m = px.shape[0]
     ymr = py - r  # (N, M): y - r
     d2 = ymr * ymr  # numpy's ymr ** 2 is this square
@@ -139,10 +158,11 @@ def _arc_lengths(px: np.ndarray, py: np.ndarray, r: np.ndarray, half_width: floa
     inner = np.maximum(abs_r - half_width, 0.0)
     swept = d2 > inner * inner
     swept &= d2 < (abs_r + half_width) ** 2
-    if reach is not None:
+    if reach is not None and pair_reach:
         swept &= dist2 <= reach2[:, None]
     idx = swept.ravel().nonzero()[0]
-    theta_min = np.full(n, np.inf)
+    theta_min = np.empty(n)
+    theta_min.fill(np.inf)  # np.full(n, inf) without its Python wrapper
     if idx.size:
         ai = idx // m
         theta = _swept_angles(np.sign(r[:, 0]).take(ai), ymr.ravel().take(idx), px.take(idx - ai * m))
@@ -186,7 +206,15 @@ class PreparedPoints:
         key = (half_width, length)
         t = self._touched.get(key)
         if t is None:
-            t = self._touched[key] = _touched(self.px, self.py, half_width, length)
+            # A point in the rectangle |x| <= L/2, |y| <= D has x*x + y*y <= (L/2)^2 + D^2 in
+            # floats too (rounding is monotone), so when every point is farther (one reduction
+            # over dist2, which the arcs use anyway) none touches; otherwise the rectangle test.
+            hl = 0.5 * length
+            if len(self) and np.minimum.reduce(self.dist2()) > hl * hl + half_width * half_width:
+                t = False
+            else:
+                t = _touched(self.px, self.py, half_width, length)
+            self._touched[key] = t
         return t
 
     def px2(self) -> np.ndarray:
@@ -264,9 +292,10 @@ def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: fl
         # angle, |Q - P| < D), so farther points are skipped for that arc: the result is the
         # same (a 1e-9 relative margin covers rounding).
         if any_finite:
-            x_min = lowest - (1e-6 * (max(map(abs, radii)) + half_width) + 1e-12) if behind else None
+            r_max = max(map(abs, radii))
+            x_min = lowest - (1e-6 * (r_max + half_width) + 1e-12) if behind else None
             rows = _arc_lengths(prep.px, prep.py, np.array(radii)[:, None], half_width, np.array(reach),
-                                prep.px2(), prep.dist2(), x_min).tolist()
+                                prep.px2(), prep.dist2(), x_min, pair_reach=not r_max <= _PAIR_REACH_FREE_R).tolist()
         else:
             rows = _arc_lengths(prep.px, prep.py, np.array(radii)[:, None], half_width, None, prep.px2()).tolist()
         for i, l in zip(arcs, rows):
@@ -280,9 +309,12 @@ def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: fl
     return np.array(out, dtype=float).reshape(omegas.shape)
 
 
+_PAIR_REACH_FREE_R = 1e4  # m; see _arc_lengths(pair_reach=False)
+
+
 def _behind_limit(lim: list, radii: list, half_width: float):
     """A point with x below this cannot be the first point within range of any arc (None: no
-    such bound).  A point in arc i's annulus at swept angle theta lies at x = rho sin theta,
+    such bound).  (_arcs_ttc computes the same bound inline, in its pass over the arcs.)  A point in arc i's annulus at swept angle theta lies at x = rho sin theta,
     rho < |r| + D; within range means theta <= limit/|r| =: T (plus a 1e-9 margin), so
     x >= (|r| + D) * min(sin over [0, T]): 0 for T <= pi (the candidate arcs reach exactly
     T = 2 |theta_i| <= pi), sin T up to 3 pi / 2, -1 beyond."""
