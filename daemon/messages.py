@@ -145,6 +145,8 @@ def _str_kind(choices: tuple[str, ...]) -> _Kind:
 def _array_kind(values: str = "finite") -> _Kind:
     """float32 array: ``finite``, ``positive`` (finite and > 0) or ``ttc`` (>= 0, +inf ok)."""
 
+    accepted = [b""]  # the last bytes accepted by the fast test below (validity is a function of them)
+
     def check(v):
         if type(v) is not bytes:
             raise _Bad(f"expected float32 bytes, got {_type_name(v)}")
@@ -154,17 +156,22 @@ def _array_kind(values: str = "finite") -> _Kind:
             raise _Bad(f"length {len(v) // 4} exceeds {MAX_ARRAY_LEN}")
         a = np.frombuffer(v, _F4)
         if a.shape[0]:
+            if v == accepted[0]:  # the same values as the last accepted array (a scan's angles)
+                return a
             # fast acceptance: min/max propagate NaN, so one or two reductions decide validity;
             # anything they do not accept goes through the checks below (same errors).  The
             # ufunc reductions are a.min() / a.max() without their Python-level wrappers.
             lo = _min_reduce(a)
             if values == "ttc":
                 if lo >= 0.0:
+                    accepted[0] = v
                     return a
             elif values == "positive":
                 if lo > 0.0 and _max_reduce(a) < _INF32:
+                    accepted[0] = v
                     return a
             elif lo > -_INF32 and _max_reduce(a) < _INF32:
+                accepted[0] = v
                 return a
         if values == "ttc":
             if np.isnan(a).any() or (a < 0).any():

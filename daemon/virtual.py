@@ -612,12 +612,21 @@ class VirtualSystem:
         q, pop, clock, srcs = self._q, heapq.heappop, self.clock, self._sources
         n = 0
         while True:
-            # the earliest tick source (ties: lower order first; srcs are sorted by order)
+            # the earliest tick source (ties: lower order first; srcs are sorted by order), and
+            # the earliest (time, order) of the others, which bounds its run below
             src = None
             st = so = 0
+            bound_t, bound_o = t_end + 1, -1
             for s_ in srcs:
-                if src is None or s_.t < st:
-                    src, st, so = s_, s_.t, s_.order
+                t_ = s_.t
+                if src is None:
+                    src, st, so = s_, t_, s_.order
+                elif t_ < st:
+                    if st < bound_t or (st == bound_t and so < bound_o):
+                        bound_t, bound_o = st, so
+                    src, st, so = s_, t_, s_.order
+                elif t_ < bound_t or (t_ == bound_t and s_.order < bound_o):
+                    bound_t, bound_o = t_, s_.order
             if src is None:
                 st, so = t_end + 1, 0  # heap events only
             # the heap events before that tick (none of them moves a tick source)
@@ -635,12 +644,9 @@ class VirtualSystem:
                 n += 1
             if src is None or st > t_end:
                 break
-            # run this source while it stays the earliest: other sources' next ticks and the
-            # heap's top (re-read after every tick: a tick schedules deliveries) bound it
-            bound_t, bound_o = t_end + 1, -1
-            for s_ in srcs:
-                if s_ is not src and (s_.t < bound_t or (s_.t == bound_t and s_.order < bound_o)):
-                    bound_t, bound_o = s_.t, s_.order
+            # run this source while it stays the earliest: other sources' next ticks (bound_t,
+            # bound_o) and the heap's top (re-read after every tick: a tick schedules
+            # deliveries) bound it
             period, tick, dt = src.period_ns, src.tick, src.dt
             t = st
             while True:

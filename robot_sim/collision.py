@@ -305,8 +305,26 @@ def _near_index_lookup(world: World, D: float, length: float, tol: float) -> "_N
         ok = all(isinstance(a, np.ndarray) and not a.flags.writeable for a in arrays) and all(
             map(math.isfinite, key))
         # worlds are immutable (read-only arrays); a world with writable arrays is never cached
-        index = _NearIndex(world, D, length, tol) if ok else None
+        index = _shared_index(world, key) if ok else None
         per_world[key] = index
+    return index
+
+
+_by_content: dict = {}  # (obstacle arrays' bytes and shapes, D, length, tol) -> _NearIndex, a few
+
+
+def _shared_index(world: World, key: tuple) -> _NearIndex:
+    """The prefilter of a world with these obstacles: an index depends only on the obstacle
+    arrays' values and (D, length, tol), so worlds loaded again from the same file (every new
+    system loads its own) share the one built first."""
+    arrays = (world.segments, world.circles, world.boxes)
+    ckey = (tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays), key)
+    index = _by_content.get(ckey)
+    if index is None:
+        index = _NearIndex(world, *key)
+        if len(_by_content) >= 8:
+            _by_content.clear()
+        _by_content[ckey] = index
     return index
 
 

@@ -157,9 +157,10 @@ _ext_cache: list = [None, None]  # [angles array, extension] of the last call
 
 
 def _extended(angles: np.ndarray):
-    """(angles - 2 pi ++ angles ++ angles + 2 pi as a list, the same as an array, beam index of
-    each) for wrap-free interval search, or None when the angles are not sorted within
-    [-pi, pi] (then the plain caster is used)."""
+    """(angles - 2 pi ++ angles ++ angles + 2 pi as a list, beam index of each, the same angles
+    as an array) for wrap-free interval search, or None when the angles are not sorted within
+    [-pi, pi] (then the plain caster is used).  Sorted angles in [-pi, pi] give a sorted
+    extension (rounding is monotone), where np.searchsorted finds what bisect finds."""
     if _ext_cache[0] is angles:
         return _ext_cache[1]
     K = angles.shape[0]
@@ -168,7 +169,8 @@ def _extended(angles: np.ndarray):
     if ok:
         two_pi = 2.0 * math.pi
         ext = np.concatenate([angles - two_pi, angles, angles + two_pi])
-        out = (ext.tolist(), np.tile(np.arange(K), 3))
+        ext.flags.writeable = False
+        out = (ext.tolist(), np.tile(np.arange(K), 3), ext)
     if not angles.flags.writeable:  # only a read-only array can be recognised again by identity
         _ext_cache[0], _ext_cache[1] = angles, out
     return out
@@ -258,7 +260,7 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
     ox, oy = float(origin[0]), float(origin[1])
     if ext is None or not (math.isfinite(ox) and math.isfinite(oy) and math.isfinite(sth)):
         return ray_ranges(origin, sth + angles, segments, circles)
-    ext_list, ext_beam = ext
+    ext_list, ext_beam, ext_arr = ext
     K = angles.shape[0]
     cos_d, sin_d = _directions(sth, angles)
     best = np.empty(K)
@@ -273,20 +275,27 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
             num_t_s = wx * ey - wy * ex
             ang = np.arctan2(w[:, 1::2], w[:, 0::2]).tolist()
             pi, two_pi, margin, wide = math.pi, 2.0 * math.pi, _WEDGE_MARGIN, _WIDE
-            chunks, counts = [], []
-            for (aa, ab), nt, n2 in zip(ang, num_t_s.tolist(), near2):
+            lo, hi, every = [], [], []
+            for j, ((aa, ab), nt, n2) in enumerate(zip(ang, num_t_s.tolist(), near2)):
                 # wedge between the end points, relative to the sensor heading
                 delta = (ab - aa + pi) % two_pi - pi
                 width = delta if delta >= 0.0 else -delta
                 if nt * nt >= n2 and width < wide:
                     s0 = (aa - sth + (delta if delta < 0.0 else 0.0) + pi) % two_pi - pi - margin
-                    first = bisect_left(ext_list, s0)
-                    last = bisect_right(ext_list, s0 + width + 2.0 * margin)
+                    lo.append(s0)
+                    hi.append(s0 + width + 2.0 * margin)
                 else:  # within _NEAR_M of the segment's line, or a wide wedge: every beam
-                    first, last = K, 2 * K
-                chunks.append(ext_beam[first:last])
-                counts.append(last - first)
-            bk = np.concatenate(chunks)
+                    lo.append(0.0)
+                    hi.append(0.0)
+                    every.append(j)
+            # [first, last) in the extended list: bisect_left(ext, lo), bisect_right(ext, hi),
+            # all segments in one search each
+            firsts = ext_arr.searchsorted(lo, "left").tolist()
+            lasts = ext_arr.searchsorted(hi, "right").tolist()
+            for j in every:
+                firsts[j], lasts[j] = K, 2 * K
+            counts = [last - first for first, last in zip(firsts, lasts)]
+            bk = np.concatenate([ext_beam[first:last] for first, last in zip(firsts, lasts)])
             if bk.shape[0]:
                 si = _segment_index(S).repeat(np.array(counts))  # np.repeat(np.arange(S), counts)
                 dx = cos_d.take(bk)
@@ -321,7 +330,10 @@ def _cast_ranges(origin, sth: float, angles: np.ndarray, segments: np.ndarray,
                     # rho - rad (computed within ~1e-7 rho of it even for grazing rays), so when
                     # every beam of the wedge already has a nearer hit the circle changes nothing.
                     hidden = rho - rad - 1e-6 * (rho + rad) - 1e-9
-                    if all(_max_reduce(best[k0:k1]) < hidden for k0, k1 in runs):
+                    for k0, k1 in runs:
+                        if not _max_reduce(best[k0:k1]) < hidden:
+                            break
+                    else:
                         continue
                 for k0, k1 in runs:
                     nb = cos_d[k0:k1] * wx

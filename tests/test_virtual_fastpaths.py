@@ -20,6 +20,7 @@ import pytest
 from daemon import messages
 from daemon.assist import proposed as proposed_mod
 from daemon.assist import ttc
+from daemon.assist.output import AssistOutput
 from daemon.assist.proposed import ProposedAssist, candidate_curvatures, candidate_ranges
 from daemon.nodes.base import NodeRunner, Task
 from robot_sim import collision, lrf
@@ -858,3 +859,94 @@ def test_virtual_executor_identical_to_the_plain_loop(monkeypatch):
     data_f, data_p = fast[0], plain[0]
     assert set(data_f) == set(data_p) and all(same(data_f[k], data_p[k]) for k in data_f)
     assert fast[1:] == plain[1:]
+
+
+# ------------------------------------------------------------------ proposed assist: the choice of arc
+class RefProposedAssist(ProposedAssist):
+    """ProposedAssist with Step 4 on numpy arrays, as before the second round (verbatim)."""
+
+    def step(self, points, v_res, omega_res, dt):
+        p = self.params
+        pts = ttc.PreparedPoints(points)
+        kw = dict(half_width=self.half_width, omega_th=p.Omega_th, length=self.length)
+        ttc_res = ttc.time_to_collision(pts, v_res, omega_res, **kw)
+        band = 1.0 + p.hysteresis
+        in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)
+        arc_omega = v_res * self._curvature
+        arc_ttc = np.full(arc_omega.shape, math.inf)
+        chosen, v_avo = -1, math.nan
+        target_v = target_omega = 0.0
+        if not in_danger:
+            self.case = 0
+        else:
+            arc_ttc = ttc.arcs_time_to_collision(pts, v_res, arc_omega, max_length=self._ranges, **kw)
+            safe = arc_ttc >= (p.T_th * band if self.case == 2 else p.T_th)
+            change = np.abs(arc_omega - omega_res)
+            if safe.any():
+                self.case = 1
+                chosen = int(np.argmin(np.where(safe, change, np.inf)))
+            else:
+                self.case = 2
+                best = arc_ttc == arc_ttc.max()
+                chosen = int(np.argmin(np.where(best, change, np.inf)))
+                v_avo = v_res * min(float(arc_ttc[chosen]) / p.T_th, 1.0)
+                target_v = p.K_v * (v_avo - v_res)
+            target_omega = p.K_omega * float(arc_omega[chosen] - omega_res)
+        f_v = self._lpf_v.step(self._saturate(target_v), dt)
+        f_omega = self._lpf_omega.step(self._saturate(target_omega), dt)
+        return AssistOutput(f_v, f_omega, self.case, ttc_res, arc_omega, arc_ttc, chosen, v_avo)
+
+
+def test_proposed_assist_choice_identical(course_scans):
+    """Cases 1 and 2, ties between arcs (symmetric scenes, omega_res = 0), the hysteresis band,
+    and non-finite omega_res (the array form) against the plain Step 4."""
+    rng = np.random.default_rng(62)
+    phi = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    ring = [np.column_stack([rho * np.cos(phi), rho * np.sin(phi)]) for rho in (0.5, 0.8, 1.2)]
+    gap = [np.column_stack([rho * np.cos(phi), rho * np.sin(phi)])[np.abs(phi) > 0.3] for rho in (0.6, 1.0)]
+    scenes = course_scans + ring + gap
+    inputs = []
+    for _ in range(4):
+        for pts in scenes:
+            v = float(rng.choice([0.3, 0.05, rng.uniform(0.0, 0.45)]))
+            w = float(rng.choice([0.0, -0.0, rng.normal(0, 0.5), 1e-3]))
+            inputs.append((pts, v, w))
+    inputs += [(ring[0], 0.3, math.nan), (ring[1], 0.3, math.inf), (ring[0], 0.3, 0.0)] * 3
+    cases = set()
+    for kw in (dict(half_width=0.19, length=0.45, f_max=5.0), dict(half_width=0.19, length=0.0, f_max=5.0, hysteresis=0.5),
+               dict(half_width=0.3, length=0.2, f_max=2.0, T_th=1.0), dict(half_width=0.19, length=0.45, f_max=5.0, N=31, R_th=1.5)):
+        fast, plain = ProposedAssist(**kw), RefProposedAssist(**kw)
+        for pts, v, w in inputs:
+            a, b = fast.step(pts, v, w, 0.025), plain.step(pts, v, w, 0.025)
+            for f in dataclasses.fields(a):
+                assert same(getattr(a, f.name), getattr(b, f.name)), f.name
+            cases.add(a.case)
+    assert cases == {0, 1, 2}
+
+
+def test_array_check_reuses_only_equal_bytes():
+    """The last accepted array's bytes are accepted again without the reductions; anything else
+    is checked (NaN, inf, negative ranges after valid ones raise as the generic decoder does)."""
+    good = np.linspace(-2.0, 2.0, 100).astype(np.float32)
+    rng = np.random.default_rng(63)
+    for _ in range(200):
+        ranges = rng.uniform(0.1, 10.0, 100).astype(np.float32)
+        bad = ranges.copy()
+        bad[int(rng.integers(100))] = rng.choice([np.nan, np.inf, -1.0, 0.0])
+        for r, ok in ((ranges, True), (bad, False), (ranges, True)):
+            msg = messages.Scan(seq=1, t=2, angles=good, ranges=r, mount_x=0.0, mount_y=0.0, mount_yaw=0.0)
+            data = msg.to_bytes()
+            if ok:
+                got = messages.Scan.from_bytes(data)
+                assert got == generic_decode(messages.Scan, data) and same(got.ranges, r)
+            else:
+                with pytest.raises(messages.DecodeError) as e:
+                    messages.Scan.from_bytes(data)
+                with pytest.raises(messages.DecodeError) as e2:
+                    generic_decode(messages.Scan, data)
+                assert str(e.value) == str(e2.value)
+        worse = good.copy()
+        worse[3] = np.nan
+        with pytest.raises(messages.DecodeError):
+            messages.Scan.from_bytes(messages.Scan(seq=1, t=2, angles=worse, ranges=ranges, mount_x=0.0, mount_y=0.0,
+                                                   mount_yaw=0.0).to_bytes())

@@ -130,25 +130,43 @@ class ProposedAssist:
             # Step 3 (eq. 24-27): TTC of every candidate arc at the same v_res.
             arc_ttc = arcs_time_to_collision(pts, v_res, arc_omega, max_length=self._ranges, **kw)
             # Step 4, with hysteresis when coming out of Case 2.
-            safe = arc_ttc >= (p.T_th * band if self.case == 2 else p.T_th)
-            change = np.abs(arc_omega - omega_res)
-            # (reductions through the ufunc / ndarray methods: np.any, np.argmin, .max() without
-            # their Python wrappers, the same results)
-            if np.logical_or.reduce(safe):
-                # Case 1 (eq. 28-29): the safe arc closest to the current motion.
-                self.case = 1
-                chosen = int(np.where(safe, change, np.inf).argmin())
+            thr = p.T_th * band if self.case == 2 else p.T_th
+            w_res = float(omega_res)
+            ttcs, oms = arc_ttc.tolist(), arc_omega.tolist()
+            change = [abs(w - w_res) for w in oms]
+            if math.isfinite(sum(change)) and not math.isnan(sum(ttcs)):
+                # on the N arcs as Python floats: the same comparisons and differences as the
+                # array form below, and with finite changes (and no NaN TTC) min() and max()
+                # pick what argmin and .max() pick: min keeps the first of equal changes
+                safe = [i for i, t in enumerate(ttcs) if t >= thr]
+                if safe:
+                    # Case 1 (eq. 28-29): the safe arc closest to the current motion.
+                    self.case = 1
+                    chosen = min(safe, key=change.__getitem__)
+                else:
+                    # Case 2 (eq. 31-33): the arc with the largest TTC (ties: least change).
+                    self.case = 2
+                    top = max(ttcs)
+                    chosen = min((i for i, t in enumerate(ttcs) if t == top), key=change.__getitem__)
+                arc_ttc_chosen, omega_chosen = ttcs[chosen], oms[chosen]
             else:
-                # Case 2 (eq. 31-33): the arc with the largest TTC (ties: least change),
-                # and the speed at which that TTC would equal T_th.
-                self.case = 2
-                best = arc_ttc == np.maximum.reduce(arc_ttc)
-                chosen = int(np.where(best, change, np.inf).argmin())
-                # eq. 31, capped at v_res: inside the hysteresis band TTC_q may exceed T_th,
-                # and Case 2 must never push toward more speed.
-                v_avo = v_res * min(float(arc_ttc[chosen]) / p.T_th, 1.0)
+                safe = arc_ttc >= thr
+                change = np.abs(arc_omega - omega_res)
+                if safe.any():
+                    self.case = 1
+                    chosen = int(np.argmin(np.where(safe, change, np.inf)))
+                else:
+                    self.case = 2
+                    best = arc_ttc == arc_ttc.max()
+                    chosen = int(np.argmin(np.where(best, change, np.inf)))
+                arc_ttc_chosen, omega_chosen = float(arc_ttc[chosen]), float(arc_omega[chosen])
+            if self.case == 2:
+                # and the speed at which that TTC would equal T_th: eq. 31, capped at v_res
+                # (inside the hysteresis band TTC_q may exceed T_th, and Case 2 must never push
+                # toward more speed).
+                v_avo = v_res * min(arc_ttc_chosen / p.T_th, 1.0)
                 target_v = p.K_v * (v_avo - v_res)  # eq. 32
-            target_omega = p.K_omega * float(arc_omega[chosen] - omega_res)  # eq. 29 / 33
+            target_omega = p.K_omega * (omega_chosen - w_res)  # eq. 29 / 33
         # Targets are saturated before the filter, so the filtered force never exceeds f_max.
         f_v = self._lpf_v.step(self._saturate(target_v), dt)
         f_omega = self._lpf_omega.step(self._saturate(target_omega), dt)

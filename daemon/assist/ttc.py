@@ -369,7 +369,8 @@ def arcs_time_to_collision(
     v <= 0 gives +inf for every path (stopped or reversing, with a forward-facing LRF).
     ``points`` may also be a :class:`PreparedPoints`.
     """
-    omegas = np.atleast_1d(np.asarray(omegas, dtype=float))
+    if not (type(omegas) is np.ndarray and omegas.dtype == np.float64 and omegas.ndim == 1):  # (else: as is)
+        omegas = np.atleast_1d(np.asarray(omegas, dtype=float))
     prep = points if isinstance(points, PreparedPoints) else PreparedPoints(points)
     return _arcs_ttc(prep, v, omegas, half_width, omega_th, length, max_length)
 
