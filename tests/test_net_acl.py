@@ -80,6 +80,7 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
     # foreign sessions, each authenticated but with the wrong role for the key it writes
     intruders = {"monitor": monitor, "assist-as-driver": client("assist"), "device-as-assist": client("device")}
     stop = threading.Event()
+    rounds = [0]  # rounds of foreign commands sent so far
 
     def attack():
         pubs = [(intruders["monitor"].publisher(f"{ns}/device/cmd_vel"), "cmd"),
@@ -89,6 +90,7 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
         i = 0
         while not stop.is_set():
             i += 1
+            rounds[0] = i
             t = time.monotonic_ns()
             for pub, kind in pubs:
                 if kind == "cmd":
@@ -101,7 +103,7 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
     attacker = threading.Thread(target=attack, daemon=True)
     attacker.start()
     try:
-        time.sleep(1.5)  # 75 rounds of foreign commands with no device running
+        wait_for(lambda: rounds[0] >= 75, what="75 rounds of foreign commands with no device running")
         robot = _status(monitor, ns, "robot")
         assert robot is not None, "robot status through the router"
         assert robot["distance_m"] == 0.0 and robot["v"] == 0.0, robot
@@ -118,7 +120,8 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
             a["links"][k]["received"] > 0 for k in ("robot/scan", "robot/odom", "device/cmd_vel")) and a,
             what="the assist receiving scans, odometry and the commanded velocity")
         assert device["links"]["robot/odom"]["received"] > 0
-        time.sleep(0.5)
+        sent = rounds[0]
+        wait_for(lambda: rounds[0] >= sent + 25, what="25 more foreign rounds while the real device drives")
     finally:
         stop.set()
         attacker.join(2)
@@ -158,7 +161,9 @@ def test_plain_router_topology_drives(make_system, tmp_path):
     deploy.write(deploy.render("router", site), tmp_path)
     for node in ("device", "robot", "assist"):
         sut.start("run", node, "--config", str(tmp_path / f"{node}.toml"))
-    time.sleep(1.0)  # the clients are up and waiting (connect.timeout_ms -1) before the router exists
+    # A deliberate head start, not a wait for a condition: the scenario is "clients started before
+    # the router exists" (connect.timeout_ms -1 makes them wait); any delay here is that scenario.
+    time.sleep(1.0)
     sut.start("router", "--config", str(tmp_path / "router.toml"))
     args = ("--connect", f"tcp/127.0.0.1:{sut.port_base}")
 

@@ -256,7 +256,9 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
         zero_at = next(line["t"] for line in op_view.history if line["t"] > t_cut and (d := line.get("device"))
                        and d["force_cmd_N"] == [0.0, 0.0] and d["assist"] == "stale")
         assert (zero_at - t_cut) * 1e-9 <= timeouts.force + ALLOWANCE_S + 0.1, (zero_at - t_cut) * 1e-9
-        time.sleep(1.0)
+        # observe the cut-off robot for 100 more odometry samples (1 s at 100 Hz): it must not move
+        wait_for(lambda: sum(t > stopped_at for t, _ in robot_view.odom()) >= 100, timeout_s=10,
+                 what="odometry while cut off")
         assert all(v == 0.0 for t, v in robot_view.odom() if t > stopped_at), "the robot moved while cut off"
         assert robot_view.latest("robot")["cmd_fresh"] is False and op_view.latest("device")["force_scale"] == 0.0
 

@@ -244,7 +244,7 @@ def test_keyexpr_intersects(a, b, expect):
 
 
 def test_keyexpr_matches_zenoh_on_random_keys():
-    zenoh = pytest.importorskip("zenoh")
+    import zenoh  # a required dependency: a missing zenoh must fail, not skip
     rng = random.Random(5)
     chunks = ["a", "b", "*", "**"]
     for _ in range(2000):

@@ -13,7 +13,7 @@ import uuid
 
 import pytest
 
-zenoh = pytest.importorskip("zenoh")
+import zenoh  # a required dependency: a missing zenoh must fail, not skip
 
 from daemon.runtime.bus import BusError, ZenohBus, mesh_config, mesh_ports  # noqa: E402
 
