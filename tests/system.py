@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -22,32 +20,10 @@ from daemon import config as config_mod
 from daemon.inspect import collect_status
 from daemon.runtime.bus import ZenohBus
 from daemon.runtime.host import zenoh_settings
+from daemon.runtime.proc import free_port_base, stop_process_groups
 
 ROOT = Path(__file__).resolve().parent.parent
 DEADLINE_S = 30.0  # generous: a shared 2-core VM stalls now and then
-
-
-def free_port_base() -> int:
-    """Three consecutive free TCP ports on loopback."""
-    for _ in range(200):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base > 65000:
-            continue
-        try:
-            socks = []
-            for p in range(base, base + 3):
-                s = socket.socket()
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no three consecutive free ports")
 
 
 def wait_for(predicate, timeout_s: float = DEADLINE_S, interval_s: float = 0.05, what: str = "condition"):
@@ -141,18 +117,7 @@ class System:
 
     # ---- teardown ----------------------------------------------------------------------------
     def close(self) -> None:
-        for proc in self.procs:
-            if proc.poll() is None:
-                try:
-                    os.killpg(proc.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
-        for proc in self.procs:
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        stop_process_groups(self.procs)
         if self._bus is not None:
             self._bus.close()
 

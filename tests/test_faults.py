@@ -134,27 +134,26 @@ def test_bad_config_exits_2_before_any_process_starts(tmp_path):
 
 
 def test_fuzzing_a_running_device_keeps_its_loop(make_system):
-    """Hostile payloads over real Zenoh at ~1 kHz: the device keeps its loop (ticks within 5 % of
-    the rate it had just before; on this shared VM even an idle 1 kHz Python loop loses a few
-    per cent of its ticks, see `ttc-assist bench`), counts the rejections and never applies a bad
-    force."""
+    """Hostile payloads over real Zenoh at ~1 kHz: the device keeps >= 99 % of its 1 kHz ticks,
+    counts the rejections and never applies a bad force.
+
+    Ticks kept = ticks / (ticks + missed deadlines) over the fuzzing window.  This shared VM
+    sometimes stalls a process for up to ~100 ms, which costs any 1 kHz loop its ticks whatever
+    it does, so the bound is relative to the machine: a reference loop (the same LoopRunner and
+    clock with an empty step, daemon.bench.refloop) runs in its own process over the same window,
+    and the device must keep 99 % of its ticks, or be within one point of the reference when the
+    machine itself kept fewer."""
+    import json
+    import subprocess
+    import sys
+
     import msgpack
     import numpy as np
+    from system import ROOT
 
     sut = make_system("operator.intent=hold", "operator.hold_v=0.2")
     sut.run_nodes()
     wait_for(lambda: sut.status()["healthy"], what="healthy")
-
-    def ticks_over(seconds, work=None):
-        d0 = sut.node("device")["loop"]
-        t_end = time.monotonic() + seconds
-        while time.monotonic() < t_end:
-            if work:
-                work()
-            else:
-                time.sleep(0.01)
-        d1 = sut.node("device")["loop"]
-        return (d1["ticks_total"] - d0["ticks_total"]) / max(d1["heartbeat_ns"] - d0["heartbeat_ns"], 1) * 1e9
 
     rng = np.random.default_rng(5)
     pubs = [sut.bus.publisher(sut.key(k)) for k in ("assist/force", "robot/odom")]
@@ -167,10 +166,26 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
             p.put(hostile[rng.integers(len(hostile))] if rng.random() < 0.7 else rng.bytes(int(rng.integers(1, 80))))
         time.sleep(0.02)
 
-    base = ticks_over(3.0)
-    fuzzed = ticks_over(3.0, blast)
+    ref = subprocess.Popen([sys.executable, "-m", "daemon.bench.refloop", "--duration", "4",
+                            "--spin-us", str(sut.config.system.loop_spin_us)], cwd=ROOT, stdout=subprocess.PIPE,
+                           text=True)
+    try:
+        d0 = sut.node("device")["loop"]
+        while ref.poll() is None:
+            blast()
+        d1 = sut.node("device")["loop"]
+        r = json.loads(ref.communicate(timeout=30)[0])
+    finally:
+        if ref.poll() is None:
+            ref.kill()
+            ref.wait()
+    ticks, missed = d1["ticks_total"] - d0["ticks_total"], d1["missed_total"] - d0["missed_total"]
+    kept = ticks / (ticks + missed)
+    ref_kept = r["window_ticks"] / (r["window_ticks"] + r["missed"])
+    assert ticks > 2000, (ticks, missed)
+    assert kept >= min(0.99, ref_kept - 0.01), (kept, ref_kept, missed, r["missed"])
     dev = sut.node("device")
-    assert fuzzed >= 0.95 * base, (base, fuzzed)
     assert dev["rejected"]["assist/force"] > 20 and dev["rejected"]["robot/odom"] > 20
     assert all(abs(f) <= sut.config.device.f_max for f in dev["force_cmd_N"])
     assert sut.status()["healthy"]
+    print(f"ticks kept: device {kept:.4f} ({missed} missed of {ticks + missed}), reference {ref_kept:.4f}")

@@ -15,7 +15,7 @@ MS = 1_000_000
 
 STATS_KEYS = {
     "name", "period_s", "target_hz", "rate_hz", "latency_p50_us", "latency_p99_us",
-    "latency_max_us", "step_p50_us", "step_p99_us", "step_max_us", "missed", "window_ticks",
+    "latency_p999_us", "latency_max_us", "step_p50_us", "step_p99_us", "step_max_us", "missed", "window_ticks",
     "ticks_total", "missed_total", "heartbeat_ns", "running",
 }
 
@@ -143,6 +143,7 @@ def test_measured_dt_and_stats_on_known_latency_sequence():
     assert set(s) == STATS_KEYS
     assert s["latency_p50_us"] == pytest.approx(np.percentile(lateness_us, 50))
     assert s["latency_p99_us"] == pytest.approx(np.percentile(lateness_us, 99))
+    assert s["latency_p999_us"] == pytest.approx(np.percentile(lateness_us, 99.9))
     assert s["latency_max_us"] == pytest.approx(lateness_us.max())
     assert s["missed"] == 0 and s["window_ticks"] == 100
     assert s["rate_hz"] == pytest.approx(99 / ((t[-1] - t[0]) * 1e-9))

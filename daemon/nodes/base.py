@@ -46,6 +46,28 @@ class Task:
     fn: Callable[[int, float], None]
 
 
+class SampleWindow:
+    """The last ``size`` integer samples (e.g. latencies in ns) for percentiles.  ``add`` is one
+    store into a preallocated ring, no allocation (it runs in the 1 kHz path); ``count`` is the
+    number of samples ever added."""
+
+    __slots__ = ("_buf", "_size", "count")
+
+    def __init__(self, size: int = LATENCY_WINDOW):
+        self._buf = array.array("q", bytes(8 * size))
+        self._size = size
+        self.count = 0
+
+    def add(self, x: int) -> None:
+        self._buf[self.count % self._size] = x
+        self.count += 1
+
+    def percentiles_ms(self, qs=(50, 99)) -> list:
+        """Percentiles of the samples in the window, ns -> ms; None each when empty."""
+        vals = np.frombuffer(self._buf, dtype=np.int64)[: min(self.count, self._size)] * 1e-6
+        return [json_float(float(v)) for v in np.percentile(vals, qs)] if vals.size else [None] * len(qs)
+
+
 class Subscription:
     """A latest-value subscription with strict decoding and per-key bookkeeping.
 
@@ -55,7 +77,7 @@ class Subscription:
     """
 
     __slots__ = ("key", "msg_type", "_mailbox", "received", "rejected", "last_error", "last_arrival_ns",
-                 "last", "_lat", "_n", "_last_log_ns", "out_of_order", "_first_seq", "_delivered0")
+                 "last", "latency", "_last_log_ns", "out_of_order", "_first_seq", "_delivered0")
 
     def __init__(self, bus, key: str, msg_type):
         self.key, self.msg_type = key, msg_type
@@ -64,8 +86,7 @@ class Subscription:
         self.last_error = ""
         self.last_arrival_ns: int | None = None
         self.last = None
-        self._lat = array.array("q", bytes(8 * LATENCY_WINDOW))
-        self._n = 0
+        self.latency = SampleWindow()  # arrival - stamp, ns
         self._last_log_ns = -REJECT_LOG_INTERVAL_NS
         self.out_of_order = 0  # replayed or older than the last accepted message: dropped
         self._first_seq: int | None = None
@@ -93,8 +114,7 @@ class Subscription:
         self.received += 1
         self.last_arrival_ns = arrival
         self.last = msg
-        self._lat[self._n % LATENCY_WINDOW] = arrival - msg.t
-        self._n += 1
+        self.latency.add(arrival - msg.t)
         return msg
 
     def _reject(self, arrival: int, reason: str) -> None:
@@ -117,11 +137,11 @@ class Subscription:
         return math.inf if self.last_arrival_ns is None else (now_ns - self.last_arrival_ns) * 1e-9
 
     def status(self, now_ns: int) -> dict:
-        lat = np.frombuffer(self._lat, dtype=np.int64)[: min(self._n, LATENCY_WINDOW)] * 1e-6
+        p50, p99 = self.latency.percentiles_ms()
         return {
             "age_s": json_float(self.age_s(now_ns)),
-            "latency_ms_p50": json_float(float(np.percentile(lat, 50))) if lat.size else None,
-            "latency_ms_p99": json_float(float(np.percentile(lat, 99))) if lat.size else None,
+            "latency_ms_p50": p50,
+            "latency_ms_p99": p99,
             "received": self.received,
             "rejected": self.rejected,
             "out_of_order": self.out_of_order,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from daemon.messages import AssistForce, CmdVel, DeviceState, Odom
-from daemon.nodes.base import Node, Task, json_float
+from daemon.nodes.base import Node, SampleWindow, Task, json_float
 from device_sim.device import HapticDevice
 from device_sim.operator import handle_targets
 from device_sim.subject import SimulatedOperator
@@ -43,6 +43,7 @@ class DeviceNode(Node):
         self.force_scale = 0.0  # 1: assist force applied; ramps to 0 when the assist is stale
         self.out = None
         self.seq = 0
+        self.scan_to_force = SampleWindow()  # robot's scan stamp -> the tick that applies its force, ns
 
     def tasks(self) -> list[Task]:
         return [
@@ -68,16 +69,22 @@ class DeviceNode(Node):
         """One device tick.  Runs in the 1 kHz path."""
         msg = self.force_in.poll()
         if msg is not None:
-            self.f_target = (msg.f_v, msg.f_omega) if msg.state == "ok" else (0.0, 0.0)
+            if msg.state == "ok":
+                self.f_target = (msg.f_v, msg.f_omega)
+                if msg.scan_t > 0:  # end to end: scan stamped by the robot -> this tick applies it
+                    self.scan_to_force.add(t_ns - msg.scan_t)
+            else:
+                self.f_target = (0.0, 0.0)
         # Staleness on arrival: the force is ramped linearly to zero over the last force_ramp
         # seconds of the timeout, so it is exactly zero once timeouts.force has passed.
         t = self.config.timeouts
-        age = self.force_in.age_s(t_ns)
+        arrival = self.force_in.last_arrival_ns  # (= force_in.age_s, inlined: this runs every tick)
+        age = math.inf if arrival is None else (t_ns - arrival) * 1e-9
         cap = 1.0 if age <= t.force - t.force_ramp else max(0.0, (t.force - age) / t.force_ramp)
         s = self.force_scale
         if cap < 1.0:
             s = min(s, cap)
-        else:
+        elif s != 1.0:  # (at 1 the update below leaves it at 1)
             # back in through the assist's own low-pass (eq. 30): no step the LPF would not make
             s += (1.0 - math.exp(-self.config.proposed.G_LPF * dt)) * (1.0 - s)
             s = 1.0 if s > SCALE_SNAP else s
@@ -121,7 +128,9 @@ class DeviceNode(Node):
     def node_status(self, now_ns: int) -> dict:
         out = self.out
         fresh = self.force_in.age_s(now_ns) <= self.config.timeouts.force
+        p50, p99 = self.scan_to_force.percentiles_ms()
         d = {"assist": "fresh" if fresh else "stale", "force_scale": self.force_scale,
+             "scan_to_force_ms": {"p50": p50, "p99": p99, "count": self.scan_to_force.count},
              "operator": {"intent": self.config.operator.intent, "laps": self.follower.laps,
                           "route_progress_m": self.follower.progress, "backoffs": self.operator.backoffs}}
         if out is not None:

@@ -13,8 +13,9 @@ import threading
 import time
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Clock", "RealClock", "ManualClock", "set_timer_slack_ns", "get_timer_slack_ns"]
+__all__ = ["Clock", "RealClock", "ManualClock", "set_timer_slack_ns", "get_timer_slack_ns", "set_thread_name"]
 
+PR_SET_NAME = 15
 PR_SET_TIMERSLACK = 29
 PR_GET_TIMERSLACK = 30
 
@@ -31,14 +32,15 @@ class Clock(Protocol):
 _libc = None
 
 
-def _prctl(option: int, arg: int = 0) -> int | None:
+def _prctl(option: int, arg=0) -> int | None:
+    """``prctl(option, arg)`` (``arg`` an int or a ctypes value), None where unavailable."""
     global _libc
     if not sys.platform.startswith("linux"):
         return None
     try:
         if _libc is None:
             _libc = ctypes.CDLL(None, use_errno=True)  # the process namespace holds libc
-        return int(_libc.prctl(option, ctypes.c_ulong(arg), 0, 0, 0))
+        return int(_libc.prctl(option, arg if isinstance(arg, ctypes._SimpleCData) else ctypes.c_ulong(arg), 0, 0, 0))
     except Exception:
         return None
 
@@ -50,6 +52,12 @@ def set_timer_slack_ns(slack_ns: int = 1) -> bool:
     Returns True on success; any failure (not Linux, no libc, refused) returns False.
     """
     return _prctl(PR_SET_TIMERSLACK, slack_ns) == 0
+
+
+def set_thread_name(name: str) -> bool:
+    """Name the calling OS thread (Linux ``prctl(PR_SET_NAME)``, at most 15 bytes kept), so
+    ``top -H`` and ``/proc/<pid>/task/<tid>/comm`` show it.  Returns True on success."""
+    return _prctl(PR_SET_NAME, ctypes.c_char_p(name.encode()[:15])) == 0
 
 
 def get_timer_slack_ns() -> int | None:

@@ -82,14 +82,15 @@ class Hang:
 
 def run_node(name: str, config) -> int:
     setup_logging(config, name)
-    clock = RealClock()
+    clock = RealClock(spin_ns=config.system.loop_spin_us * 1000)
     bus = ZenohBus(zenoh_settings(config, name))
     node = node_class(name)(config, bus, clock)
     from daemon.net.probe import start_probe  # {ns}/{name}/net: host and link round trips (status)
     probe = start_probe(bus, config, name)
     runner = NodeRunner(node)
     hang = Hang()
-    loop = LoopRunner(clock, runner.base_period_s, hang.wrap(runner.tick), name=f"{name}-loop")
+    loop = LoopRunner(clock, runner.base_period_s, hang.wrap(runner.tick), name=f"{name}-loop",
+                      window_s=config.system.loop_window_s)
     node.loop_stats = loop.stats
     notifier = Notifier()
     petter = WatchdogPetter(notifier)

@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from .clock import Clock
+from .clock import Clock, set_thread_name
 
 __all__ = ["LoopRunner"]
 
@@ -73,6 +73,7 @@ class LoopRunner:
         sleep_until = clock.sleep_until
         wake_buf, late_buf, busy_buf, miss_buf, n = self._wake, self._late, self._busy, self._miss, self._n
         is_set = stop_event.is_set
+        set_thread_name(self.name)  # visible in top -H / ps -L and /proc/<pid>/task/*/comm
         prepare = getattr(clock, "prepare_thread", None)
         if prepare is not None:  # e.g. RealClock: timer slack, before the first deadline
             prepare()
@@ -129,7 +130,7 @@ class LoopRunner:
         """Summary of the last window of ticks, plus totals.
 
         Keys: ``name``, ``period_s``, ``target_hz``, ``rate_hz`` (achieved over the window),
-        ``latency_p50_us``/``latency_p99_us``/``latency_max_us`` (wake-up lateness vs the
+        ``latency_p50_us``/``latency_p99_us``/``latency_p999_us``/``latency_max_us`` (wake-up lateness vs the
         deadline), ``step_p50_us``/``step_p99_us``/``step_max_us`` (step duration),
         ``missed`` (deadlines skipped in the window), ``window_ticks``, ``ticks_total``,
         ``missed_total``, ``heartbeat_ns``, ``running``.
@@ -142,6 +143,7 @@ class LoopRunner:
             "rate_hz": 0.0,
             "latency_p50_us": 0.0,
             "latency_p99_us": 0.0,
+            "latency_p999_us": 0.0,
             "latency_max_us": 0.0,
             "step_p50_us": 0.0,
             "step_p99_us": 0.0,
@@ -160,11 +162,12 @@ class LoopRunner:
         late = np.frombuffer(self._late, np.int64)[:count].copy()
         busy = np.frombuffer(self._busy, np.int64)[:count].copy()
         miss = np.frombuffer(self._miss, np.int64)[:count].copy()
-        lat = np.percentile(late, [50, 99]) * 1e-3
+        lat = np.percentile(late, [50, 99, 99.9]) * 1e-3
         bz = np.percentile(busy, [50, 99]) * 1e-3
         out.update(
             latency_p50_us=float(lat[0]),
             latency_p99_us=float(lat[1]),
+            latency_p999_us=float(lat[2]),
             latency_max_us=float(late.max()) * 1e-3,
             step_p50_us=float(bz[0]),
             step_p99_us=float(bz[1]),

@@ -1,0 +1,54 @@
+"""The reference loop: only sleeps to the same deadlines as a node loop, does nothing else.
+
+``python -m daemon.bench.refloop --period-us 1000 --duration 20 --spin-us 0`` runs the project's
+:class:`~daemon.runtime.loop.LoopRunner` on the same :class:`~daemon.runtime.clock.RealClock`
+(same timer slack, same spin) with an empty step, in its own process, and prints one JSON
+object: the runner's statistics over the whole run plus the process's CPU share.  Run next to
+the real device process, its wake-up latency is what the machine alone costs a 1 kHz loop at
+that moment; the device loop's excess over it is what the node (its step, its Zenoh threads,
+its GIL) costs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+
+from daemon.runtime.clock import RealClock
+from daemon.runtime.loop import LoopRunner
+
+
+def run_reference_loop(period_s: float, duration_s: float, spin_us: int) -> dict:
+    """Run the empty loop for ``duration_s`` and return its stats (window = the whole run)."""
+    loop = LoopRunner(RealClock(spin_ns=spin_us * 1000), period_s, lambda t_ns, dt: None, name="ref-loop",
+                      window_s=duration_s + 1.0)
+    stop = threading.Event()
+    cpu0, wall0 = time.process_time(), time.monotonic()
+    thread = loop.start_thread(stop)
+    stop.wait(duration_s)
+    stop.set()
+    thread.join()
+    stats = loop.stats()
+    stats["cpu_pct"] = 100.0 * (time.process_time() - cpu0) / (time.monotonic() - wall0)
+    return stats
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m daemon.bench.refloop", description=__doc__.splitlines()[0])
+    ap.add_argument("--period-us", type=int, default=1000)
+    ap.add_argument("--duration", type=float, default=10.0, help="seconds")
+    ap.add_argument("--spin-us", type=int, default=0)
+    args = ap.parse_args(argv)
+    if not (args.period_us > 0 and args.duration > 0 and 0 <= args.spin_us < args.period_us):
+        print("refloop: need --period-us > 0, --duration > 0 and 0 <= --spin-us < --period-us", file=sys.stderr)
+        return 2
+    json.dump(run_reference_loop(args.period_us * 1e-6, args.duration, args.spin_us), sys.stdout)
+    print()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
