@@ -38,6 +38,7 @@ class SystemParams:
     namespace: str = param("ttc/robot0", doc="prefix of every Zenoh key of this system")
     log_level: str = param("info", choices=("debug", "info", "warning", "error"), doc="log verbosity")
     loop_spin_us: int = param(0, unit="us", lo=0, hi=900, doc="busy-wait this long before each loop deadline instead of sleeping (0: sleep only; 200 gives ~1 us wake-up jitter for ~20 % of a core at 1 kHz, see README benchmarks)")
+    device_rt_priority: int = param(0, unit="", lo=0, hi=99, doc="SCHED_FIFO priority of the device's 1 kHz loop thread (0: normal scheduling); needs CAP_SYS_NICE or RLIMIT_RTPRIO, else the loop runs normally and status says sched=other")
     loop_window_s: float = param(2.0, unit="s", lo=0.5, hi=600.0, doc="sliding window of the loop statistics in status (rate, wake-up latency, missed ticks)")
 
 

@@ -73,6 +73,8 @@ def format_status(s: dict) -> str:
                      f"{d.get('pid', '-'):>7} {_fmt(d.get('uptime_s', '-'), '.1f'):>8} "
                      f"{_fmt(loop.get('rate_hz', '-'), '.1f'):>8} {_fmt(loop.get('latency_p99_us', '-'), '.0f'):>8} "
                      f"{loop.get('missed', '-'):>7}  {details(name, d)}")
+        if loop.get("sched", "other") != "other":
+            lines.append(f"{'':<8} loop thread scheduled {loop['sched']}")
         for link, ls in d.get("links", {}).items():
             lines.append(f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, latency p50/p99 "
                          f"{_fmt(ls.get('latency_ms_p50'))}/{_fmt(ls.get('latency_ms_p99'))} ms, "

@@ -110,7 +110,8 @@ def test_router_tls_topology_end_to_end(make_system, tmp_path):
     def healthy():
         proc = sut.cli("status", "--json", *args, timeout=30)
         st = json.loads(proc.stdout) if proc.stdout.strip() else {}
-        return proc.returncode == 0 and st.get("healthy") and st
+        # (the router's net document comes from a second query, which can miss a loaded second)
+        return proc.returncode == 0 and st.get("healthy") and "router" in st.get("net", {}) and st
 
     st = wait_for(healthy, timeout_s=40, interval_s=0.5, what="healthy over TLS through the router")
     router_links = st["net"]["router"]["links"]

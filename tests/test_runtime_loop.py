@@ -16,7 +16,7 @@ MS = 1_000_000
 STATS_KEYS = {
     "name", "period_s", "target_hz", "rate_hz", "latency_p50_us", "latency_p99_us",
     "latency_p999_us", "latency_max_us", "step_p50_us", "step_p99_us", "step_max_us", "missed", "window_ticks",
-    "ticks_total", "missed_total", "heartbeat_ns", "running",
+    "ticks_total", "missed_total", "heartbeat_ns", "running", "sched",
 }
 
 
@@ -234,3 +234,23 @@ def test_real_clock_loop_runs_briefly():
     assert set(s) == STATS_KEYS
     assert s["ticks_total"] == len(calls) and s["heartbeat_ns"] is not None and not s["running"]
     assert all(dt > 0 for dt in calls)
+
+
+@pytest.mark.parametrize("rt_priority", [0, 10])
+def test_loop_reports_the_scheduling_policy_its_thread_really_has(rt_priority):
+    import os
+
+    seen, stop = [], threading.Event()
+
+    def step(t, dt):
+        seen.append(os.sched_getscheduler(0))
+        if len(seen) >= 5:
+            stop.set()
+
+    loop = LoopRunner(ManualClock(), 0.001, step, rt_priority=rt_priority)
+    loop.start_thread(stop).join(10)
+    fifo = all(p == os.SCHED_FIFO for p in seen)
+    assert seen and loop.stats()["sched"] == (f"fifo:{rt_priority}" if fifo else "other")
+    if rt_priority == 0:
+        assert not fifo  # never asked for (this test process runs SCHED_OTHER)
+    assert os.sched_getscheduler(0) != os.SCHED_FIFO  # only the loop's own thread changes

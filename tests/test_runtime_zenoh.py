@@ -287,3 +287,18 @@ def test_bad_config_raises_bus_error(ns):
         ZenohBus({"listen": ["nonsense-endpoint"]})
     with pytest.raises(BusError):
         ZenohBus({"mode": "mesh"})
+
+
+def test_inbox_on_a_concrete_key_names_it_and_counts_what_it_drops(pair, ns):
+    a, b = pair
+    inbox = b.inbox(f"{ns}/robot/event", size=2)
+    pub = a.publisher(f"{ns}/robot/event")
+    assert wait_for(lambda: (pub.put(b"probe"), len(inbox))[1])
+    while inbox.try_recv() is not None:
+        pass
+    dropped0 = inbox.dropped
+    for v in (b"1", b"2", b"3", b"4", b"5"):
+        pub.put(v)
+    assert wait_for(lambda: inbox.dropped - dropped0 >= 3 and len(inbox) == 2)
+    items = [inbox.try_recv(), inbox.try_recv()]
+    assert [(k, p) for k, p, _ in items] == [(f"{ns}/robot/event", b"4"), (f"{ns}/robot/event", b"5")]

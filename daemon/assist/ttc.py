@@ -19,6 +19,7 @@ Pure numpy; nothing here reads a clock.  Runs once per scan (40 Hz), not in the 
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -150,16 +151,67 @@ def _arc_lengths(px: np.ndarray, py: np.ndarray, r: np.ndarray, half_width: floa
         if keep.shape[0] != near.shape[0]:
             px, py, px2 = px.take(keep), py.take(keep), px2.take(keep)
             dist2 = dist2.take(keep) if pair_reach else None
+    pair_reach2 = reach2 if reach is not None and pair_reach else None
     m = px.shape[0]
-    ymr = py - r  # (N, M): y - r
-    d2 = ymr * ymr  # numpy's ymr ** 2 is this square
+    if n > 1 and n * m > _PAIR_BLOCK:
+        # The arcs are independent: evaluated in blocks of arcs whose (arc, point) temporaries
+        # stay in the CPU cache (and in reused work arrays, see _Scratch), the same numbers come
+        # out (every operation is per pair or per arc), faster once N x M outgrows the cache.
+        blocks = -(-n * m // _PAIR_BLOCK)  # ceil: even blocks, no small remainder
+        rows = -(-n // blocks)
+        return np.concatenate([
+            _swept_lengths(px, py, px2, dist2, r[i:i + rows], half_width,
+                           None if pair_reach2 is None else pair_reach2[i:i + rows])
+            for i in range(0, n, rows)])
+    return _swept_lengths(px, py, px2, dist2, r, half_width, pair_reach2)
+
+
+_PAIR_BLOCK = 65536  # (arc, point) pairs per block of _arc_lengths: 512 KiB per float64 temporary
+
+
+class _Scratch(threading.local):
+    """Per-thread work arrays for the (arc, point) temporaries of _swept_lengths, reused from
+    call to call, for blocks of at least _SCRATCH_MIN pairs.  Fresh temporaries this large come
+    from the OS page by page (a minor page fault per 4 KiB, each time the allocator has mapped
+    them anew or trimmed its heap), which costs more than the arithmetic; reused ones stay
+    mapped and in cache.  Bounded by the block size (about 1.2 MB per thread; more only for a
+    single arc over more than _PAIR_BLOCK points)."""
+
+    def __init__(self):
+        self.size = 0
+        self.arrays = (np.empty(0), np.empty(0), np.empty(0, dtype=bool), np.empty(0, dtype=bool))
+
+    def views(self, n: int, m: int):
+        """Two float64 and two bool (n, m) arrays (uninitialised)."""
+        k = n * m
+        if k > self.size:
+            self.arrays = (np.empty(k), np.empty(k), np.empty(k, dtype=bool), np.empty(k, dtype=bool))
+            self.size = k
+        f1, f2, b1, b2 = self.arrays
+        shape = (n, m)
+        return f1[:k].reshape(shape), f2[:k].reshape(shape), b1[:k].reshape(shape), b2[:k].reshape(shape)
+
+
+_SCRATCH = _Scratch()
+_SCRATCH_MIN = 16384  # pairs: from 128 KiB per float64 temporary on (glibc's initial mmap threshold)
+
+
+def _swept_lengths(px, py, px2, dist2, r, half_width, reach2) -> np.ndarray:
+    """The (arc, point) pair part of :func:`_arc_lengths` for radii ``r`` (n, 1); ``reach2``
+    (n,) or None: the per-arc reach test on ``dist2``.  (The same ufuncs as the expressions in
+    the comments, written into reused work arrays.)"""
+    n, m = r.shape[0], px.shape[0]
+    # small temporaries come from the heap anyway (out=None: numpy allocates, as before)
+    f1, f2, b1, b2 = _SCRATCH.views(n, m) if n * m >= _SCRATCH_MIN else (None, None, None, None)
+    ymr = np.subtract(py, r, out=f1)  # (N, M): y - r
+    d2 = np.multiply(ymr, ymr, out=f2)  # ymr * ymr (numpy's ymr ** 2 is this square)
     d2 += px2  # x * x + (y - r) ** 2
     abs_r = np.abs(r)
     inner = np.maximum(abs_r - half_width, 0.0)
-    swept = d2 > inner * inner
-    swept &= d2 < (abs_r + half_width) ** 2
-    if reach is not None and pair_reach:
-        swept &= dist2 <= reach2[:, None]
+    swept = np.greater(d2, inner * inner, out=b1)  # d2 > inner ** 2
+    swept &= np.less(d2, (abs_r + half_width) ** 2, out=b2)
+    if reach2 is not None:
+        swept &= np.less_equal(dist2, reach2[:, None], out=b2)
     idx = swept.ravel().nonzero()[0]
     theta_min = np.empty(n)
     theta_min.fill(np.inf)  # np.full(n, inf) without its Python wrapper

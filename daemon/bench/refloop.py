@@ -2,7 +2,7 @@
 
 ``python -m daemon.bench.refloop --period-us 1000 --duration 20 --spin-us 0`` runs the project's
 :class:`~daemon.runtime.loop.LoopRunner` on the same :class:`~daemon.runtime.clock.RealClock`
-(same timer slack, same spin) with an empty step, in its own process, and prints one JSON
+(same timer slack, same spin, same scheduling policy) with an empty step, in its own process, and prints one JSON
 object: the runner's statistics over the whole run plus the process's CPU share.  Run next to
 the real device process, its wake-up latency is what the machine alone costs a 1 kHz loop at
 that moment; the device loop's excess over it is what the node (its step, its Zenoh threads,
@@ -21,10 +21,10 @@ from daemon.runtime.clock import RealClock
 from daemon.runtime.loop import LoopRunner
 
 
-def run_reference_loop(period_s: float, duration_s: float, spin_us: int) -> dict:
+def run_reference_loop(period_s: float, duration_s: float, spin_us: int, rt_priority: int = 0) -> dict:
     """Run the empty loop for ``duration_s`` and return its stats (window = the whole run)."""
     loop = LoopRunner(RealClock(spin_ns=spin_us * 1000), period_s, lambda t_ns, dt: None, name="ref-loop",
-                      window_s=duration_s + 1.0)
+                      window_s=duration_s + 1.0, rt_priority=rt_priority)
     stop = threading.Event()
     cpu0, wall0 = time.process_time(), time.monotonic()
     thread = loop.start_thread(stop)
@@ -41,11 +41,14 @@ def main(argv=None) -> int:
     ap.add_argument("--period-us", type=int, default=1000)
     ap.add_argument("--duration", type=float, default=10.0, help="seconds")
     ap.add_argument("--spin-us", type=int, default=0)
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the loop thread (0: normal)")
     args = ap.parse_args(argv)
-    if not (args.period_us > 0 and args.duration > 0 and 0 <= args.spin_us < args.period_us):
-        print("refloop: need --period-us > 0, --duration > 0 and 0 <= --spin-us < --period-us", file=sys.stderr)
+    if not (args.period_us > 0 and args.duration > 0 and 0 <= args.spin_us < args.period_us
+            and 0 <= args.rt_priority <= 99):
+        print("refloop: need --period-us > 0, --duration > 0, 0 <= --spin-us < --period-us, "
+              "0 <= --rt-priority <= 99", file=sys.stderr)
         return 2
-    json.dump(run_reference_loop(args.period_us * 1e-6, args.duration, args.spin_us), sys.stdout)
+    json.dump(run_reference_loop(args.period_us * 1e-6, args.duration, args.spin_us, args.rt_priority), sys.stdout)
     print()
     return 0
 

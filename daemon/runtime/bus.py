@@ -511,20 +511,31 @@ class ZenohBus:
 
     def latest(self, key: str) -> Latest:
         box = Latest(key)
-        deliver, mono = box._deliver, _mono
+        mono = _mono
 
         def on_sample(sample):  # binding thread: store only
-            deliver(sample.payload.to_bytes(), mono())
+            # Stamped before the payload copy (the arrival, not the end of copying up to 9 kB:
+            # 0.3-0.8 us earlier, measured), and Latest._deliver inlined (one store + a count).
+            t = mono()
+            box._slot = (sample.payload.to_bytes(), t)
+            box.received += 1
 
         self._keep(self.session.declare_subscriber(key, on_sample))
         return box
 
     def inbox(self, key: str, size: int = 16) -> Inbox:
         box = Inbox(key, size)
-        deliver, mono = box._deliver, _mono
+        q, push, mono = box._q, box._q.append, _mono
+        # A subscription without wildcards only ever receives samples for that key (a put on a
+        # wildcard expression that matches it is, for this subscriber, a put on it), so the key
+        # is not rebuilt from each sample (~0.5 us a sample, measured).
+        fixed = None if _has_wildcard(key) else key
 
-        def on_sample(sample):  # binding thread: store only
-            deliver(str(sample.key_expr), sample.payload.to_bytes(), mono())
+        def on_sample(sample):  # binding thread: store only (stamped before the payload copy)
+            t = mono()
+            if len(q) == size:  # (Inbox._deliver, inlined)
+                box.dropped += 1
+            push((fixed or str(sample.key_expr), sample.payload.to_bytes(), t))
 
         self._keep(self.session.declare_subscriber(key, on_sample))
         return box

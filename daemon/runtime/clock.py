@@ -8,12 +8,14 @@ deadline, so a loop driven by it runs as fast as the CPU allows and is fully det
 from __future__ import annotations
 
 import ctypes
+import os
 import sys
 import threading
 import time
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Clock", "RealClock", "ManualClock", "set_timer_slack_ns", "get_timer_slack_ns", "set_thread_name"]
+__all__ = ["Clock", "RealClock", "ManualClock", "set_timer_slack_ns", "get_timer_slack_ns", "set_thread_name",
+           "set_realtime", "thread_policy"]
 
 PR_SET_NAME = 15
 PR_SET_TIMERSLACK = 29
@@ -58,6 +60,30 @@ def set_thread_name(name: str) -> bool:
     """Name the calling OS thread (Linux ``prctl(PR_SET_NAME)``, at most 15 bytes kept), so
     ``top -H`` and ``/proc/<pid>/task/<tid>/comm`` show it.  Returns True on success."""
     return _prctl(PR_SET_NAME, ctypes.c_char_p(name.encode()[:15])) == 0
+
+
+def set_realtime(priority: int) -> str:
+    """Ask for SCHED_FIFO at ``priority`` (1-99) for the calling thread; return the policy it
+    runs under afterwards (:func:`thread_policy`).  Refused (no CAP_SYS_NICE / RLIMIT_RTPRIO,
+    or systemd's RestrictRealtime=): nothing changes and the caller carries on.  The thread must
+    sleep most of the time (a FIFO thread that never blocks starves its CPU; the kernel's RT
+    throttling leaves others 5 %)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError, ValueError):
+        pass
+    return thread_policy()
+
+
+def thread_policy() -> str:
+    """The calling thread's scheduling policy: ``"fifo:<prio>"``, ``"rr:<prio>"`` or ``"other"``
+    (also under systemd's CPUSchedulingPolicy=, which the threads inherit)."""
+    try:
+        policy = os.sched_getscheduler(0)
+        prio = os.sched_getparam(0).sched_priority
+    except (AttributeError, OSError):
+        return "other"
+    return {os.SCHED_FIFO: f"fifo:{prio}", os.SCHED_RR: f"rr:{prio}"}.get(policy, "other")
 
 
 def get_timer_slack_ns() -> int | None:

@@ -89,8 +89,9 @@ def run_node(name: str, config) -> int:
     probe = start_probe(bus, config, name)
     runner = NodeRunner(node)
     hang = Hang()
+    rt = config.system.device_rt_priority if name == "device" else 0
     loop = LoopRunner(clock, runner.base_period_s, hang.wrap(runner.tick), name=f"{name}-loop",
-                      window_s=config.system.loop_window_s)
+                      window_s=config.system.loop_window_s, rt_priority=rt)
     node.loop_stats = loop.stats
     notifier = Notifier()
     petter = WatchdogPetter(notifier)
@@ -112,6 +113,8 @@ def run_node(name: str, config) -> int:
         token = bus.liveliness_token(f"{node.ns}/alive/{name}")
         notifier.ready(node.summary())
         log.info("%s serving (loop %.0f Hz, pid %d)", name, 1.0 / runner.base_period_s, __import__("os").getpid())
+        if rt and not loop.sched.startswith("fifo"):
+            log.warning("%s: SCHED_FIFO %d refused (needs CAP_SYS_NICE or RLIMIT_RTPRIO): normal scheduling", name, rt)
     while token is not None and not stop.wait(STATUS_PERIOD_S) and thread.is_alive():
         notifier.status(node.summary())
     failed = not thread.is_alive() and not stop.is_set()

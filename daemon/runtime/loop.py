@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from .clock import Clock, set_thread_name
+from .clock import Clock, set_realtime, set_thread_name, thread_policy
 
 __all__ = ["LoopRunner"]
 
@@ -33,7 +33,8 @@ class LoopRunner:
     """Run ``step(t_ns, dt_s)`` every ``period_s`` on ``clock`` until a stop event is set.
 
     ``window_s`` is the length of the sliding window that :meth:`stats` summarises (rounded to
-    whole ticks, at least 16).
+    whole ticks, at least 16).  ``rt_priority`` > 0: the loop thread asks for SCHED_FIFO at that
+    priority when it starts (refused without privileges: it then runs as before, ``sched`` says so).
     """
 
     def __init__(
@@ -44,6 +45,7 @@ class LoopRunner:
         *,
         name: str = "loop",
         window_s: float = 2.0,
+        rt_priority: int = 0,
     ):
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
@@ -52,6 +54,8 @@ class LoopRunner:
         self.period_ns = max(1, round(period_s * 1e9))
         self.step = step
         self.name = name
+        self.rt_priority = rt_priority  # > 0: the loop thread asks for SCHED_FIFO at this priority
+        self.sched = "other"  # the policy the loop thread got
         n = max(16, round(window_s / self.period_s))
         self._n = n
         self._wake = array.array("q", bytes(8 * n))  # wake time of the tick, ns
@@ -74,6 +78,7 @@ class LoopRunner:
         wake_buf, late_buf, busy_buf, miss_buf, n = self._wake, self._late, self._busy, self._miss, self._n
         is_set = stop_event.is_set
         set_thread_name(self.name)  # visible in top -H / ps -L and /proc/<pid>/task/*/comm
+        self.sched = set_realtime(self.rt_priority) if self.rt_priority > 0 else thread_policy()
         prepare = getattr(clock, "prepare_thread", None)
         if prepare is not None:  # e.g. RealClock: timer slack, before the first deadline
             prepare()
@@ -133,7 +138,8 @@ class LoopRunner:
         ``latency_p50_us``/``latency_p99_us``/``latency_p999_us``/``latency_max_us`` (wake-up lateness vs the
         deadline), ``step_p50_us``/``step_p99_us``/``step_max_us`` (step duration),
         ``missed`` (deadlines skipped in the window), ``window_ticks``, ``ticks_total``,
-        ``missed_total``, ``heartbeat_ns``, ``running``.
+        ``missed_total``, ``heartbeat_ns``, ``running``, ``sched`` (the loop thread's policy:
+        ``"other"``, ``"fifo:<prio>"``, ...).
         """
         count = min(self._i, self._n)
         out = {
@@ -154,6 +160,7 @@ class LoopRunner:
             "missed_total": self.missed_total,
             "heartbeat_ns": self.heartbeat_ns,
             "running": self.running,
+            "sched": self.sched,
         }
         if count == 0:
             return out

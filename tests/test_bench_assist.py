@@ -1,0 +1,294 @@
+"""The assist-step benchmark (daemon.bench.assist): its per-point implementations agree with
+ProposedAssist, its checker catches a disagreement, and run(quick=True) has the expected shape.
+
+No timing is asserted anywhere: benchmarks are not tests.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import daemon.assist.ttc as ttc
+from daemon.assist import ProposedAssist
+from daemon.bench import assist as bench
+from daemon.bench import assist_kernels as kernels
+from daemon.bench.result import Section
+from daemon.config import load
+import scenes
+
+DT = 0.025
+CONFIG = load(None)
+
+
+def wall_ahead(distance):
+    return scenes.scene(scenes.segment(distance, -2.0, distance, 2.0))
+
+
+def touching():
+    """A point inside the configured footprint (|x| <= 0.225, |y| <= 0.19): TTC 0."""
+    return np.array([[0.1, 0.05], [2.0, 0.0]])
+
+
+# A hand-made sequence of scans (points, v_res, omega_res, dt) through every case.  With the
+# defaults (T_th = 10 s, hysteresis 0.1):
+HAND_SEQUENCE = (
+    [(scenes.open_space(), 0.4, 0.0, 0.0)] * 2                   # nothing seen: Case 0, no force
+    + [(wall_ahead(5.0), 0.45, 0.0, DT)]                          # TTC 11.1 s > T_th: still Case 0
+    + [(scenes.block_ahead_right(0.5), 0.4, 0.0, DT)] * 4         # blocked ahead, free left: Case 1
+    + [(scenes.block_ahead_right(0.5), 0.4, 0.3, DT)]             # the same on an arc
+    + [(scenes.dead_end(), 0.3, 0.0, DT)] * 4                     # every arc blocked: Case 2
+    + [(scenes.dead_end(), 0.3, -0.2, 0.1)]                       # ... turning right, longer dt
+    + [(wall_ahead(4.8), 0.45, 0.0, DT)] * 2                      # TTC 10.2 s: held by the hysteresis
+    + [(scenes.open_space(), 0.4, 0.0, DT)] * 3                   # back to Case 0, force decays
+    + [(scenes.block_ahead_right(0.5), 0.0, 0.0, DT)]             # stopped: TTC inf, Case 0
+    + [(scenes.block_ahead_right(0.5), -0.2, 0.1, DT)]            # reversing: TTC inf, Case 0
+    + [(touching(), 0.2, 0.0, DT)] * 2                            # touching: TTC 0, Case 2
+    + [(scenes.block_ahead_right(0.5), 0.4, 0.005, DT)]           # |omega| < Omega_th: straight
+)
+
+VARIANTS = {
+    "configured": {},
+    "paper footprint": {"length": 0.0, "f_max": math.inf},
+    "saturated": {"f_max": 0.3},
+    "full range, N=11": {"arc_range": "full", "N": 11},
+    "N=81 (array form)": {"N": 81},
+}
+
+
+def law_kwargs(variant):
+    return {**kernels.assist_kwargs(CONFIG), **VARIANTS[variant]}
+
+
+@pytest.fixture(scope="module")
+def numba_kernel():
+    pytest.importorskip("numba")
+    kernel, _seconds = kernels.compile_numba()
+    return kernel
+
+
+@pytest.fixture(scope="module")
+def drives():
+    """Seeded LRF scans in the course world and in the dead end (a Case 1 -> Case 2 approach)."""
+    planned = bench.plan_drives(CONFIG, course_drives=1, dead_end_drives=1, steps=12, seed=3)
+    return [bench.drive_scans(d, CONFIG.lrf) for d in planned]
+
+
+def make_impl(name, kwargs, kernel):
+    if name == "plain":
+        return kernels.PlainAssist(**kwargs)
+    return kernels.NumbaAssist(kernel=kernel, skip_far=name == "numba+skip", **kwargs)
+
+
+def run_pair(reference, other, sequences):
+    """Step both laws through every sequence; the (reference output, differences) per step."""
+    out = []
+    for seq in sequences:
+        reference.reset()
+        other.reset()
+        for pts, v, w, dt in seq:
+            ref = reference.step(pts, v, w, dt)
+            out.append((ref, bench.compare_outputs(ref, other.step(pts, v, w, dt))))
+    return out
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.parametrize("impl", ["plain", "numba", "numba+skip"])
+def test_per_point_implementations_agree_with_proposed_assist(impl, variant, request, drives):
+    kernel = request.getfixturevalue("numba_kernel") if impl != "plain" else None
+    kwargs = law_kwargs(variant)
+    results = run_pair(ProposedAssist(**kwargs), make_impl(impl, kwargs, kernel), [HAND_SEQUENCE, *drives])
+    # the sequences do visit every case (and the arcs are evaluated on most steps)
+    assert {ref.case for ref, _ in results} == {0, 1, 2}
+    bad = [(k, diffs) for k, (_, diffs) in enumerate(results) if diffs]
+    assert bad == []
+
+
+def test_the_hand_sequence_visits_the_cases_it_says():
+    law = ProposedAssist(**law_kwargs("configured"))
+    cases = [law.step(*scan).case for scan in HAND_SEQUENCE]
+    assert cases[:3] == [0, 0, 0]
+    assert cases[3:8] == [1] * 5
+    assert cases[8:13] == [2] * 5
+    assert cases[13:15] != [0, 0]  # TTC 10.2 s > T_th, but within the hysteresis band
+    assert cases[15:20] == [0] * 5
+    assert cases[20:22] == [2, 2]
+    # the filter state carries over: after Case 2 the force decays instead of dropping to 0
+    law.reset()
+    outs = [law.step(*scan) for scan in HAND_SEQUENCE[:18]]
+    assert outs[15].case == 0 and outs[15].f_v != 0.0 and abs(outs[17].f_v) < abs(outs[15].f_v)
+
+
+def test_compare_outputs_flags_each_field_beyond_rtol():
+    law = ProposedAssist(**law_kwargs("configured"))
+    out = law.step(scenes.dead_end(), 0.3, 0.0, DT)
+    assert out.case == 2
+    assert bench.compare_outputs(out, out) == []
+    # below rtol (1e-9) is agreement, above it is not
+    assert bench.compare_outputs(out, dataclasses.replace(out, f_v=out.f_v * (1 + 1e-11))) == []
+    assert bench.compare_outputs(out, dataclasses.replace(out, f_v=out.f_v * (1 + 1e-8)))[0].startswith("f_v")
+    arc_ttc = out.arc_ttc.copy()
+    arc_ttc[3] *= 1 + 1e-8
+    assert bench.compare_outputs(out, dataclasses.replace(out, arc_ttc=arc_ttc)) == [
+        f"arc_ttc[3] {float(arc_ttc[3])!r} != {float(out.arc_ttc[3])!r} (1 arcs)"]
+    assert bench.compare_outputs(out, dataclasses.replace(out, case=1, chosen=out.chosen + 1)) == [
+        "case 1 != 2", f"chosen {out.chosen + 1} != {out.chosen}"]
+    # inf and nan compare equal to themselves, not to numbers
+    assert bench.compare_outputs(out, dataclasses.replace(out, ttc=math.inf)) != []
+    case0 = law.step(scenes.open_space(), 0.3, 0.0, DT)
+    assert math.isnan(case0.v_avo) and bench.compare_outputs(case0, case0) == []
+
+
+def test_the_interleaved_run_detects_a_perturbed_implementation(drives):
+    kwargs = law_kwargs("configured")
+    impls = [bench.Impl("vectorised", ProposedAssist(**kwargs), 1),
+             bench.Impl("exact", kernels.PlainAssist(**kwargs), 1),
+             bench.Impl("perturbed", kernels.PlainAssist(**{**kwargs, "K_omega": kwargs["K_omega"] * (1 + 1e-7)}), 1)]
+    result = bench.interleave(impls, [HAND_SEQUENCE, drives[0]], reps=1)
+    dis = result["disagreements"]
+    assert dis and all(d.startswith("perturbed vs vectorised") and "f_omega" in d for d in dis)
+    # every step is timed once per implementation, and the case counts are the reference's
+    steps = len(HAND_SEQUENCE) + len(drives[0])
+    assert [len(im.times_ns) for im in impls] == [steps] * 3 and sum(result["cases"].values()) == steps
+    section = Section("assist step")
+    section.notes.append("an earlier note")
+    bench.report_disagreements(section, dis)
+    fig = section.figures[-1]
+    assert fig.value == len(dis) and fig.met is False
+    assert section.notes[0].startswith(f"DISAGREEMENT: {len(dis)} outputs differ")
+
+
+class _PerturbedPlain(kernels.PlainAssist):
+    """The plain step with K_omega off by 1e-7 (relative): every assisted step differs."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**{**kwargs, "K_omega": kwargs["K_omega"] * (1 + 1e-7)})
+
+
+def test_run_reports_a_disagreement_prominently(monkeypatch):
+    monkeypatch.setattr(kernels, "numba_available", lambda: False)
+    monkeypatch.setattr(kernels, "PlainAssist", _PerturbedPlain)
+    section = bench.run(quick=True)
+    fig = next(f for f in section.figures if f.name.startswith("disagreements"))
+    assert fig.value > 0 and fig.met is False
+    assert section.notes[0].startswith("DISAGREEMENT")
+
+
+EXPECTED_FIGURES = [
+    "vectorised step, median",
+    "vectorised step, p99",
+    "vectorised vs plain Python, median",
+    "vectorised vs plain Python, p99",
+    "vectorised vs compiled loop, median",
+    "vectorised vs compiled loop, p99",
+    "vectorised vs compiled loop + range skip, median",
+    "compiled loop vs plain Python, median",
+    "scans that evaluated the arcs",
+    "disagreements with ProposedAssist (rtol 1e-09)",
+    "scaling: max relative residual of t = a + bM + cN + dNM",
+    "largest size (M=4320, N=181), median",
+]
+
+
+def test_run_quick_has_the_expected_figures_with_finite_values():
+    pytest.importorskip("numba")
+    lines = []
+    section = bench.run(quick=True, echo=lines.append)
+    assert section.name == "assist step"
+    assert [f.name for f in section.figures] == EXPECTED_FIGURES
+    for f in section.figures:
+        assert math.isfinite(f.value), f.name
+        assert f.ref_value is None or math.isfinite(f.ref_value), f.name
+        assert (f.goal is None) == (f.met is None), f.name
+    by_name = {f.name: f for f in section.figures}
+    assert by_name["disagreements with ProposedAssist (rtol 1e-09)"].value == 0
+    assert by_name["largest size (M=4320, N=181), median"].ref_value == 25.0
+    assert any(n.startswith("numba kernel compiled in") for n in section.notes)
+    assert {(r["M"], r["N"]) for r in section.details["scaling"]} >= {(270, 11), (4320, 181)}
+    assert lines and all(line.startswith("assist step:") for line in lines)
+    section.to_dict()  # serialisable shape
+
+
+def test_run_without_numba_says_the_floor_was_not_measured(monkeypatch):
+    monkeypatch.setattr(kernels, "numba_available", lambda: False)
+    section = bench.run(quick=True)
+    assert "numba not installed: compiled floor not measured" in section.notes
+    fig = next(f for f in section.figures if f.name == "vectorised vs compiled loop, median")
+    assert fig.met is None and math.isnan(fig.ref_value)
+    assert not any(f.name.startswith("compiled loop") for f in section.figures)
+
+
+def test_fit_linear_is_exact_on_linear_work_and_flags_quadratic_work():
+    rows = [{"M": m, "N": n, "points": float(m), "median_ms": 0.1 + 1e-5 * m + 2e-6 * n * m}
+            for m in (270, 1081, 4320) for n in (11, 21, 81, 181)]
+    fit = bench.fit_linear(rows)
+    assert fit["bilinear"]["max_rel_residual"] < 1e-9 and fit["bilinear"]["r2"] == pytest.approx(1.0)
+    assert fit["bilinear"]["coef_ms"][3] == pytest.approx(2e-6)
+    quadratic = [{**r, "median_ms": 0.1 + 1e-10 * (r["N"] * r["M"]) ** 2} for r in rows]
+    assert bench.fit_linear(quadratic)["bilinear"]["max_rel_residual"] > bench.LINEAR_GOAL
+
+
+def test_drives_are_seeded_and_scans_are_what_the_node_sees():
+    a = bench.plan_drives(CONFIG, 1, 1, 5, seed=7)
+    b = bench.plan_drives(CONFIG, 1, 1, 5, seed=7)
+    assert [d.poses for d in a] == [d.poses for d in b] and [d.velocities for d in a] == [d.velocities for d in b]
+    assert [d.world.name for d in a] == ["course", "dead end"]
+    scans = bench.drive_scans(a[0], CONFIG.lrf)
+    again = bench.drive_scans(a[0], CONFIG.lrf)
+    assert all(np.array_equal(p, q) for (p, *_), (q, *_) in zip(scans, again))
+    assert [dt for *_, dt in scans] == [0.0] + [DT] * 4
+    for pts, *_ in scans:
+        assert pts.shape[1] == 2 and 0 < len(pts) <= 1081 and np.isfinite(pts).all()
+    assert all(len(p) <= 270 for p, *_ in bench.drive_scans(a[0], CONFIG.lrf, beams=270))
+
+
+def _arc_inputs(seed, points=800):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-3.0, 3.0, (points, 2))
+    px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+    radii = np.concatenate([rng.uniform(0.1, 5.0, 40), -rng.uniform(0.1, 5.0, 40), [1e5, -1e5, 0.05]])[:, None]
+    return px, py, radii, rng.uniform(0.5, 3.0, radii.shape[0])
+
+
+def _all_arc_lengths(px, py, radii, reach):
+    return [ttc._arc_lengths(px, py, radii, 0.19),
+            ttc._arc_lengths(px, py, radii, 0.19, reach),
+            ttc._arc_lengths(px, py, radii, 0.19, reach, pair_reach=False)]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_arc_lengths_in_blocks_and_work_arrays_are_bit_identical(seed, monkeypatch):
+    """daemon.assist.ttc evaluates large N x M in blocks of arcs, in reused work arrays (for
+    the cache and against page faults): the same bits as all pairs at once in fresh arrays."""
+    px, py, radii, reach = _arc_inputs(seed)
+    monkeypatch.setattr(ttc, "_PAIR_BLOCK", 10**12)
+    monkeypatch.setattr(ttc, "_SCRATCH_MIN", 10**12)
+    reference = _all_arc_lengths(px, py, radii, reach)
+    for block in (ttc._PAIR_BLOCK, 7, 1000, 30000):
+        for scratch_min in (0, 16384, 10**12):
+            monkeypatch.setattr(ttc, "_PAIR_BLOCK", block)
+            monkeypatch.setattr(ttc, "_SCRATCH_MIN", scratch_min)
+            for a, b in zip(reference, _all_arc_lengths(px, py, radii, reach)):
+                assert np.array_equal(a, b)
+
+
+def test_work_arrays_are_per_thread(monkeypatch):
+    import threading
+
+    monkeypatch.setattr(ttc, "_SCRATCH_MIN", 0)
+    inputs = [_arc_inputs(seed, points=3000) for seed in (10, 11)]
+    expected = [_all_arc_lengths(*args) for args in inputs]
+    results = {}
+
+    def work(i):
+        results[i] = [_all_arc_lengths(*inputs[i]) for _ in range(5)]
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i in (0, 1):
+        for got in results[i]:
+            assert all(np.array_equal(a, b) for a, b in zip(expected[i], got))
