@@ -180,5 +180,7 @@ def test_bench_quick_json_has_every_section_and_finite_figures():
     e2e = next(s for s in doc["sections"] if s["name"].startswith("end to end"))
     link = {f["name"]: f for f in e2e["figures"]}["scan link p50 with injection (assist's view)"]
     assert link["value"] >= 50.0
-    # every process the bench started is gone
-    assert "bench/" not in subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    # every node process the bench started is gone
+    ns = loop["details"]["namespace"]
+    assert ns.startswith("bench/") and set(loop["details"]["pids"]) == {"device", "robot", "assist"}
+    assert ns not in subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout

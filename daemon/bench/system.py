@@ -272,7 +272,8 @@ def measure_loop(system: BenchSystem, duration_s: float, spin_us: int, say) -> S
     s.add("CPU, robot process", cpu["robot"], "% of a core")
     s.add("CPU, assist process", cpu["assist"], "% of a core")
     s.details = {"device_loop": dev, "reference_loop": r, "cpu_pct": cpu, "loop_thread_cpu_pct": loop_cpu,
-                 "spin_us": spin_us, "duration_s": duration_s, "loadavg": os.getloadavg()}
+                 "spin_us": spin_us, "duration_s": duration_s, "loadavg": os.getloadavg(),
+                 "namespace": system.config.system.namespace, "pids": {n: p.pid for n, p in system.procs.items()}}
     s.notes.append(f"window {duration_s:.0f} s; wake-up latency = wake time - deadline; the reference loop is the same "
                    f"LoopRunner + RealClock (spin {spin_us} us, 1 ns timer slack, scheduling {dev.get('sched')} like the "
                    f"device loop; reference got {r.get('sched')}) with an empty step, in its own process")
