@@ -276,10 +276,6 @@ class RunResult:
         return self.simulated_s / self.cpu_s if self.cpu_s > 0 else math.inf
 
 
-def _f(x) -> float:
-    return math.nan if x is None else float(x)
-
-
 # name -> (node, fn(system) -> float): what a later issue's metrics and figures need
 def _standard_signals() -> dict[str, tuple[str, Callable[["VirtualSystem"], float]]]:
     def dev(attr):

@@ -1,6 +1,5 @@
 """Issue 4: virtual-time runs of simulated subjects, metrics, the experiment command."""
 
-import json
 import math
 import subprocess
 import sys

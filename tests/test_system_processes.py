@@ -1,7 +1,6 @@
 """The three processes over real Zenoh sessions on loopback: up, status, assist, set/get, kill."""
 
 import json
-import math
 import os
 import signal
 import time

@@ -297,15 +297,19 @@ def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: fl
         return _arcs_ttc_arrays(prep, v, omegas, half_width, omega_th, length, limit)
     # Per-arc bookkeeping with Python floats (the same IEEE double operations as the array
     # form below, fewer numpy calls for the usual few tens of arcs).  One pass gathers the
-    # arcs, their radii (eq. 17), limits, reaches and the bound of _behind_limit (inlined, see
-    # there).
+    # arcs, their radii (eq. 17), limits, reaches and the "behind" bound: a point with x below
+    # it cannot be the first point within range of any arc.  A point in arc i's annulus at swept
+    # angle theta lies at x = rho sin theta, rho < |r| + D; within range means theta <= limit/|r|
+    # =: T (plus a 1e-9 margin), so x >= (|r| + D) * min(sin over [0, T]): 0 for T <= pi (the
+    # candidate arcs reach exactly T = 2 |theta_i| <= pi), sin T up to 3 pi / 2; no bound beyond
+    # that, or when a limit is infinite.
     oms = omegas.tolist()
     lims = limit.tolist()
     vf = float(v)
     lengths = [math.inf] * n
     straight, arcs, radii, lim, reach = [], [], [], [], []
     any_finite = False
-    behind = True  # the _behind_limit bound exists (every limit finite, T < 3 pi / 2)
+    behind = True  # the bound exists (every limit finite, T < 3 pi / 2)
     lowest = 0.0
     isfinite, pi, sin = math.isfinite, math.pi, math.sin
     for i, w in enumerate(oms):
@@ -362,27 +366,6 @@ def _arcs_ttc(prep: PreparedPoints, v: float, omegas: np.ndarray, half_width: fl
 
 
 _PAIR_REACH_FREE_R = 1e4  # m; see _arc_lengths(pair_reach=False)
-
-
-def _behind_limit(lim: list, radii: list, half_width: float):
-    """A point with x below this cannot be the first point within range of any arc (None: no
-    such bound).  (_arcs_ttc computes the same bound inline, in its pass over the arcs.)  A point in arc i's annulus at swept angle theta lies at x = rho sin theta,
-    rho < |r| + D; within range means theta <= limit/|r| =: T (plus a 1e-9 margin), so
-    x >= (|r| + D) * min(sin over [0, T]): 0 for T <= pi (the candidate arcs reach exactly
-    T = 2 |theta_i| <= pi), sin T up to 3 pi / 2, -1 beyond."""
-    lowest = 0.0
-    for x, r in zip(lim, radii):
-        if not math.isfinite(x):
-            return None
-        ar = abs(r)
-        if not ar > 0.0:
-            return None
-        t = x / ar * (1.0 + 1e-9) + 1e-9
-        if t >= 1.5 * math.pi:
-            return None
-        if t > math.pi:
-            lowest = min(lowest, (ar + half_width) * math.sin(t))
-    return lowest - (1e-6 * (max(map(abs, radii)) + half_width) + 1e-12)
 
 
 def _arcs_ttc_arrays(prep, v, omegas, half_width, omega_th, length, limit) -> np.ndarray:

@@ -33,7 +33,6 @@ from pathlib import Path
 from daemon.net import acl as acl_mod
 
 TOPOLOGIES = ("single-host", "peer-to-peer", "router", "router-acl", "router-tls")
-EXTRAS = ("acl", "systemd")
 NODES = ("device", "robot", "assist")
 CLI_IDENTITIES = ("monitor", "operator")
 

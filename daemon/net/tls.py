@@ -97,17 +97,3 @@ def make_pki(out: str | os.PathLike, names: Iterable[str] = ("router", "device",
     for name in names:
         made[name] = make_cert(out, name, sans=sans.get(name, ()), days=days)
     return made
-
-
-def tls_section(*, ca: str, key: str | None = None, cert: str | None = None, listen: bool = False,
-                mtls: bool = True) -> dict:
-    """``transport/link/tls`` for a listener (``listen=True``: presents key/cert) or a connecting
-    side (presents key/cert only with mTLS)."""
-    out: dict = {"root_ca_certificate": ca}
-    if listen:
-        out.update(listen_private_key=key, listen_certificate=cert)
-    elif mtls and key and cert:
-        out.update(connect_private_key=key, connect_certificate=cert)
-    if mtls:
-        out["enable_mtls"] = True
-    return out

@@ -50,7 +50,6 @@ ARRAY_FIELDS: tuple[str, ...] = (
 )
 REQUIRED_META: tuple[str, ...] = ("subject", "method", "world", "T_th", "seed")
 METHODS: tuple[str, ...] = ("proposed", "conventional", "none")
-EVENT_KINDS: tuple[str, ...] = ("start_line", "finish_line", "collision")
 NPZ_FORMAT = 1
 
 

@@ -294,7 +294,6 @@ class Converter:
         self._grid = grid
         self._arc_cache: tuple | None = None
         self.last_odom: Odom | None = None
-        self.last_force: AssistForce | None = None
         self._collided: bool | None = None
         self._trail: list[tuple[float, float]] = []
         self._trail_pub = -(10**19)
@@ -427,7 +426,6 @@ class Converter:
         return outs
 
     def _force(self, m: AssistForce, log_time: int, pub: int) -> list[Out]:
-        self.last_force = m
         doc = {"t": m.t, "seq": m.seq, "f_v": m.f_v, "f_omega": m.f_omega, "case": m.case,
                "ttc": _finite_or_none(m.ttc), "ttc_plot": min(m.ttc, TTC_PLOT_MAX_S), "T_th": self.T_th,
                "state": m.state, "method": m.method, "scan_t": m.scan_t}

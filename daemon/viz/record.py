@@ -54,8 +54,7 @@ class McapRecorder:
     """Writes one run into ``path`` (zstd-compressed chunks, full index and statistics).
 
     ``record(suffix, payload, log_time_ns)`` converts one bus sample (``suffix`` = its key
-    under the namespace); ``record_message`` takes an already decoded message; ``params``
-    logs ``/system/params``; ``close()`` finishes the file and returns a summary.  Channels and
+    under the namespace); ``params`` logs ``/system/params``; ``close()`` finishes the file and returns a summary.  Channels and
     schemas are registered when their first message is written.  A log time earlier than the
     previous one is raised to it, so log times never decrease.
     """
@@ -136,9 +135,6 @@ class McapRecorder:
     def record(self, suffix: str, payload: bytes, log_time: int) -> None:
         self.bytes_in += len(payload)
         self.write(self.converter.convert(suffix, payload, log_time))
-
-    def record_message(self, suffix: str, msg, log_time: int) -> None:
-        self.write(self.converter.convert_message(suffix, msg, log_time))
 
     def params(self, nested: dict, log_time: int) -> None:
         self.write(self.converter.params(nested, log_time))
