@@ -231,7 +231,8 @@ def run_beside(system: BenchSystem, command: list[str], duration_s: float) -> di
             proc.wait()
     wall = time.monotonic() - wall0
     if proc.returncode != 0:
-        raise RuntimeError(f"{Path(command[0]).name} {' '.join(command[1:3])} failed: {out.strip()[-300:]}")
+        raise RuntimeError(f"{Path(command[0]).name} {' '.join(command[1:3])} exited with {proc.returncode}: "
+                           f"{out.strip()[-300:]}")
     cpu = {n: 100.0 * (cpu_seconds(pid) - cpu0[n]) / wall for n, pid in pids.items()}
     loop_cpu = 100.0 * (cpu_seconds(pids["device"], loop_tid) - loop_cpu0) / wall if loop_tid else None
     return {"output": out, "device": system.node("device")["loop"], "cpu_pct": cpu, "loop_thread_cpu_pct": loop_cpu}
@@ -282,11 +283,11 @@ def measure_loop(system: BenchSystem, duration_s: float, spin_us: int, say) -> S
         s.notes.append("cyclictest not installed (Debian: apt install rt-tests): compared with the reference loop only")
         return s
     say(f"device loop: {duration_s:.0f} s next to cyclictest")
-    b = run_beside(system, ct_cmd, duration_s)
-    try:
+    try:  # a reference that cannot run (e.g. cyclictest without privileges) is a note, not a failure
+        b = run_beside(system, ct_cmd, duration_s)
         c = parse_cyclictest(b["output"])
-    except ValueError as e:
-        s.notes.append(f"cyclictest output not understood ({e}): {b['output'].strip()[:200]}")
+    except (RuntimeError, ValueError) as e:
+        s.notes.append(f"cyclictest not measured: {e}")
         return s
     s.details.update(cyclictest=c, device_loop_beside_cyclictest=b["device"])
     for key, label in LATENCY_KEYS:
