@@ -96,13 +96,15 @@ class RealClock:
     """The host's monotonic clock.
 
     ``sleep_until`` sleeps with ``time.sleep`` until ``spin_ns`` before the deadline and
-    busy-waits the rest (``spin_ns=0``: no spin).  The first ``sleep_until`` on each thread
-    sets that thread's timer slack to 1 ns (``timer_slack_ns``; None leaves it alone).
+    busy-waits the rest (default 0: sleep only, as ``system.loop_spin_us``; a spin of 200 µs
+    gives ~1 µs wake-up jitter for ~20 % of a core at 1 kHz, measured by ``ttc-assist bench``).
+    The first ``sleep_until`` on each thread sets that thread's timer slack to 1 ns
+    (``timer_slack_ns``; None leaves it alone).
     """
 
     __slots__ = ("spin_ns", "timer_slack_ns", "_slack_threads")
 
-    def __init__(self, spin_ns: int = 200_000, timer_slack_ns: int | None = 1):
+    def __init__(self, spin_ns: int = 0, timer_slack_ns: int | None = 1):
         if spin_ns < 0:
             raise ValueError("spin_ns must be >= 0")
         self.spin_ns = int(spin_ns)
