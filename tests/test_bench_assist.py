@@ -63,7 +63,7 @@ def law_kwargs(variant):
 
 @pytest.fixture(scope="module")
 def numba_kernel():
-    pytest.importorskip("numba")
+    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
     kernel, _seconds = kernels.compile_numba()
     return kernel
 
@@ -192,7 +192,7 @@ EXPECTED_FIGURES = [
 
 
 def test_run_quick_has_the_expected_figures_with_finite_values():
-    pytest.importorskip("numba")
+    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
     lines = []
     section = bench.run(quick=True, echo=lines.append)
     assert section.name == "assist step"

@@ -164,7 +164,7 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
         for _ in range(20):
             p = pubs[rng.integers(2)]
             p.put(hostile[rng.integers(len(hostile))] if rng.random() < 0.7 else rng.bytes(int(rng.integers(1, 80))))
-        time.sleep(0.02)
+        time.sleep(0.02)  # pacing: 20 payloads per 20 ms = ~1 kHz of hostile traffic (not a wait)
 
     ref = subprocess.Popen([sys.executable, "-m", "daemon.bench.refloop", "--duration", "4",
                             "--spin-us", str(sut.config.system.loop_spin_us)], cwd=ROOT, stdout=subprocess.PIPE,

@@ -74,7 +74,7 @@ while True:
             out.append([got[2], m.v])
         line["odom"] = out
     print(json.dumps(line), flush=True)
-    time.sleep(0.04)
+    time.sleep(0.04)  # the monitor's sampling period (25 Hz), not a wait for a condition
 """
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from daemon.runtime.delayline import DelayLine, ShapedPublisher
 from daemon.runtime.shaping import LinkLatency, LinkShaper
+from system import wait_for
 
 MS = 1_000_000
 
@@ -79,9 +80,7 @@ def test_delay_line_puts_at_the_delivery_time_in_order():
     for k in range(5):
         sent.append(time.monotonic_ns())
         pub.put(bytes([k]))
-    deadline = time.monotonic() + 5.0
-    while len(sink.got) < 5 and time.monotonic() < deadline:
-        time.sleep(0.005)
+    wait_for(lambda: len(sink.got) == 5, timeout_s=5.0, interval_s=0.005, what="five delayed puts")
     line.close()
     assert [p for _, p in sink.got] == [bytes([k]) for k in range(5)]
     assert all(t_got - t_sent >= 30 * MS for (t_got, _), t_sent in zip(sink.got, sent))

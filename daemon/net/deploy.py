@@ -174,16 +174,21 @@ once: to change the ACL, restart the router.""",
         {"transport": {"auth": {"usrpwd": {"dictionary_file": site.path("users.txt")}}}, "access_control": section})
     roles = [*NODES, *CLI_IDENTITIES, "observer"]
     files["users.txt"] = "".join(f"{r}:{site.password(r)}\n" for r in roles)
-    for role in [*NODES, *CLI_IDENTITIES]:
-        doc = {"transport": {"auth": {"usrpwd": {"user": role, "password": site.password(role)}}}}
-        if role in NODES:
-            doc = {**WAIT_FOR_ROUTER, **doc}
-        files[f"{role}.json5"] = _json5(
-            f"""Credentials of the {role} (keep this file private: chmod 600).""" + (
-                "\nFor the CLI: ttc-assist status --connect tcp/ROUTER:PORT --zenoh-config THIS" if role not in NODES else ""),
-            doc)
+    _identity_files(files, "tcp", lambda role: f"Credentials of the {role} (keep this file private: chmod 600).",
+                    lambda role: {"transport": {"auth": {"usrpwd": {"user": role, "password": site.password(role)}}}})
     files.update(_client_nodes(site, "tcp", "Topology (c) with authentication and ACL.", lambda n: f"{n}.json5"))
     return files
+
+
+def _identity_files(files: dict, scheme: str, describe, doc_of) -> None:
+    """``<role>.json5`` for every node and CLI identity: ``doc_of(role)`` (nodes also wait for
+    the router), commented with ``describe(role)`` and, for CLI identities, how to use it."""
+    for role in [*NODES, *CLI_IDENTITIES]:
+        doc = doc_of(role)
+        if role in NODES:
+            doc = {**WAIT_FOR_ROUTER, **doc}
+        cli = "" if role in NODES else f"\nFor the CLI: ttc-assist status --connect {scheme}/ROUTER:PORT --zenoh-config THIS"
+        files[f"{role}.json5"] = _json5(describe(role) + cli, doc)
 
 
 def router_tls(site: Site) -> dict[str, str]:
@@ -204,15 +209,11 @@ the router-acl usernames for the ACL instead.""",
         {"transport": {"link": {"tls": {"root_ca_certificate": tls("ca.pem"), "listen_private_key": tls("router.key"),
                                         "listen_certificate": tls("router.pem"), "enable_mtls": True}}},
          "access_control": section})
-    for role in [*NODES, *CLI_IDENTITIES]:
-        doc = {"transport": {"link": {"tls": {"root_ca_certificate": tls("ca.pem"), "connect_private_key": tls(f"{role}.key"),
-                                              "connect_certificate": tls(f"{role}.pem"), "enable_mtls": True}}}}
-        if role in NODES:
-            doc = {**WAIT_FOR_ROUTER, **doc}
-        files[f"{role}.json5"] = _json5(
-            f"""TLS identity of the {role}: its certificate (CN={role}) and the CA that signed the router's.""" + (
-                "\nFor the CLI: ttc-assist status --connect tls/ROUTER:PORT --zenoh-config THIS" if role not in NODES else ""),
-            doc)
+    _identity_files(files, "tls",
+                    lambda role: f"TLS identity of the {role}: its certificate (CN={role}) and the CA that signed the router's.",
+                    lambda role: {"transport": {"link": {"tls": {
+                        "root_ca_certificate": tls("ca.pem"), "connect_private_key": tls(f"{role}.key"),
+                        "connect_certificate": tls(f"{role}.pem"), "enable_mtls": True}}}})
     files.update(_client_nodes(site, "tls", "Topology (d): through the router over mutual TLS.", lambda n: f"{n}.json5"))
     return files
 

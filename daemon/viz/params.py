@@ -22,28 +22,27 @@ class ParamError(ValueError):
     """A parameter change was refused (the node's reason) or nobody answered."""
 
 
+def _tables(bus, selector: str, timeout_s: float):
+    """``(name, table)`` of every reply to ``selector`` that is a JSON object of objects."""
+    for _key, payload in bus.get(selector, timeout_s=timeout_s):
+        try:
+            doc = json.loads(payload)
+        except ValueError:
+            continue
+        if isinstance(doc, dict):
+            yield from ((k, v) for k, v in doc.items() if isinstance(v, dict))
+
+
 def fetch(bus, config, timeout_s: float = QUERY_TIMEOUT_S) -> dict:
     """Every runtime parameter of the running nodes, nested: ``{section: {key: value}}`` and
     ``{"latency": {link: {key: value}}}``.  Empty when no node answers."""
     ns = config.system.namespace
     out: dict = {}
-    for _key, payload in bus.get(f"{ns}/*/config/**", timeout_s=timeout_s):
-        try:
-            doc = json.loads(payload)
-        except ValueError:
-            continue
-        if isinstance(doc, dict):
-            for section, values in doc.items():
-                if isinstance(values, dict):
-                    out.setdefault(section, {}).update(values)
+    for section, values in _tables(bus, f"{ns}/*/config/**", timeout_s):
+        out.setdefault(section, {}).update(values)
     latency: dict = {}
-    for _key, payload in bus.get(f"{ns}/*/config/latency/**", timeout_s=timeout_s):
-        try:
-            doc = json.loads(payload)
-        except ValueError:
-            continue
-        if isinstance(doc, dict):
-            latency.update({k: v for k, v in doc.items() if isinstance(v, dict)})
+    for link, values in _tables(bus, f"{ns}/*/config/latency/**", timeout_s):
+        latency[link] = values
     if latency:
         out["latency"] = dict(sorted(latency.items()))
     return out
