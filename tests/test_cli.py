@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-LOG = ROOT.parent / "shared" / "data" / "carmen" / "aces-corrected.log.gz"
+LOG = ROOT / "data" / "carmen" / "aces-corrected.log.gz"
 
 
 def cli(*args, cwd=ROOT):

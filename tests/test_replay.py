@@ -13,17 +13,14 @@ from daemon.assist.proposed import candidate_curvatures, candidate_ranges
 from daemon.laws import make_assist
 from reference_ttc import reference_ttc
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "carmen"
+DATA = Path(__file__).resolve().parents[1] / "data" / "carmen"  # shipped with the repository
 LOGS = ["intel-corrected.log.gz", "aces-corrected.log.gz"]
 CFG = config.load()
 
 
 @pytest.fixture(scope="module", params=LOGS)
 def scans(request):
-    path = DATA / request.param
-    if not path.exists():
-        pytest.fail(f"real laser log missing: {path} (shared/data/carmen is part of the project's inputs)")
-    return replay.read_carmen(path)
+    return replay.read_carmen(DATA / request.param)
 
 
 def test_logs_parse_with_the_documented_shape(scans):
