@@ -36,17 +36,7 @@ from .params import DeviceParams, OperatorParams
 from .plant import Encoder, LinearMotorAxis, PseudoDerivative
 from .velocity_command import VelocityCommandGenerator
 
-__all__ = ["DeviceOutput", "HapticDevice"]
-
-_exp = math.exp
-_tanh = math.tanh
-_tuple_new = tuple.__new__  # DeviceOutput(...) without the NamedTuple __new__ frame
-# round(q) (ties to even) as a float, without the int object: for |q| < 2^51, q + 1.5·2^52 lies
-# in [2^52, 2^53), where doubles are the integers, so the addition rounds q to the nearest
-# integer (ties to even, M being even) and subtracting M back is exact.  Then n·r is the same
-# product as round(q)·r (int n converted exactly).  Other q (huge, inf, NaN) use round() itself.
-_ROUND_MAGIC = 6755399441055744.0  # 1.5 * 2**52
-_ROUND_LIMIT = 2.0 ** 51
+__all__ = ["DeviceAxis", "DeviceOutput", "HapticDevice"]
 
 
 def _check_coupled(p: DeviceParams, o: OperatorParams) -> None:
@@ -80,17 +70,124 @@ class DeviceOutput(NamedTuple):
     active: bool       #: force control running (False: motor current off)
 
 
+class DeviceAxis:
+    """One axis of the device: plant, velocity filter, DOB, RFOB and the current driving it.
+
+    Parameters
+    ----------
+    params : DeviceParams
+        Plant, filter and observer parameters (shared by both axes).
+
+    Attributes
+    ----------
+    plant : LinearMotorAxis
+        The simulated truth of the axis (position m, velocity m/s).
+    vel : PseudoDerivative
+        Velocity from the measured position, ``g_vel·s/(s+g_vel)``.
+    dob : DisturbanceObserver
+        Disturbance estimate ``f̂_dis`` (N) for acceleration control.
+    rfob : ReactionForceObserver
+        External-force estimate ``f̂_ext`` (N, Ohnishi sign: ``−f_h``).
+    current : float
+        Current (A) computed at the last tick, held over the next interval.
+    """
+
+    __slots__ = ("plant", "vel", "dob", "rfob", "current")
+
+    def __init__(self, params: DeviceParams):
+        p = params
+        self.plant = LinearMotorAxis(p)
+        self.vel = PseudoDerivative(p.g_vel)
+        self.dob = DisturbanceObserver(p.g_dob, p.M_n, p.K_tn)
+        self.rfob = ReactionForceObserver(p.g_rfob, p.M_n, p.K_tn, p.fric_comp_coulomb,
+                                          p.fric_comp_viscous, p.fric_comp_v_eps)
+        self.current = 0.0
+
+    def seed(self, x: float) -> None:
+        """Seed the velocity filter at the measured position ``x`` (m), at rest, and zero both
+        observers' estimates."""
+        self.vel.reset(x)
+        self.dob.reset()
+        self.rfob.reset()
+
+    def sense(self, dt: float, encoder: Encoder, x_des: float, K_h: float,
+              B_h: float) -> tuple[float, float, float]:
+        """Steps 1-3 of a tick: the world over ``dt`` s with :attr:`current` held, the encoder,
+        the velocity filter and both observers.
+
+        Parameters
+        ----------
+        dt : float
+            Tick length, s.
+        encoder : Encoder
+            Quantises the true position.
+        x_des : float
+            Where the operator's hand wants the handle, m.
+        K_h, B_h : float
+            The hand's stiffness (N/m) and damping (N·s/m).
+
+        Returns
+        -------
+        x : float
+            Measured position, m.
+        v : float
+            Pseudo-derivative velocity, m/s.
+        f_hand : float
+            True hand force at the new state (simulation truth), N.
+        """
+        i = self.current
+        f_hand = self.plant.advance(dt, i, x_des, K_h, B_h)
+        x = encoder.measure(self.plant.x)
+        v = self.vel.update(x, dt)
+        self.dob.update(i, v, dt)
+        self.rfob.update(i, v, dt)
+        return x, v, f_hand
+
+    def control(self, force: ForceController, f_cmd: float, v: float) -> None:
+        """Step 4 of a tick: force control (eq. 9-10) realised by acceleration control.
+
+        Parameters
+        ----------
+        force : ForceController
+            Gains and saturations.
+        f_cmd : float
+            Force command (N), already saturated and faded in.
+        v : float
+            Velocity of this tick (m/s) from :meth:`sense`.
+        """
+        acc = force.acc_ref(f_cmd, self.rfob.f_hat, v)  # eq. 9-10 + virtual damping
+        self.current = force.saturate_current(self.dob.current_ref(acc))
+
+
 class HapticDevice:
     """Simulated two-axis linear-motor control device with force assist.
 
-    ``V_max``/``Omega_max`` are the robot's Table 1 maxima used by eq. 7-8 (they belong to the
-    robot section of the configuration, not to :class:`DeviceParams`).
+    Parameters
+    ----------
+    params : DeviceParams, optional
+        Plant, observer and controller parameters (default: :class:`DeviceParams`).
+    operator : OperatorParams, optional
+        The simulated hand's grip (default: :class:`OperatorParams`).
+    V_max : float
+        Robot's maximum translational velocity (m/s, Table 1) used by eq. 7.
+    Omega_max : float
+        Robot's maximum angular velocity (rad/s, Table 1) used by eq. 8.
+
+    Attributes
+    ----------
+    axes : tuple of DeviceAxis
+        Axis 1 (translation, index 0) and axis 2 (rotation, index 1).
+    active : bool
+        Force control running; False means zero current.
+
+    Notes
+    -----
+    ``V_max``/``Omega_max`` belong to the robot section of the configuration, not to
+    :class:`DeviceParams`.
     """
 
-    __slots__ = ("params", "operator", "plant1", "plant2", "encoder", "vel1", "vel2",
-                 "dob1", "dob2", "rfob1", "rfob2", "force", "vcmd", "hand",
-                 "active", "current1", "current2", "t_active", "ramp_s", "_K_h", "_B_h",
-                 "_dt", "_consts", "_one_substep")
+    __slots__ = ("params", "operator", "axes", "encoder", "force", "vcmd", "hand",
+                 "active", "t_active", "ramp_s")
 
     def __init__(self, params: DeviceParams | None = None, operator: OperatorParams | None = None,
                  *, V_max: float, Omega_max: float):
@@ -101,48 +198,31 @@ class HapticDevice:
         _check_coupled(p, o)
         self.params = p
         self.operator = o
-        self.plant1 = LinearMotorAxis(p)
-        self.plant2 = LinearMotorAxis(p)
+        self.axes = (DeviceAxis(p), DeviceAxis(p))
         self.encoder = Encoder(p.encoder_resolution)
-        self.vel1 = PseudoDerivative(p.g_vel)
-        self.vel2 = PseudoDerivative(p.g_vel)
-        self.dob1 = DisturbanceObserver(p.g_dob, p.M_n, p.K_tn)
-        self.dob2 = DisturbanceObserver(p.g_dob, p.M_n, p.K_tn)
-        fc = (p.fric_comp_coulomb, p.fric_comp_viscous, p.fric_comp_v_eps)
-        self.rfob1 = ReactionForceObserver(p.g_rfob, p.M_n, p.K_tn, *fc)
-        self.rfob2 = ReactionForceObserver(p.g_rfob, p.M_n, p.K_tn, *fc)
         self.force = ForceController(p)
         self.vcmd = VelocityCommandGenerator(V_max, Omega_max, p.L_max)
         self.hand = Hand(o)
-        self._K_h = o.K_h
-        self._B_h = o.B_h
         self.ramp_s = p.ramp_s
-        self._dt = -1.0  # dt the per-tick constants below were gathered for (see _prepare)
-        self._consts = ()
-        self._one_substep = False
         self.configure()
 
     # --- lifecycle ----------------------------------------------------------------------
     def configure(self, x1: float = 0.0, x2: float = 0.0) -> None:
-        """Reset plant (handle at rest at ``x1``, ``x2``, m) and estimators; motor off."""
-        self.plant1.reset(x1)
-        self.plant2.reset(x2)
-        self._dt = -1.0  # gather step()'s constants again
+        """Reset the plant (handles at rest at ``x1``, ``x2``, m) and the estimators; motor off."""
+        for axis, x in zip(self.axes, (x1, x2)):
+            axis.plant.reset(x)
+            axis.current = 0.0
         self.active = False
-        self.current1 = 0.0
-        self.current2 = 0.0
         self.t_active = 0.0
         self._seed(*self.measure())
 
     def measure(self) -> tuple[float, float]:
         """Current encoder readings ``(x1, x2)`` (m)."""
-        return self.encoder.measure(self.plant1.x), self.encoder.measure(self.plant2.x)
+        return tuple(self.encoder.measure(axis.plant.x) for axis in self.axes)
 
     def _seed(self, x1: float, x2: float) -> None:
-        self.vel1.reset(x1)
-        self.vel2.reset(x2)
-        for obs in (self.dob1, self.dob2, self.rfob1, self.rfob2):
-            obs.reset()
+        for axis, x in zip(self.axes, (x1, x2)):
+            axis.seed(x)
 
     def activate(self, x1: float | None = None, x2: float | None = None) -> None:
         """Start force control bumplessly from the first measurement ``(x1, x2)`` (m).
@@ -155,271 +235,88 @@ class HapticDevice:
         as they are.  Either way the current starts from the observers' friction/inertia
         balance (≈ 0 at rest) and the force command is faded in from 0 over ``ramp_s``: the
         first active tick outputs ``f_cmd = 0``.
+
+        Parameters
+        ----------
+        x1, x2 : float, optional
+            First encoder readings of axis 1 and 2 (m); None keeps the tracking estimators.
         """
         if x1 is not None or x2 is not None:
             m1, m2 = self.measure()
             self._seed(m1 if x1 is None else float(x1), m2 if x2 is None else float(x2))
-        self.current1 = 0.0
-        self.current2 = 0.0
+        for axis in self.axes:
+            axis.current = 0.0
         self.t_active = 0.0
         self.active = True
 
     def set_operator(self, operator: OperatorParams) -> None:
-        """Change the hand model at run time (validated against the plant's stability)."""
+        """Change the hand model at run time (validated against the plant's stability).
+
+        Parameters
+        ----------
+        operator : OperatorParams
+            The new grip; raises :class:`~daemon.params.ParamError` when it is out of bounds or
+            too stiff for the plant's integration step.
+        """
         check(operator, "operator")
         _check_coupled(self.params, operator)
         self.operator = operator
         self.hand = Hand(operator)
-        self._K_h = operator.K_h
-        self._B_h = operator.B_h
-        self._dt = -1.0  # gather step()'s constants again
 
     def deactivate(self) -> None:
         """Zero force at once: force command 0 and motor current 0 from now on."""
         self.active = False
-        self.current1 = 0.0
-        self.current2 = 0.0
+        for axis in self.axes:
+            axis.current = 0.0
 
     # --- the 1 kHz tick -------------------------------------------------------------------
     def step(self, dt: float, f_cmd_v: float, f_cmd_omega: float,
              x_des1: float, x_des2: float) -> DeviceOutput:
-        """Advance the device by ``dt`` seconds and run one control tick.  Runs in the 1 kHz path.
+        """Advance the device by ``dt`` seconds and run one control tick (steps 1-5 of the
+        module doc).  Runs in the 1 kHz path.
 
-        ``f_cmd_v``/``f_cmd_omega`` (N): assist force commands (positive pushes the handle
-        toward +x); ``x_des1``/``x_des2`` (m): where the operator's hand wants each handle.
+        Parameters
+        ----------
+        dt : float
+            Tick length, s (> 0).
+        f_cmd_v, f_cmd_omega : float
+            Assist force commands of axis 1 and 2, N (positive pushes the handle toward +x);
+            saturated at ±f_max, NaN → 0.
+        x_des1, x_des2 : float
+            Where the operator's hand wants each handle, m.
 
-        This is :meth:`_step_plain` with the component methods inlined (a dozen calls per tick
-        cost more than the arithmetic): the same IEEE double operations in the same order on
-        the same state, read from and written back to the components, so the output and the
-        state are bit-identical (tests/test_virtual_fastpaths.py).  The constants of a tick
-        (filter gains ``1 − e^{−g·dt}``, the plant sub-step rule, the components' parameters)
-        are gathered once per distinct dt by :meth:`_prepare`.  A dt that needs more than one
-        plant sub-step takes the plain path.
+        Returns
+        -------
+        DeviceOutput
+            Measurements, estimates, applied forces and the eq. 7-8 velocity commands.
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
-        if dt != self._dt:
-            self._prepare(dt)
-        if not self._one_substep:
-            return self._step_plain(dt, f_cmd_v, f_cmd_omega, x_des1, x_des2)
-        (a_vel1, a_vel2, a_dob1, a_dob2, a_rfob1, a_rfob2,
-         K_t1, F_c1, v_eps1, B1, M1, L1, k_stop1, b_stop1,
-         K_t2, F_c2, v_eps2, B2, M2, L2, k_stop2, b_stop2, res,
-         dob1, dob2, rfob1, rfob2,
-         f_max, M_n, K_f, c, K_tn, I_max, kv, kw, V_max, W_max) = self._consts
-        K_h = self._K_h
-        B_h = self._B_h
-        i1 = self.current1
-        i2 = self.current2
-        # 1. world over dt, current held from the previous tick: LinearMotorAxis.advance with
-        #    one sub-step h = dt (semi-implicit Euler; end stops are push-only pads; f_dist = 0)
-        p = self.plant1
-        x = p.x
-        v = p.v
-        f = K_t1 * i1 + K_h * x_des1 + 0.0 - K_h * x - B_h * v - F_c1 * _tanh(v / v_eps1) - B1 * v
-        if x > L1:
-            fs = -k_stop1 * (x - L1) - b_stop1 * v
-            if fs < 0.0:
-                f += fs
-        elif x < -L1:
-            fs = -k_stop1 * (x + L1) - b_stop1 * v
-            if fs > 0.0:
-                f += fs
-        v += dt * f / M1
-        x += dt * v
-        p.x = x
-        p.v = v
-        fh1 = K_h * (x_des1 - x) - B_h * v
-        p.f_hand = fh1
-        xt1 = x
-        p = self.plant2
-        x = p.x
-        v = p.v
-        f = K_t2 * i2 + K_h * x_des2 + 0.0 - K_h * x - B_h * v - F_c2 * _tanh(v / v_eps2) - B2 * v
-        if x > L2:
-            fs = -k_stop2 * (x - L2) - b_stop2 * v
-            if fs < 0.0:
-                f += fs
-        elif x < -L2:
-            fs = -k_stop2 * (x + L2) - b_stop2 * v
-            if fs > 0.0:
-                f += fs
-        v += dt * f / M2
-        x += dt * v
-        p.x = x
-        p.v = v
-        fh2 = K_h * (x_des2 - x) - B_h * v
-        p.f_hand = fh2
-        # 2. measurement: encoder counts · resolution (Encoder.measure: round(x/r)·r, see
-        #    _ROUND_MAGIC), then the pseudo-derivative g·s/(s+g)
-        q = xt1 / res
-        x1 = (q + _ROUND_MAGIC - _ROUND_MAGIC) * res if -_ROUND_LIMIT < q < _ROUND_LIMIT else round(q) * res
-        q = x / res
-        x2 = (q + _ROUND_MAGIC - _ROUND_MAGIC) * res if -_ROUND_LIMIT < q < _ROUND_LIMIT else round(q) * res
-        pd = self.vel1
-        v1 = pd.v
-        v1 += a_vel1 * ((x1 - pd.x_prev) / dt - v1)
-        pd.x_prev = x1
-        pd.v = v1
-        pd = self.vel2
-        v2 = pd.v
-        v2 += a_vel2 * ((x2 - pd.x_prev) / dt - v2)
-        pd.x_prev = x2
-        pd.v = v2
-        # 3. observers with the current that acted over the interval (_ForceObserver.update):
-        #    f̂ += a·(K_tn·I − M_n·(v_k − v_{k−1})/dt − f̂_fric(v_k) − f̂); obs = (K_tn, M_n, F_c, B,
-        #    v_eps, has friction model)
-        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = dob1
-        fric = F_c_o * _tanh(v1 / v_eps_o) + B_o * v1 if fric_o else 0.0
-        ob = self.dob1
-        f = ob.f_hat
-        f += a_dob1 * (K_tn_o * i1 - M_n_o * (v1 - ob.v_prev) / dt - fric - f)
-        ob.v_prev = v1
-        ob.f_hat = fdis1 = f
-        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = dob2
-        fric = F_c_o * _tanh(v2 / v_eps_o) + B_o * v2 if fric_o else 0.0
-        ob = self.dob2
-        f = ob.f_hat
-        f += a_dob2 * (K_tn_o * i2 - M_n_o * (v2 - ob.v_prev) / dt - fric - f)
-        ob.v_prev = v2
-        ob.f_hat = fdis2 = f
-        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = rfob1
-        fric = F_c_o * _tanh(v1 / v_eps_o) + B_o * v1 if fric_o else 0.0
-        ob = self.rfob1
-        f = ob.f_hat
-        f += a_rfob1 * (K_tn_o * i1 - M_n_o * (v1 - ob.v_prev) / dt - fric - f)
-        ob.v_prev = v1
-        ob.f_hat = fext1 = f
-        K_tn_o, M_n_o, F_c_o, B_o, v_eps_o, fric_o = rfob2
-        fric = F_c_o * _tanh(v2 / v_eps_o) + B_o * v2 if fric_o else 0.0
-        ob = self.rfob2
-        f = ob.f_hat
-        f += a_rfob2 * (K_tn_o * i2 - M_n_o * (v2 - ob.v_prev) / dt - fric - f)
-        ob.v_prev = v2
-        ob.f_hat = fext2 = f
-        # 4. force control (eq. 9-10) + acceleration control (DOB)
+        hand = self.hand
+        a1, a2 = self.axes
+        x1, v1, fh1 = a1.sense(dt, self.encoder, x_des1, hand.K_h, hand.B_h)
+        x2, v2, fh2 = a2.sense(dt, self.encoder, x_des2, hand.K_h, hand.B_h)
         if self.active:
             t = self.t_active
-            ramp = self.ramp_s
-            s = 1.0 if t >= ramp else t / ramp
+            s = 1.0 if t >= self.ramp_s else t / self.ramp_s  # fade-in over ramp_s
             self.t_active = t + dt
-            # saturate(f, f_max): clamp, NaN -> 0
-            f1 = f_cmd_v if -f_max <= f_cmd_v <= f_max else (
-                f_max if f_cmd_v > f_max else -f_max if f_cmd_v < -f_max else 0.0)
-            f2 = f_cmd_omega if -f_max <= f_cmd_omega <= f_max else (
-                f_max if f_cmd_omega > f_max else -f_max if f_cmd_omega < -f_max else 0.0)
-            f1 = s * f1
-            f2 = s * f2
-            # ẍ_ref = K_f·(f_cmd − f̂_ext) − B_v·ẋ/M_n        (9), (10) + virtual damping; c = B_v/M_n
-            a1 = K_f * (f1 - fext1) - c * v1
-            a2 = K_f * (f2 - fext2) - c * v2
-            # I_ref = (M_n·ẍ_ref + f̂_dis)/K_tn, |I| ≤ I_max   (acceleration control)
-            u = (M_n * a1 + fdis1) / K_tn
-            self.current1 = u if -I_max <= u <= I_max else I_max if u > I_max else -I_max if u < -I_max else 0.0
-            u = (M_n * a2 + fdis2) / K_tn
-            self.current2 = u if -I_max <= u <= I_max else I_max if u > I_max else -I_max if u < -I_max else 0.0
-            active = True
-        else:
-            f1 = 0.0
-            f2 = 0.0
-            active = False
-        # 5. eq. 7-8 from the measured positions, saturated at ±V_max, ±Ω_max
-        vc = kv * x1  # (7)
-        wc = kw * x2  # (8)
-        if vc > V_max:
-            vc = V_max
-        elif vc < -V_max:
-            vc = -V_max
-        if wc > W_max:
-            wc = W_max
-        elif wc < -W_max:
-            wc = -W_max
-        return _tuple_new(DeviceOutput, (x1, x2, v1, v2, fh1, fh2, -fext1, -fext2, f1, f2, vc, wc, active))
-
-    def _prepare(self, dt: float) -> None:
-        """Constants of a tick of ``dt`` s for :meth:`step`: each filter's gain
-        ``1 − e^{−g·dt}`` (also stored in the component's own cache, as its update would),
-        whether one plant sub-step covers dt (LinearMotorAxis.advance's rule), and the
-        components' parameters.  Those are fixed after construction (copied from the frozen
-        DeviceParams; the hand's K_h, B_h, which set_operator changes, are read every tick), so
-        they are gathered here, like the gains, rather than read attribute by attribute on
-        every tick; :meth:`configure` and :meth:`set_operator` gather them again."""
-        alphas = []
-        for obj in (self.vel1, self.vel2, self.dob1, self.dob2, self.rfob1, self.rfob2):
-            if dt != obj._dt:
-                obj._dt = dt
-                obj._a = 1.0 - _exp(-obj.g * dt)
-            alphas.append(obj._a)
-        p1, p2, fc, vg = self.plant1, self.plant2, self.force, self.vcmd
-        obs = tuple((o.K_tn, o.M_n, o.F_c, o.B, o.v_eps, bool(o.F_c or o.B))
-                    for o in (self.dob1, self.dob2, self.rfob1, self.rfob2))
-        self._consts = (*alphas,
-                        p1.K_t, p1.F_c, p1.v_eps, p1.B, p1.M, p1.L_max, p1.k_stop, p1.b_stop,
-                        p2.K_t, p2.F_c, p2.v_eps, p2.B, p2.M, p2.L_max, p2.k_stop, p2.b_stop,
-                        self.encoder.resolution, *obs,
-                        fc.f_max, fc.M_n, fc.K_f, fc.B_v / fc.M_n, self.dob1.K_tn, fc.I_max,
-                        vg._kv, vg._kw, vg.V_max, vg.Omega_max)
-        self._one_substep = all(dt <= p.h_max * 1.000001 for p in (p1, p2))
-        self._dt = dt
-
-    def _step_plain(self, dt: float, f_cmd_v: float, f_cmd_omega: float,
-                    x_des1: float, x_des2: float) -> DeviceOutput:
-        """:meth:`step` through the component methods (the reference form; any dt)."""
-        if not dt > 0.0:
-            raise ValueError(f"dt must be > 0, got {dt!r}")
-        K_h = self._K_h
-        B_h = self._B_h
-        i1 = self.current1
-        i2 = self.current2
-        # 1. world over dt, current held from the previous tick
-        fh1 = self.plant1.advance(dt, i1, x_des1, K_h, B_h)
-        fh2 = self.plant2.advance(dt, i2, x_des2, K_h, B_h)
-        # 2. measurement
-        enc = self.encoder
-        x1 = enc.measure(self.plant1.x)
-        x2 = enc.measure(self.plant2.x)
-        v1 = self.vel1.update(x1, dt)
-        v2 = self.vel2.update(x2, dt)
-        # 3. observers with the current that acted over the interval
-        fdis1 = self.dob1.update(i1, v1, dt)
-        fdis2 = self.dob2.update(i2, v2, dt)
-        fext1 = self.rfob1.update(i1, v1, dt)
-        fext2 = self.rfob2.update(i2, v2, dt)
-        # 4. force control (eq. 9-10) + acceleration control (DOB)
-        if self.active:
             fc = self.force
-            t = self.t_active
-            ramp = self.ramp_s
-            s = 1.0 if t >= ramp else t / ramp
-            self.t_active = t + dt
             f1 = s * fc.limit_force(f_cmd_v)
             f2 = s * fc.limit_force(f_cmd_omega)
-            M_n = fc.M_n
-            K_f = fc.K_f
-            c = fc.B_v / M_n
-            K_tn = self.dob1.K_tn
-            # ẍ_ref = K_f·(f_cmd − f̂_ext) − B_v·ẋ/M_n        (9), (10) + virtual damping
-            a1 = K_f * (f1 - fext1) - c * v1
-            a2 = K_f * (f2 - fext2) - c * v2
-            # I_ref = (M_n·ẍ_ref + f̂_dis)/K_tn, |I| ≤ I_max   (acceleration control)
-            self.current1 = fc.saturate_current((M_n * a1 + fdis1) / K_tn)
-            self.current2 = fc.saturate_current((M_n * a2 + fdis2) / K_tn)
-            active = True
+            a1.control(fc, f1, v1)
+            a2.control(fc, f2, v2)
         else:
-            f1 = 0.0
-            f2 = 0.0
-            active = False
-        # 5. eq. 7-8 from the measured positions
-        vc, wc = self.vcmd.command(x1, x2)
-        return DeviceOutput(x1, x2, v1, v2, fh1, fh2, -fext1, -fext2, f1, f2, vc, wc, active)
+            f1 = f2 = 0.0
+        vc, wc = self.vcmd.command(x1, x2)  # eq. 7-8 from the measured positions
+        return DeviceOutput(x1, x2, v1, v2, fh1, fh2, -a1.rfob.f_hat, -a2.rfob.f_hat, f1, f2, vc, wc,
+                            self.active)
 
     # --- convenience ----------------------------------------------------------------------
     @property
     def true_positions(self) -> tuple[float, float]:
         """True (unquantised) handle positions (m), simulation truth."""
-        return self.plant1.x, self.plant2.x
+        return self.axes[0].plant.x, self.axes[1].plant.x
 
     def __repr__(self) -> str:
-        return (f"HapticDevice(active={self.active}, x=({self.plant1.x:.4g}, {self.plant2.x:.4g}) m, "
-                f"I=({self.current1:.3g}, {self.current2:.3g}) A)")
-
+        (x1, x2), (i1, i2) = self.true_positions, (a.current for a in self.axes)
+        return f"HapticDevice(active={self.active}, x=({x1:.4g}, {x2:.4g}) m, I=({i1:.3g}, {i2:.3g}) A)"

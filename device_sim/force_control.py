@@ -56,7 +56,7 @@ class ForceController:
         ``f_cmd`` is used as given (saturate it with :meth:`limit_force` first).  Runs in the
         1 kHz path.
         """
-        return self.K_f * (f_cmd - f_ext_hat) - self.B_v * v / self.M_n
+        return self.K_f * (f_cmd - f_ext_hat) - self.B_v / self.M_n * v  # c·ẋ with c = B_v/M_n
 
     def saturate_current(self, current: float) -> float:
         """Current reference clamped at ±I_max (A); NaN → 0.  Runs in the 1 kHz path."""

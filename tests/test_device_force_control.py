@@ -56,14 +56,14 @@ def test_force_on_hand_converges_to_command(K_h, f_cmd):
     assert last.f_op_hat1 == pytest.approx(last.f_hand1, rel=0.02)  # RFOB agrees with truth
     assert last.f_cmd1 == f_cmd and last.f_cmd2 == -f_cmd
     # the handle gives way by f/K_h: positive command → positive displacement
-    assert dev.plant1.x == pytest.approx(f_cmd / K_h, rel=0.03)
+    assert dev.axes[0].plant.x == pytest.approx(f_cmd / K_h, rel=0.03)
 
 
 def test_force_command_is_saturated_at_f_max_and_current_at_i_max():
     dev = _device(K_h=3000.0)
     for k in range(1500):
         out = dev.step(1e-3, 50.0, -50.0, 0.2 * math.sin(20 * k * 1e-3), 0.0)
-        assert abs(dev.current1) <= P.I_max and abs(dev.current2) <= P.I_max
+        assert abs(dev.axes[0].current) <= P.I_max and abs(dev.axes[1].current) <= P.I_max
     assert out.f_cmd1 == P.f_max and out.f_cmd2 == -P.f_max
     out = dev.step(1e-3, float("nan"), 0.0, 0.0, 0.0)
     assert out.f_cmd1 == 0.0
@@ -73,8 +73,8 @@ def test_transparent_when_assist_is_off():
     # f_cmd = 0: the operator steps x_des to 20 mm and the handle follows to it.
     dev = _device()
     outs = _run(dev, 1.5, 0.0, 0.0, 0.02, -0.02)
-    assert dev.plant1.x == pytest.approx(0.02, abs=1e-4)    # 0.1 mm ↔ 0.03 N of hand force
-    assert dev.plant2.x == pytest.approx(-0.02, abs=1e-4)
+    assert dev.axes[0].plant.x == pytest.approx(0.02, abs=1e-4)    # 0.1 mm ↔ 0.03 N of hand force
+    assert dev.axes[1].plant.x == pytest.approx(-0.02, abs=1e-4)
     assert abs(outs[-1].f_hand1) < 0.03
     assert outs[-1].v_cmd == pytest.approx(0.45 * 0.02 / P.L_max, rel=0.01)
 

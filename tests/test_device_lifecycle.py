@@ -27,7 +27,7 @@ def test_inactive_device_applies_no_current_and_no_force_command():
         out = dev.step(1e-3, 3.0, -3.0, 0.01, 0.0)
     assert not out.active
     assert out.f_cmd1 == 0.0 and out.f_cmd2 == 0.0
-    assert dev.current1 == 0.0 and dev.current2 == 0.0
+    assert dev.axes[0].current == 0.0 and dev.axes[1].current == 0.0
     assert out.v_cmd > 0.0  # the operator still moves the handle; publishing is gated on active
 
 
@@ -36,15 +36,15 @@ def test_configure_resets_plant_and_estimators():
     dev.activate()
     for _ in range(500):
         dev.step(1e-3, 4.0, -4.0, 0.03, -0.03)
-    assert dev.plant1.x != 0.0 and dev.rfob1.f_hat != 0.0
+    assert dev.axes[0].plant.x != 0.0 and dev.axes[0].rfob.f_hat != 0.0
     dev.configure()
     assert not dev.active
     assert dev.true_positions == (0.0, 0.0)
-    assert dev.plant1.v == 0.0 and dev.plant2.v == 0.0
-    assert dev.current1 == dev.current2 == 0.0
-    for obs in (dev.dob1, dev.dob2, dev.rfob1, dev.rfob2):
+    assert dev.axes[0].plant.v == 0.0 and dev.axes[1].plant.v == 0.0
+    assert dev.axes[0].current == dev.axes[1].current == 0.0
+    for obs in [o for a in dev.axes for o in (a.dob, a.rfob)]:
         assert obs.f_hat == 0.0
-    assert dev.vel1.v == 0.0 and dev.vel1.x_prev == 0.0
+    assert dev.axes[0].vel.v == 0.0 and dev.axes[0].vel.x_prev == 0.0
     out = dev.step(1e-3, 0.0, 0.0, 0.0, 0.0)
     assert out.x1 == 0.0 and out.dx1 == 0.0 and out.f_op_hat1 == 0.0
     # configure() at a position seeds the velocity filter with its measurement (no kick)
@@ -74,11 +74,11 @@ def test_activate_is_bumpless(explicit):
     # the command ramps linearly over ramp_s, then is the full value
     n_ramp = round(P.ramp_s / 1e-3)
     f_seen = [out.f_cmd1]
-    vs = [dev.plant1.v]
+    vs = [dev.axes[0].plant.v]
     for _ in range(n_ramp + 10):
         o = dev.step(1e-3, 3.0, -3.0, xd1, xd2)
         f_seen.append(o.f_cmd1)
-        vs.append(dev.plant1.v)
+        vs.append(dev.axes[0].plant.v)
     assert f_seen[1] == pytest.approx(3.0 / n_ramp, rel=1e-6)
     assert f_seen[n_ramp // 2] == pytest.approx(1.5, rel=1e-6)
     assert f_seen[-1] == 3.0
@@ -97,13 +97,13 @@ def test_deactivate_zeroes_force_at_once():
         out = dev.step(1e-3, 4.0, -4.0, 0.0, 0.0)
     assert -out.f_hand1 == pytest.approx(4.0, rel=0.02)
     dev.deactivate()
-    assert dev.current1 == 0.0 and dev.current2 == 0.0
+    assert dev.axes[0].current == 0.0 and dev.axes[1].current == 0.0
     out = dev.step(1e-3, 4.0, -4.0, 0.0, 0.0)
     assert not out.active and out.f_cmd1 == 0.0 and out.f_cmd2 == 0.0
     for _ in range(1000):
         out = dev.step(1e-3, 4.0, -4.0, 0.0, 0.0)
     assert abs(out.f_hand1) < 0.35  # only the hand and friction remain (≤ F_c)
-    assert dev.current1 == 0.0
+    assert dev.axes[0].current == 0.0
     # re-activation works again and starts from zero force
     dev.activate()
     assert dev.step(1e-3, 4.0, -4.0, 0.0, 0.0).f_cmd1 == 0.0

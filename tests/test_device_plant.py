@@ -88,8 +88,8 @@ def test_end_stops_hold_the_handle_under_a_large_push(active, sign):
     xs = []
     for _ in range(1500):
         dev.step(1e-3, 0.0, 0.0, sign * x_des, -sign * x_des)
-        xs.append(dev.plant1.x * sign)
-        assert dev.plant2.x * -sign == pytest.approx(xs[-1], abs=1e-12)  # axes identical
+        xs.append(dev.axes[0].plant.x * sign)
+        assert dev.axes[1].plant.x * -sign == pytest.approx(xs[-1], abs=1e-12)  # axes identical
     L, k = P.L_max, P.end_stop_stiffness
     assert max(xs) <= L + _max_penetration_bound(K_h, x_des, L, k)
     # static equilibrium K_h·(x_des − x) = k·(x − L): penetration K_h·(x_des − L)/(k + K_h)
@@ -104,9 +104,9 @@ def test_released_handle_pushed_by_force_command_rests_in_the_pad():
     for _ in range(2000):
         out = dev.step(1e-3, 5.0, -5.0, 0.0, 0.0)
     # nothing but the pad holds the handle: penetration f/k (force loop stable in stiff contact)
-    assert dev.plant1.x - P.L_max == pytest.approx(5.0 / P.end_stop_stiffness, rel=0.02)
-    assert dev.plant2.x + P.L_max == pytest.approx(-5.0 / P.end_stop_stiffness, rel=0.02)
-    assert abs(dev.plant1.v) < 1e-6
+    assert dev.axes[0].plant.x - P.L_max == pytest.approx(5.0 / P.end_stop_stiffness, rel=0.02)
+    assert dev.axes[1].plant.x + P.L_max == pytest.approx(-5.0 / P.end_stop_stiffness, rel=0.02)
+    assert abs(dev.axes[0].plant.v) < 1e-6
     assert out.v_cmd == pytest.approx(0.45)  # saturated although x1 > L_max
     assert out.omega_cmd == pytest.approx(-1.5)
 
@@ -134,7 +134,7 @@ def test_device_reports_quantised_positions():
     for _ in range(300):
         out = dev.step(1e-3, rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.03, 0.03),
                        rng.uniform(-0.03, 0.03))
-        for x, xt in ((out.x1, dev.plant1.x), (out.x2, dev.plant2.x)):
+        for x, xt in ((out.x1, dev.axes[0].plant.x), (out.x2, dev.axes[1].plant.x)):
             assert abs(x / res - round(x / res)) < 1e-6
             assert abs(x - xt) <= 0.5 * res * (1 + 1e-9)
 
