@@ -100,7 +100,7 @@ def cmd_up(args, cfg) -> int:
     from daemon.supervisor import Supervisor
 
     node_args = ([f"--config={args.config}"] if args.config else []) + [f"--set={o}" for o in args.overrides]
-    return Supervisor(node_args).run()
+    return Supervisor(node_args, start_timeout_s=cfg.system.start_timeout_s).run()
 
 
 def cmd_demo(args, cfg) -> int:
@@ -149,7 +149,7 @@ def cmd_experiment(args, cfg) -> int:
 
 def cmd_status(args, cfg) -> int:
     """Query every node: liveliness, loop timing, links, node state (exit 1 unless healthy)."""
-    from daemon.inspect import status
+    from daemon.remote import status
 
     return status(cfg, args.json, args.watch, sys.stdout)
 
@@ -165,7 +165,7 @@ def cmd_set(args, cfg) -> int:
 
 
 def _get_or_set(cfg, key, value) -> int:
-    from daemon.inspect import get_or_set
+    from daemon.remote import get_or_set
 
     try:
         code, lines = get_or_set(cfg, key, value)

@@ -40,21 +40,32 @@ class SystemParams:
     loop_spin_us: int = param(0, unit="us", lo=0, hi=900, doc="busy-wait this long before each loop deadline instead of sleeping (0: sleep only; 200 gives ~1 us wake-up jitter for ~20 % of a core at 1 kHz, see README benchmarks)")
     device_rt_priority: int = param(0, unit="", lo=0, hi=99, doc="SCHED_FIFO priority of the device's 1 kHz loop thread (0: normal scheduling); needs CAP_SYS_NICE or RLIMIT_RTPRIO, else the loop runs normally and status says sched=other")
     loop_window_s: float = param(2.0, unit="s", lo=0.5, hi=600.0, doc="sliding window of the loop statistics in status (rate, wake-up latency, missed ticks)")
+    start_timeout_s: float = param(90.0, unit="s", lo=5.0, hi=900.0, doc="`up`: a node must say READY=1 within this after its start or it is killed and restarted (as TimeoutStartSec=); its watchdog runs only from READY=1 on")
 
 
 @dataclass(frozen=True)
 class AssistParams:
     method: str = param("proposed", choices=("proposed", "conventional", "none"), doc="force assist law")
-    poll_hz: float = param(200.0, unit="Hz", lo=10.0, hi=2000.0, doc="how often the assist looks for a new scan")
+    poll_hz: float = param(200.0, unit="Hz", lo=10.0, hi=2000.0, doc="how often the assist checks its inputs for staleness (a scan is handled on arrival in real time; in virtual time at this rate)",
+                           startup_only="the assist loop's period is fixed when the node starts")
     latency_compensation: bool = param(False, doc="evaluate the arcs from the pose the robot will have when the force acts (scan age + force_delay_ms); beyond the paper")
     force_delay_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="expected one-way delay of the force link, added to the measured scan age when compensating")
 
 
+# The timeouts are the safety of every link: without them a cut link leaves the robot driving on
+# its last command, the device applying its last force, the assist acting on an old scan.  They
+# are runtime parameters (a slow network may need a longer one) but bounded above by
+# SAFE_TIMEOUT_S in the file, on --set and at run time alike, so no setting switches them off:
+# at V_max = 0.45 m/s a robot that lost its commands drives at most 0.45 * 0.5 = 0.23 m before it
+# brakes (0.10 m more at dV_max = 1 m/s^2), a third of the 0.7 m operating range R_th.
+SAFE_TIMEOUT_S = 0.5
+
+
 @dataclass(frozen=True)
 class TimeoutParams:
-    cmd_vel: float = param(0.2, unit="s", lo=0.0, lo_open=True, doc="robot stops when no cmd_vel arrived for this long")
-    force: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="device ramps the assist force to zero after this")
-    scan: float = param(0.25, unit="s", lo=0.0, lo_open=True, doc="assist goes stale and commands zero force after this")
+    cmd_vel: float = param(0.2, unit="s", lo=0.0, lo_open=True, hi=SAFE_TIMEOUT_S, doc="robot stops when no cmd_vel arrived for this long (at most 0.5 s: safety, see README)")
+    force: float = param(0.25, unit="s", lo=0.0, lo_open=True, hi=SAFE_TIMEOUT_S, doc="device ramps the assist force to zero after this (at most 0.5 s: safety)")
+    scan: float = param(0.25, unit="s", lo=0.0, lo_open=True, hi=SAFE_TIMEOUT_S, doc="assist goes stale and commands zero force after this (at most 0.5 s: safety)")
     force_ramp: float = param(0.1, unit="s", lo=0.001, doc="the assist force is ramped linearly to zero over the last force_ramp seconds of the force timeout")
 
     def validate(self) -> None:
@@ -146,14 +157,37 @@ def from_dict(raw: dict[str, Any], source: str = "<dict>") -> Config:
     return Config(**sections, latency=latency, source=source)
 
 
+# A parameter value is a number, a word or a short flat list: longer or deeper text is refused
+# before the TOML parser sees it (tomllib recurses once per nesting level).
+MAX_VALUE_CHARS = 4096
+MAX_VALUE_DEPTH = 8
+
+
+def nesting_depth(text: str) -> int:
+    """Deepest nesting of ``[]``/``{}`` in ``text`` (brackets inside strings count too)."""
+    depth = deepest = 0
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+    return deepest
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
-    """``section.key=value`` (value in TOML syntax; bare words are strings)."""
+    """``section.key=value`` (value in TOML syntax; bare words are strings), the value at most
+    MAX_VALUE_CHARS long and MAX_VALUE_DEPTH deep."""
     if "=" not in text:
-        raise ConfigError("--set", text, "expected section.key=value")
+        raise ConfigError("--set", text[:80], "expected section.key=value")
     dotted, value_text = (s.strip() for s in text.split("=", 1))
     path = _split_key(dotted)
     if len(path) < 2:
-        raise ConfigError("--set", dotted, "expected section.key=value")
+        raise ConfigError("--set", dotted[:80], "expected section.key=value")
+    if len(value_text) > MAX_VALUE_CHARS:
+        raise ConfigError("--set", dotted, f"value too long ({len(value_text)} characters, at most {MAX_VALUE_CHARS})")
+    if nesting_depth(value_text) > MAX_VALUE_DEPTH:
+        raise ConfigError("--set", dotted, f"value nested deeper than {MAX_VALUE_DEPTH} levels")
     try:
         value = tomllib.loads(f"v = {value_text}")["v"]
     except tomllib.TOMLDecodeError:

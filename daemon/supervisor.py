@@ -6,6 +6,12 @@ STOPPING=1 exactly as systemd would.  It waits until all are ready, restarts a c
 or stops petting its watchdog (with back-off), forwards SIGINT/SIGTERM as SIGTERM to the
 children, and leaves no orphans: children also get PR_SET_PDEATHSIG, so they are terminated
 even if the supervisor itself is killed.
+
+Like systemd, the watchdog runs only once the child has said READY=1: its timer starts at
+READY=1 (not at spawn), so a node slow to import or to open its session on a loaded machine or
+a cold cache is never killed for it.  Start-up has its own, longer limit (``start_timeout_s``,
+config ``system.start_timeout_s``, as ``TimeoutStartSec=``): a child not ready by then is
+killed and restarted with back-off.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from pathlib import Path
 from daemon.runtime.host import NODE_NAMES
 
 WATCHDOG_S = 2.0  # as WatchdogSec= in the shipped units
+START_TIMEOUT_S = 90.0  # as TimeoutStartSec= (systemd's default): READY=1 within this, or killed
 STOP_TIMEOUT_S = 3.0  # as TimeoutStopSec=: SIGKILL after this
 BACKOFF_START_S, BACKOFF_MAX_S = 0.1, 8.0  # first restart at once; doubling for crash loops
 HEALTHY_RESET_S = 2.0  # a child ready this long has its back-off reset (crash loops still back off)
@@ -48,17 +55,21 @@ class Child:
     status: str = ""
     last_watchdog: float = 0.0
     started: float = 0.0
+    ready_at: float = 0.0
     restarts: int = 0
+    watchdog_kills: int = 0
     backoff: float = BACKOFF_START_S
     restart_at: float | None = None
     events: list = field(default_factory=list)
 
 
 class Supervisor:
-    def __init__(self, node_args: list[str], nodes=NODE_NAMES, out=sys.stderr, watchdog_s: float = WATCHDOG_S):
+    def __init__(self, node_args: list[str], nodes=NODE_NAMES, out=sys.stderr, watchdog_s: float = WATCHDOG_S,
+                 start_timeout_s: float = START_TIMEOUT_S):
         self.node_args = node_args
         self.out = out
         self.watchdog_s = watchdog_s
+        self.start_timeout_s = start_timeout_s
         self.tmp = tempfile.TemporaryDirectory(prefix="ttc-assist-up-")
         self.children = {n: Child(n, str(Path(self.tmp.name) / f"{n}.notify")) for n in nodes}
         self.stop = threading.Event()
@@ -91,7 +102,8 @@ class Supervisor:
                 c.events.append(line)
                 if key == "READY" and value == "1" and not c.ready:
                     c.ready = True
-                    self.say(f"{c.name} ready")
+                    c.ready_at = c.last_watchdog = time.monotonic()  # the watchdog timer starts here
+                    self.say(f"{c.name} ready ({c.ready_at - c.started:.1f} s after start)")
                 elif key == "STATUS":
                     c.status = value
                 elif key == "WATCHDOG" and value == "1":
@@ -105,12 +117,17 @@ class Supervisor:
             return
         code = c.proc.poll()
         hung = c.ready and now - c.last_watchdog > self.watchdog_s
-        if code is None and not hung:
-            if c.ready and now - c.started > HEALTHY_RESET_S:
+        late = not c.ready and now - c.started > self.start_timeout_s
+        if code is None and not (hung or late):
+            if c.ready and now - c.ready_at > HEALTHY_RESET_S:
                 c.backoff = BACKOFF_START_S
             return
-        if hung:
-            self.say(f"{c.name} watchdog expired ({now - c.last_watchdog:.1f} s without WATCHDOG=1): killing it")
+        if code is None:
+            if hung:
+                self.say(f"{c.name} watchdog expired ({now - c.last_watchdog:.1f} s without WATCHDOG=1): killing it")
+            else:
+                self.say(f"{c.name} not ready {self.start_timeout_s:.0f} s after start: killing it")
+            c.watchdog_kills += hung
             c.proc.kill()
             c.proc.wait()
             code = c.proc.returncode

@@ -1,0 +1,55 @@
+"""`ttc-assist up` over real processes: the watchdog runs from READY=1 on (as under systemd),
+start-up has its own limit, and a hung node is still killed and restarted."""
+
+import signal
+import textwrap
+
+from system import node_pids, wait_for
+
+
+def slow_start_env(tmp_path, seconds: float) -> dict:
+    """Every ``ttc-assist run`` process started with this environment spends ``seconds`` in
+    start-up before its imports (a ``sitecustomize`` on PYTHONPATH): a cold cache or a loaded
+    machine, reproducibly.  The supervisor itself starts at normal speed."""
+    (tmp_path / "sitecustomize.py").write_text(textwrap.dedent(f"""\
+        import sys, time
+        if sys.argv[1:2] == ["run"]:
+            time.sleep({seconds})
+        """))
+    return {"PYTHONPATH": str(tmp_path)}
+
+
+def test_a_node_slow_to_become_ready_is_not_killed_by_its_watchdog(make_system, tmp_path):
+    # 3 s between spawn and READY=1, longer than the 2 s watchdog: a timer started at spawn
+    # kills every node the moment it says READY=1 (the restart storm of issue 12, item 9)
+    sut = make_system()
+    up = sut.start("up", env=slow_start_env(tmp_path, 3.0))
+    out = sut.outputs[up.pid]
+    wait_for(lambda: "all nodes ready" in out.text(), what="up: all nodes ready")
+    first = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy"))
+    # each node keeps serving for several watchdog periods after READY=1: the same pids
+    wait_for(lambda: min(sut.node(n)["uptime_s"] for n in first) > 6.0, what="6 s of uptime")
+    assert node_pids(sut.status()) == first
+    text = out.text()
+    assert "watchdog expired" not in text and "exited" not in text, text
+    assert text.count(" started (pid ") == 3, text
+
+
+def test_a_node_never_ready_is_killed_at_the_start_timeout_and_restarted(make_system, tmp_path):
+    sut = make_system("system.start_timeout_s=5")
+    up = sut.start("up", env=slow_start_env(tmp_path, 60.0))
+    out = sut.outputs[up.pid]
+    wait_for(lambda: out.text().count("not ready 5 s after start: killing it") >= 3, what="start timeouts")
+    wait_for(lambda: out.text().count(" started (pid ") >= 6, what="restarted after the start timeout")
+    assert "watchdog expired" not in out.text()
+
+
+def test_a_hung_node_under_up_is_killed_by_its_watchdog_and_restarted(make_system):
+    sut = make_system()
+    up = sut.up()
+    out = sut.outputs[up.pid]
+    pid = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy"))["robot"]
+    import os
+    os.kill(pid, signal.SIGUSR2)  # fault injection: the loop hangs, the process stays up
+    wait_for(lambda: "robot watchdog expired" in out.text(), what="watchdog kill")
+    wait_for(lambda: (s := sut.status())["healthy"] and node_pids(s)["robot"] != pid, what="robot back")
