@@ -9,6 +9,7 @@ x, y, theta CCW positive)::
     start_line = [[1.8, 4.2], [1.8, 6.0]]    # a segment the robot crosses when it starts
     finish_line = [[0.0, 3.6], [1.8, 3.6]]   # a segment the robot crosses when it finishes
     route = [[1.0, 5.1], [3.0, 5.1], ...]    # >= 2 waypoints for a simulated operator
+    centreline = [[...], ...]            # instead of route: a course (robot_sim.course)
 
     [[segments]]                         # a wall: one line segment
     a = [0.0, 0.0]
@@ -138,8 +139,12 @@ class World:
         """Build a world from the parsed TOML structure (see the module doc)."""
         p = _Parser(source)
         known = {"name", "description", "start_pose", "start_line", "finish_line", "route",
-                 "segments", "polylines", "boxes", "circles"}
+                 "centreline", "segments", "polylines", "boxes", "circles"}
         p.no_unknown(data, known, "")
+        if "centreline" in data:  # a course file (robot_sim.course): the centreline is the route
+            if "route" in data:
+                p.fail("route", "a course gives its centreline, not a route")
+            data = {**data, "route": data["centreline"]}
         name = p.string(data.get("name", default_name), "name")
         description = p.string(data.get("description", ""), "description")
         start_pose = p.numbers(p.required(data, "start_pose", ""), "start_pose", 3)

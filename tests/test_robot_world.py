@@ -41,19 +41,19 @@ def test_route_starts_at_start_pose_and_does_not_collide(course):
     assert clearance(course, course.start_pose, P.D, P.length) > 0.3
 
 
-def test_route_clearance(course):
-    """Route legs keep >= 0.3 m clearance (in fact >= 0.4 m: a 0.8 m strip is free)."""
-    for a, b in zip(course.route[:-1], course.route[1:]):
-        assert path_clearance(course, a, b) >= 0.4, (a, b)
+def test_course_has_a_centreline_not_a_route():
+    """The route is the course's centreline (robot_sim.course): it runs past the obstacles'
+    edges, nobody drives it (issue 15: no hand-written route through the obstacles)."""
+    from robot_sim.course import load_course
+
+    assert np.array_equal(load_course("course").centreline, course_route())
+    a, b = course_route()[:2]  # the top corridor's middle runs 0.1 m from the cabinet's edge
+    assert any(collides(load_world("course"), (*(a + s * (b - a)), 0.0), P.D, P.length)
+               for s in np.linspace(0.0, 1.0, 61))
 
 
-def test_route_footprint_drives_through(course):
-    """The robot's footprint, heading along each leg, never collides and keeps >= 0.15 m."""
-    for a, b in zip(course.route[:-1], course.route[1:]):
-        h = math.atan2(b[1] - a[1], b[0] - a[0])
-        for s in np.linspace(0.0, 1.0, 40):
-            pose = (*(a + s * (b - a)), h)
-            assert clearance(course, pose, P.D, P.length) >= 0.15, pose
+def course_route():
+    return load_world("course").route
 
 
 def test_route_crosses_start_then_finish_once_each(course):
