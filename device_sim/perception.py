@@ -1,0 +1,101 @@
+"""What a subject sees: the robot's forward camera on a monitor (pure math; time is an argument).
+
+The paper's subjects "controlled the mobile robot using visual information displayed on a
+monitor" (Sec. V-A).  A :class:`Camera` stands in for the camera, the video link and the
+person's distance judgement:
+
+* a forward view from the robot's front (the bumper, ``mount_x`` ahead of the centre) with a
+  horizontal field of view ``fov_deg`` sampled by ``rays`` lines of sight;
+* line of sight: each line stops at the first wall, box or pillar (what is behind is hidden);
+* a range limit ``view_range``: nothing is seen beyond it (distance reported as ``inf``);
+* video latency: a frame captured at ``t`` is on the monitor from ``t + latency`` on;
+* distance judgement: ``d_seen = d·(1 + bias + noise·z)``: the error grows with the distance
+  (bias and noise are fractions of it), ``z`` is standard normal, drawn per frame as a mix of
+  one error common to the whole frame and one per line of sight (``FRAME_SHARE`` of the
+  variance is common: a person misjudges a whole scene's scale more than single points), so the
+  marginal standard deviation of ``d_seen/d - 1 - bias`` is exactly ``noise``.
+
+The decision logic (device_sim.subject) gets only :class:`View` objects: directions relative to
+the robot's heading and judged distances.  No pose, no exact rays.  The camera itself renders
+from the robot's pose (it is mounted on the robot), which is why it takes the pose as input.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot_sim.lrf import ray_ranges
+
+FRAME_SHARE = 0.5  # share of the judgement variance common to all lines of sight of a frame
+
+
+@dataclass(frozen=True)
+class View:
+    """One frame as the subject judges it, in the robot's frame at capture time."""
+
+    t_capture_ns: int
+    angles: np.ndarray  # (N,) rad, relative to the heading, left positive
+    distances: np.ndarray  # (N,) judged distances from the camera, m (inf: nothing in range)
+
+    def free_along(self, heading: float, half_width: float) -> float:
+        """Judged free distance (m) of a corridor ``2·half_width`` wide in direction ``heading``
+        (relative to the robot's heading): the nearest seen point inside the corridor."""
+        d = self.distances
+        rel = self.angles - heading
+        along = d * np.cos(rel)
+        side = np.abs(d * np.sin(rel))
+        inside = np.isfinite(d) & (along > 0.0) & (side < half_width)
+        return float(along[inside].min()) if inside.any() else math.inf
+
+
+class Camera:
+    """Forward camera + video latency + distance judgement of one subject."""
+
+    def __init__(self, *, fov_deg: float, view_range: float, latency_s: float, bias: float, noise: float,
+                 rays: int, mount_x: float, frame_period_s: float, rng: np.random.Generator):
+        if not (0.0 < fov_deg < 360.0 and view_range > 0.0 and latency_s >= 0.0 and rays >= 2
+                and noise >= 0.0 and bias > -1.0 and frame_period_s > 0.0):
+            raise ValueError("camera: fov_deg in (0, 360), view_range > 0, latency >= 0, rays >= 2, "
+                             "noise >= 0, bias > -1, frame_period_s > 0")
+        half = math.radians(fov_deg) / 2.0
+        self.angles = np.linspace(-half, half, rays)
+        self.view_range = float(view_range)
+        self.latency_ns = int(round(latency_s * 1e9))
+        self.bias, self.noise = float(bias), float(noise)
+        self.mount_x = float(mount_x)
+        self.frame_ns = int(round(frame_period_s * 1e9))
+        self.rng = rng
+        self._last_ns: int | None = None
+        self._frames: collections.deque[View] = collections.deque()
+
+    def exact(self, world, pose) -> np.ndarray:
+        """True distances along the lines of sight from ``pose`` (inf beyond view_range)."""
+        x, y, th = pose
+        origin = (x + self.mount_x * math.cos(th), y + self.mount_x * math.sin(th))
+        d = ray_ranges(origin, th + self.angles, world.segments, world.circles)
+        return np.where(d <= self.view_range, d, np.inf)
+
+    def judge(self, d: np.ndarray) -> np.ndarray:
+        """Judged distances: ``d·(1 + bias + noise·z)``, z ~ N(0, 1) mixed frame/line (module doc)."""
+        z = (math.sqrt(FRAME_SHARE) * self.rng.standard_normal()
+             + math.sqrt(1.0 - FRAME_SHARE) * self.rng.standard_normal(d.shape))
+        seen = d * np.maximum(0.05, 1.0 + self.bias + self.noise * z)
+        return np.where(np.isfinite(d), seen, np.inf)
+
+    def capture(self, t_ns: int, world, pose) -> None:
+        """Take a frame at ``t_ns`` if one is due (every ``frame_period_s``)."""
+        if self._last_ns is not None and t_ns - self._last_ns < self.frame_ns:
+            return
+        self._last_ns = t_ns
+        self._frames.append(View(t_ns, self.angles, self.judge(self.exact(world, pose))))
+
+    def view(self, t_ns: int) -> View | None:
+        """The newest frame on the monitor at ``t_ns`` (captured at or before t - latency)."""
+        frames, cutoff = self._frames, t_ns - self.latency_ns
+        while len(frames) > 1 and frames[1].t_capture_ns <= cutoff:
+            frames.popleft()
+        return frames[0] if frames and frames[0].t_capture_ns <= cutoff else None
