@@ -100,7 +100,7 @@ def cmd_up(args, cfg) -> int:
     from daemon.supervisor import Supervisor
 
     node_args = ([f"--config={args.config}"] if args.config else []) + [f"--set={o}" for o in args.overrides]
-    return Supervisor(node_args, start_timeout_s=cfg.system.start_timeout_s).run()
+    return Supervisor.from_config(cfg, node_args).run()
 
 
 def cmd_demo(args, cfg) -> int:

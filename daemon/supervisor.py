@@ -12,6 +12,10 @@ READY=1 (not at spawn), so a node slow to import or to open its session on a loa
 a cold cache is never killed for it.  Start-up has its own, longer limit (``start_timeout_s``,
 config ``system.start_timeout_s``, as ``TimeoutStartSec=``): a child not ready by then is
 killed and restarted with back-off.
+
+Before anything starts, the endpoints the nodes will listen on are tried: when another system
+(a second ``up`` on the same ports) holds any of them, ``up`` prints one line naming them and
+exits with status 2, instead of restarting children that cannot bind, forever.
 """
 
 from __future__ import annotations
@@ -36,6 +40,26 @@ STOP_TIMEOUT_S = 3.0  # as TimeoutStopSec=: SIGKILL after this
 BACKOFF_START_S, BACKOFF_MAX_S = 0.1, 8.0  # first restart at once; doubling for crash loops
 HEALTHY_RESET_S = 2.0  # a child ready this long has its back-off reset (crash loops still back off)
 PR_SET_PDEATHSIG = 1
+EXIT_HELD = 2  # another system holds the endpoints: a usage problem, not a crash to retry
+
+
+def endpoint_held(endpoint: str) -> bool:
+    """Whether a TCP listen endpoint (``tcp/host:port``) is taken by a listening socket right
+    now.  SO_REUSEADDR as Zenoh's own listener: a port in TIME_WAIT from a stopped system is free.
+    Other endpoint kinds are not checked here (False)."""
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.split("#")[0].rpartition(":")
+    if proto != "tcp" or not port.isdigit():
+        return False
+    host = host.strip("[]")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, int(port)))
+        except OSError:
+            return True
+    return False
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -65,14 +89,26 @@ class Child:
 
 class Supervisor:
     def __init__(self, node_args: list[str], nodes=NODE_NAMES, out=sys.stderr, watchdog_s: float = WATCHDOG_S,
-                 start_timeout_s: float = START_TIMEOUT_S):
+                 start_timeout_s: float = START_TIMEOUT_S, listen: dict[str, list[str]] | None = None):
         self.node_args = node_args
+        self.listen = listen or {}
         self.out = out
         self.watchdog_s = watchdog_s
         self.start_timeout_s = start_timeout_s
         self.tmp = tempfile.TemporaryDirectory(prefix="ttc-assist-up-")
         self.children = {n: Child(n, str(Path(self.tmp.name) / f"{n}.notify")) for n in nodes}
         self.stop = threading.Event()
+
+    @classmethod
+    def from_config(cls, config, node_args: list[str], **kw) -> "Supervisor":
+        """A supervisor for the nodes of ``config`` (their listen endpoints, start-up limit)."""
+        from daemon.runtime.host import zenoh_settings
+
+        listen = {n: zenoh_settings(config, n)["listen"] for n in kw.get("nodes", NODE_NAMES)}
+        return cls(node_args, start_timeout_s=config.system.start_timeout_s, listen=listen, **kw)
+
+    def held_endpoints(self) -> list[str]:
+        return [e for n in self.children for e in self.listen.get(n, ()) if endpoint_held(e)]
 
     def say(self, text: str) -> None:
         print(f"ttc-assist up: {text}", file=self.out, flush=True)
@@ -138,7 +174,14 @@ class Supervisor:
 
     # ---- the whole ------------------------------------------------------------------------
     def run(self) -> int:
-        """Supervise until SIGINT/SIGTERM (installs the handlers: main thread only)."""
+        """Supervise until SIGINT/SIGTERM (installs the handlers: main thread only).  Exit status
+        2 at once, with one line, when another system holds the listen endpoints."""
+        held = self.held_endpoints()
+        if held:
+            self.say(f"another system holds {', '.join(held)}: stop it, or give this one another "
+                     "zenoh.port_base (or zenoh.listen)")
+            self.tmp.cleanup()
+            return EXIT_HELD
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: self.stop.set())
         try:

@@ -53,3 +53,29 @@ def test_a_hung_node_under_up_is_killed_by_its_watchdog_and_restarted(make_syste
     os.kill(pid, signal.SIGUSR2)  # fault injection: the loop hangs, the process stays up
     wait_for(lambda: "robot watchdog expired" in out.text(), what="watchdog kill")
     wait_for(lambda: (s := sut.status())["healthy"] and node_pids(s)["robot"] != pid, what="robot back")
+
+
+def test_a_second_up_on_the_same_ports_exits_2_with_one_line_naming_them(make_system):
+    sut = make_system()
+    sut.up()
+    pids = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy"))
+    second = sut.cli("up", timeout=30)
+    assert second.returncode == 2, second.stderr
+    assert second.stderr.count("\n") == 1 and "another system holds" in second.stderr, second.stderr
+    for port in range(sut.port_base, sut.port_base + 3):
+        assert f"tcp/127.0.0.1:{port}" in second.stderr
+    assert "started" not in second.stderr
+    assert node_pids(sut.status()) == pids  # the first system is untouched
+
+
+def test_up_names_only_the_port_that_is_taken(make_system):
+    import socket
+
+    sut = make_system()
+    with socket.socket() as s:  # some other program listens on the robot's port
+        s.bind(("127.0.0.1", sut.port_base + 1))
+        s.listen()
+        out = sut.cli("up", timeout=30)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert f"tcp/127.0.0.1:{sut.port_base + 1}" in out.stderr
+    assert f"tcp/127.0.0.1:{sut.port_base}," not in out.stderr and f":{sut.port_base + 2}" not in out.stderr
