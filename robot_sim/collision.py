@@ -14,10 +14,10 @@ collision despite rounding in the pose transform.
 from __future__ import annotations
 
 import math
-import weakref
 
 import numpy as np
 
+from . import kernels
 from .world import World
 
 TOUCH_TOL = 1e-9  # m
@@ -121,211 +121,12 @@ def clearance(world: World, pose, D: float, length: float) -> float:
 
 
 def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL) -> bool:
-    """Whether the footprint at ``pose`` touches or overlaps an obstacle (within ``tol`` m).
-
-    Same result as ``clearance(world, pose, D, length) <= tol``, computed that way whenever an
-    obstacle may be near; a conservative prefilter (:class:`_NearIndex`) answers False at once
-    when every obstacle is provably farther than ``tol`` (plus a 1 µm margin).
-    """
-    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    if math.isfinite(x) and math.isfinite(y) and math.isfinite(th):  # else: the exact path only
-        index = _near_index(world, D, length, tol)
-        if index is not None and index.surely_clear(x, y, math.cos(th), math.sin(th)):
-            return False
-    return clearance(world, pose, D, length) <= tol
+    """Whether the footprint at ``pose`` touches or overlaps an obstacle (within ``tol`` m):
+    ``clearance(world, pose, D, length) <= tol``."""
+    return _clearance(world, pose, D, length) <= tol
 
 
-# ---- prefilter for collides() -------------------------------------------------------------------
-_PREFILTER_MARGIN = 1e-6  # m: lower bounds must exceed tol by this much (float error is ~1e-15 m)
-_GRID_CELL = 0.25  # m
-_GRID_MAX_CELLS = 1 << 20  # larger worlds: no grid, every obstacle is a candidate
-_near_cache: "weakref.WeakKeyDictionary[World, dict]" = weakref.WeakKeyDictionary()
-
-
-class _NearIndex:
-    """Which obstacles may come within ``tol`` of the footprint, for robot centres in each grid
-    cell, and a cheap lower bound on the footprint-to-obstacle distance.
-
-    The footprint (a box of half sizes hx, hy) is covered by ``k`` discs of radius ``rho``
-    centred on its x axis, so dist(footprint, obstacle) >= min_j dist(disc centre j, obstacle)
-    - rho.  A robot centre inside a box (grown by the margin) always goes to the exact path
-    (a footprint inside a box is a collision the edges do not show).  ``surely_clear`` is True
-    only when every candidate's lower bound exceeds ``tol + margin``; otherwise the caller runs
-    the exact computation, so the result never differs from it.
-    """
-
-    def __init__(self, world: World, D: float, length: float, tol: float):
-        hx, hy = 0.5 * abs(float(length)), abs(float(D))
-        k = max(1, math.ceil(2.0 * hx / hy)) if hy > 0 else max(1, math.ceil(hx / 1e-3))
-        k = min(k, 16)
-        self.offsets = tuple(-hx + (2 * j + 1) * hx / k for j in range(k))
-        self.rho = math.hypot(hx / k, hy)
-        self.limit = float(tol) + _PREFILTER_MARGIN
-        reach = math.hypot(hx, hy) + self.limit + _PREFILTER_MARGIN  # no obstacle farther matters
-        seg = np.asarray(world.segments, dtype=float).reshape(-1, 4)
-        cir = np.asarray(world.circles, dtype=float).reshape(-1, 3)
-        box = np.asarray(world.boxes, dtype=float).reshape(-1, 5)
-        # (kind, data) candidates: kind 0 segment (ax, ay, ex, ey, ee), 1 circle (cx, cy, r),
-        # 2 box (cx, cy, cos yaw, sin yaw, half size x, half size y); for the grid, a box is
-        # its circumscribed circle (cx, cy, half diagonal)
-        objs = []
-        for ax, ay, bx, by in seg.tolist():
-            ex, ey = bx - ax, by - ay
-            objs.append((0, (ax, ay, ex, ey, ex * ex + ey * ey)))
-        for cx, cy, r in cir.tolist():
-            objs.append((1, (cx, cy, r)))
-        for cx, cy, sx, sy, yaw in box.tolist():
-            o = (2, (cx, cy, math.cos(yaw), math.sin(yaw), 0.5 * abs(sx), 0.5 * abs(sy)))
-            objs.append(o)
-        self.objs = objs
-        self.all = tuple(objs)
-        self.grid = None
-        if not objs:
-            return
-        # extent of what can matter, per object: a bounding box grown by reach
-        lo_x, lo_y, hi_x, hi_y = [], [], [], []
-        for kind, d in objs:
-            if kind == 0:
-                ax, ay, ex, ey, _ = d
-                xs, ys = (ax, ax + ex), (ay, ay + ey)
-                lo_x.append(min(xs)); hi_x.append(max(xs)); lo_y.append(min(ys)); hi_y.append(max(ys))
-            else:
-                cx, cy, r = _circle_of(kind, d)
-                lo_x.append(cx - r); hi_x.append(cx + r); lo_y.append(cy - r); hi_y.append(cy + r)
-        if not all(map(math.isfinite, lo_x + lo_y + hi_x + hi_y)):
-            return  # no grid: every object is a candidate
-        h = _GRID_CELL
-        x0, y0 = min(lo_x) - reach - h, min(lo_y) - reach - h
-        nx = int(math.ceil((max(hi_x) + reach + h - x0) / h)) + 1
-        ny = int(math.ceil((max(hi_y) + reach + h - y0) / h)) + 1
-        if nx * ny > _GRID_MAX_CELLS:
-            return
-        # a cell lists an object when its distance from the cell centre <= reach + half diagonal
-        cxs = x0 + (np.arange(nx) + 0.5) * h
-        cys = y0 + (np.arange(ny) + 0.5) * h
-        gx, gy = np.meshgrid(cxs, cys)  # (ny, nx)
-        gx, gy = gx.ravel(), gy.ravel()
-        grow = reach + math.sqrt(0.5) * h + _PREFILTER_MARGIN
-        near = np.zeros((len(objs), gx.size), dtype=bool)
-        for i, (kind, d) in enumerate(objs):
-            if kind == 0:
-                ax, ay, ex, ey, ee = d
-                u = np.clip(((gx - ax) * ex + (gy - ay) * ey) / ee, 0.0, 1.0) if ee > 0 else 0.0
-                dist = np.hypot(gx - (ax + u * ex), gy - (ay + u * ey))
-            else:
-                cx, cy, r = _circle_of(kind, d)
-                dist = np.hypot(gx - cx, gy - cy) - r
-            near[i] = dist <= grow
-        cells: list = [()] * gx.size
-        for j in np.flatnonzero(near.any(axis=0)).tolist():
-            cells[j] = tuple(objs[i] for i in np.flatnonzero(near[:, j]).tolist())
-        self.grid = (x0, y0, 1.0 / h, nx, ny, cells)
-
-    def candidates(self, x: float, y: float):
-        g = self.grid
-        if g is None:
-            return self.all
-        x0, y0, inv_h, nx, ny, cells = g
-        fx = (x - x0) * inv_h
-        fy = (y - y0) * inv_h
-        if not (0.0 <= fx < nx and 0.0 <= fy < ny):
-            return ()  # outside the grid (or NaN): nothing within reach
-        return cells[int(fy) * nx + int(fx)]
-
-    def surely_clear(self, x: float, y: float, c: float, s: float) -> bool:
-        cand = self.candidates(x, y)
-        if not cand:
-            return True
-        rho, limit = self.rho, self.limit
-        discs = [(x + c * o, y + s * o) for o in self.offsets]
-        for kind, d in cand:
-            if kind == 0:
-                ax, ay, ex, ey, ee = d
-                for px, py in discs:
-                    if ee > 0.0:
-                        u = ((px - ax) * ex + (py - ay) * ey) / ee
-                        u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
-                    else:
-                        u = 0.0
-                    if not math.hypot(px - (ax + u * ex), py - (ay + u * ey)) - rho > limit:
-                        return False
-            elif kind == 1:
-                cx, cy, r = d
-                for px, py in discs:
-                    if not math.hypot(px - cx, py - cy) - r - rho > limit:
-                        return False
-            else:
-                cx, cy, cb, sb, hbx, hby = d
-                dx, dy = x - cx, y - cy
-                if not (abs(cb * dx + sb * dy) > hbx + limit or abs(-sb * dx + cb * dy) > hby + limit):
-                    return False  # the centre may be inside the box
-        return True
-
-
-def _circle_of(kind: int, d: tuple) -> tuple[float, float, float]:
-    """A circle (cx, cy, r) enclosing a circle or a box candidate."""
-    if kind == 1:
-        return d
-    cx, cy, _c, _s, hx, hy = d
-    return cx, cy, math.hypot(hx, hy)
-
-
-_near_last: list = [None]  # (weak reference to the world, D, length, tol, index) of the last lookup
-
-
-def _near_index(world: World, D: float, length: float, tol: float) -> "_NearIndex | None":
-    """The cached prefilter for (world, D, length, tol); None when it cannot be used.  The last
-    one found is kept aside (every motion step asks for the same one)."""
-    last = _near_last[0]
-    if last is not None and last[0]() is world and last[1] == D and last[2] == length and last[3] == tol:
-        return last[4]
-    index = _near_index_lookup(world, D, length, tol)
-    try:
-        _near_last[0] = (weakref.ref(world), D, length, tol, index)
-    except TypeError:  # not weak-referenceable: no shortcut
-        _near_last[0] = None
-    return index
-
-
-def _near_index_lookup(world: World, D: float, length: float, tol: float) -> "_NearIndex | None":
-    try:
-        per_world = _near_cache.get(world)
-    except TypeError:  # not weak-referenceable / hashable: no cache, no prefilter
-        return None
-    if per_world is None:
-        per_world = {}
-        try:
-            _near_cache[world] = per_world
-        except TypeError:
-            return None
-    key = (float(D), float(length), float(tol))
-    index = per_world.get(key, False)
-    if index is False:
-        arrays = (world.segments, world.circles, world.boxes)
-        ok = all(isinstance(a, np.ndarray) and not a.flags.writeable for a in arrays) and all(
-            map(math.isfinite, key))
-        # worlds are immutable (read-only arrays); a world with writable arrays is never cached
-        index = _shared_index(world, key) if ok else None
-        per_world[key] = index
-    return index
-
-
-_by_content: dict = {}  # (obstacle arrays' bytes and shapes, D, length, tol) -> _NearIndex, a few
-
-
-def _shared_index(world: World, key: tuple) -> _NearIndex:
-    """The prefilter of a world with these obstacles: an index depends only on the obstacle
-    arrays' values and (D, length, tol), so worlds loaded again from the same file (every new
-    system loads its own) share the one built first."""
-    arrays = (world.segments, world.circles, world.boxes)
-    ckey = (tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays), key)
-    index = _by_content.get(ckey)
-    if index is None:
-        index = _NearIndex(world, *key)
-        if len(_by_content) >= 8:
-            _by_content.clear()
-        _by_content[ckey] = index
-    return index
+_clearance = kernels.pick(clearance, "robot_sim.collision_numba")  # the compiled twin, or clearance
 
 
 def path_clearance(world: World, p0, p1) -> float:

@@ -16,7 +16,6 @@ tends smoothly to the straight line ``v*dt`` as omega -> 0 (a series is used whe
 from __future__ import annotations
 
 import math
-from operator import itemgetter as _itemgetter
 from typing import NamedTuple, Protocol
 
 
@@ -43,8 +42,10 @@ class RobotState(NamedTuple):
     v: float = 0.0
     omega: float = 0.0
 
-    # (x, y, theta): self[0:3] through a C-level getter (asked several times per motion step)
-    pose = property(_itemgetter(slice(0, 3)), doc="(x, y, theta)")
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """(x, y, theta): m, m, rad."""
+        return self[0:3]
 
 
 def wrap_angle(a: float) -> float:
@@ -81,43 +82,7 @@ def integrate_arc(x: float, y: float, theta: float, v: float, omega: float,
 
 def step(state: RobotState, v_cmd: float, omega_cmd: float, dt: float,
          limits: Limits) -> RobotState:
-    """Advance ``state`` by ``dt`` seconds under commands (v_cmd, omega_cmd); see module doc.
-
-    Runs on every motion step: :func:`saturate`, :func:`_clip`, :func:`integrate_arc`,
-    :func:`_sinc` and :func:`wrap_angle` are written out here, with the same operations in the
-    same order (:func:`_step_plain` is the composed form).
-    """
-    if not (math.isfinite(v_cmd) and math.isfinite(omega_cmd)):
-        raise ValueError(f"commands must be finite, got v_cmd={v_cmd!r}, omega_cmd={omega_cmd!r}")
-    if not (math.isfinite(dt) and dt >= 0.0):
-        raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
-    sx, sy, sth, sv, sw = state
-    # 1. saturate
-    lo, hi = limits.V_min, limits.V_max
-    v_sat = lo if v_cmd < lo else hi if v_cmd > hi else v_cmd
-    lo, hi = limits.Omega_min, limits.Omega_max
-    w_sat = lo if omega_cmd < lo else hi if omega_cmd > hi else omega_cmd
-    # 2. rate-limit
-    dv = limits.dV_max * dt
-    dw = limits.dOmega_max * dt
-    e = v_sat - sv
-    v = sv + (-dv if e < -dv else dv if e > dv else e)
-    e = w_sat - sw
-    w = sw + (-dw if e < -dw else dw if e > dw else e)
-    # 3. exact arc: chord v*dt*sinc(omega*dt/2) in the direction theta + omega*dt/2
-    half = 0.5 * w * dt
-    chord = v * dt * ((1.0 - half * half / 6.0) if abs(half) < 1e-4 else math.sin(half) / half)
-    heading = sth + half
-    return _tuple_new(RobotState, (sx + chord * math.cos(heading), sy + chord * math.sin(heading),
-                                   (sth + w * dt + math.pi) % (2.0 * math.pi) - math.pi, v, w))
-
-
-_tuple_new = tuple.__new__  # RobotState(...) without the NamedTuple __new__ frame
-
-
-def _step_plain(state: RobotState, v_cmd: float, omega_cmd: float, dt: float,
-                limits: Limits) -> RobotState:
-    """:func:`step` composed of the helpers (the reference form)."""
+    """Advance ``state`` by ``dt`` seconds under commands (v_cmd, omega_cmd); see module doc."""
     if not (math.isfinite(v_cmd) and math.isfinite(omega_cmd)):
         raise ValueError(f"commands must be finite, got v_cmd={v_cmd!r}, omega_cmd={omega_cmd!r}")
     if not (math.isfinite(dt) and dt >= 0.0):

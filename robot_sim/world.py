@@ -231,30 +231,13 @@ class World:
             return (0.0, 0.0, 0.0, 0.0)
         return (float(x.min()), float(y.min()), float(x.max()), float(y.max()))
 
-    def __post_init__(self):
-        # The start and finish lines as Python floats, (ax, ay, bx, by) each: what
-        # segments_cross reads from the arrays, without the per-call array conversion (the robot
-        # asks twice per motion step).  Kept only for the read-only arrays of a loaded world;
-        # writable arrays are read afresh on every call.
-        lines = None
-        if all(isinstance(a, np.ndarray) and not a.flags.writeable for a in (self.start_line, self.finish_line)):
-            try:
-                lines = (_line_floats(self.start_line), _line_floats(self.finish_line))
-            except (TypeError, ValueError):  # not (2, 2): the calls raise as they always did
-                pass
-        object.__setattr__(self, "_lines", lines)  # frozen dataclass: no plain setattr
-
     def crosses_start(self, p0, p1) -> bool:
         """Whether the move p0 -> p1 crosses the start line."""
-        lines = self._lines
-        line = _line_floats(self.start_line) if lines is None else lines[0]
-        return _cross(*line, float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
+        return segments_cross(self.start_line, p0, p1)
 
     def crosses_finish(self, p0, p1) -> bool:
         """Whether the move p0 -> p1 crosses the finish line."""
-        lines = self._lines
-        line = _line_floats(self.finish_line) if lines is None else lines[1]
-        return _cross(*line, float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
+        return segments_cross(self.finish_line, p0, p1)
 
 
 def _line_floats(line) -> tuple[float, float, float, float]:
@@ -267,14 +250,17 @@ def segments_cross(line, p0, p1) -> bool:
     return _cross(*_line_floats(line), float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
 
 
+def _orient(ux: float, uy: float, vx: float, vy: float, wx: float, wy: float) -> float:
+    """Twice the signed area of the triangle u, v, w: > 0 when w lies left of u -> v."""
+    return (vx - ux) * (wy - uy) - (vy - uy) * (wx - ux)
+
+
 def _cross(ax: float, ay: float, bx: float, by: float, px: float, py: float, qx: float, qy: float) -> bool:
-    """:func:`segments_cross` on floats: line a-b against the move p-q.  The orientation
-    ``orient(u, v, w) = (vx - ux)·(wy - uy) - (vy - uy)·(wx - ux)`` is written out four times
-    (once per end point) rather than called: this runs on every motion step."""
-    d1 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)  # orient(a, b, p)
-    d2 = (bx - ax) * (qy - ay) - (by - ay) * (qx - ax)  # orient(a, b, q)
-    d3 = (qx - px) * (ay - py) - (qy - py) * (ax - px)  # orient(p, q, a)
-    d4 = (qx - px) * (by - py) - (qy - py) * (bx - px)  # orient(p, q, b)
+    """:func:`segments_cross` on floats: line a-b against the move p-q."""
+    d1 = _orient(ax, ay, bx, by, px, py)
+    d2 = _orient(ax, ay, bx, by, qx, qy)
+    d3 = _orient(px, py, qx, qy, ax, ay)
+    d4 = _orient(px, py, qx, qy, bx, by)
     if d1 * d2 > 0 or d3 * d4 > 0:
         return False
     if d1 == 0 and d2 == 0:  # collinear: do the projections overlap?

@@ -125,3 +125,40 @@ def test_box_segments_corners():
     np.testing.assert_allclose(s[:, :2], [[0.5, 3.0], [0.5, 1.0], [1.5, 1.0], [1.5, 3.0]],
                                atol=1e-12)
     np.testing.assert_allclose(s[:, 2:], np.roll(s[:, :2], -1, axis=0))
+
+
+# -- the compiled twin (robot_sim/collision_numba.py) against the readable clearance ------------
+def test_compiled_clearance_equals_the_readable_one():
+    from robot_sim import collision_numba  # numba is a test dependency: this must import
+    from robot_sim.world import load_world
+
+    rng = np.random.default_rng(31)
+    worlds = [load_world("course")]
+    for _ in range(5):
+        n = int(rng.integers(1, 15))
+        a = rng.uniform(-3, 3, (n, 2))
+        worlds.append(World.from_dict({
+            "start_pose": [0, 0, 0], "start_line": [[0, -1], [0, 1]], "finish_line": [[1, -1], [1, 1]],
+            "route": [[0, 0], [1, 0]],
+            "segments": [{"a": list(p), "b": list(p + rng.uniform(-1, 1, 2))} for p in a],
+            "boxes": [{"center": list(rng.uniform(-3, 3, 2)), "size": list(rng.uniform(0.1, 2.0, 2)),
+                       "yaw": float(rng.uniform(-3, 3))} for _ in range(3)],
+            "circles": [{"center": list(rng.uniform(-3, 3, 2)), "radius": float(rng.uniform(0.05, 0.5))}]}))
+    touching = 0
+    for world in worlds:
+        x0, y0, x1, y1 = world.bounds()
+        poses = [(rng.uniform(x0 - 1, x1 + 1), rng.uniform(y0 - 1, y1 + 1), rng.uniform(-4, 4)) for _ in range(600)]
+        # robot centres exactly at the half width from a segment (contact within rounding)
+        for ax, ay, bx, by in world.segments[:6]:
+            n = np.array([-(by - ay), bx - ax]) / math.hypot(bx - ax, by - ay)
+            for d in (D, D + 1e-9, D - 1e-9):
+                c = np.array([ax, ay]) + 0.5 * np.array([bx - ax, by - ay]) + d * n
+                poses.append((c[0], c[1], math.atan2(by - ay, bx - ax)))
+        for pose in poses:
+            for d_half, length in ((D, L), (0.3, 0.1)):
+                want = clearance(world, pose, d_half, length)
+                assert collision_numba.clearance(world, pose, d_half, length) == want, pose
+                touching += want == 0.0
+        nan_pose = (math.nan, 0.0, 0.0)  # not finite: the twin takes the readable path
+        assert repr(collision_numba.clearance(world, nan_pose, D, L)) == repr(clearance(world, nan_pose, D, L))
+    assert touching > 300  # near and far poses both covered

@@ -232,3 +232,68 @@ def test_ray_ranges_directions():
     segs = np.array([[1.0, -1.0, 1.0, 1.0], [-1.0, 3.0, 1.0, 3.0]])
     r = ray_ranges((0.0, 0.0), np.array([0.0, math.pi / 2, math.pi]), segs, np.zeros((0, 3)))
     assert r.tolist() == [1.0, 3.0, math.inf]
+
+
+# -- the compiled twin (robot_sim/lrf_numba.py) against the readable caster, bit for bit ---------
+def _degenerate_ray_scenes(rng, count):
+    """Random walls and circles, with the sensor on end points, on segments or their lines, on
+    or inside circles, and beams aimed exactly at end points."""
+    for _ in range(count):
+        n = int(rng.integers(0, 30))
+        a = rng.uniform(-5, 5, (n, 2))
+        segs = np.hstack([a, a + rng.uniform(-2, 2, (n, 2))])
+        if n and rng.random() < 0.3:
+            segs[0, 2:] = segs[0, :2]  # zero-length segment
+        nc = int(rng.choice([0, 1, 3, 8]))
+        circ = np.column_stack([rng.uniform(-5, 5, (nc, 2)), rng.uniform(0.0, 0.8, nc)])
+        o = rng.uniform(-5, 5, 2)
+        directions = float(rng.uniform(-4, 4)) + np.linspace(-2.4, 2.4, int(rng.choice([1081, 361, 7])))
+        u = rng.random()
+        if n and u < 0.25:
+            k = int(rng.integers(n))
+            o = segs[k, :2] + rng.choice([0.0, 1.0, 0.5, 1.5, -0.5, 1e-9]) * (segs[k, 2:] - segs[k, :2])
+        elif nc and u < 0.4:
+            k = int(rng.integers(nc))
+            phi = rng.uniform(0, 2 * math.pi)
+            o = circ[k, :2] + circ[k, 2] * rng.choice([1.0, 0.5, 1 + 1e-12]) * np.array([math.cos(phi), math.sin(phi)])
+        elif n and u < 0.55:
+            k = int(rng.integers(n))
+            directions[int(rng.integers(directions.size))] = math.atan2(segs[k, 1] - o[1], segs[k, 0] - o[0])
+        yield (float(o[0]), float(o[1])), directions, segs, circ
+
+
+def test_compiled_ray_caster_is_bit_identical_to_the_readable_one():
+    from robot_sim import lrf_numba  # numba is a test dependency: this must import
+
+    rng = np.random.default_rng(22)
+    hits = 0
+    for origin, directions, segs, circ in _degenerate_ray_scenes(rng, 300):
+        want = ray_ranges(origin, directions, segs, circ)
+        got = lrf_numba.ray_ranges(origin, directions, segs, circ)
+        assert got.dtype == want.dtype and got.shape == want.shape
+        assert np.array_equal(got, want), origin  # == on float64 (inf == inf), no tolerance
+        hits += int(np.isfinite(want).sum())
+    world = load_world("course")
+    for _ in range(50):
+        origin = tuple(rng.uniform(world.bounds()[:2], world.bounds()[2:]))
+        d = rng.uniform(-4, 4) + beam_angles(EXACT)
+        assert np.array_equal(lrf_numba.ray_ranges(origin, d, world.segments, world.circles),
+                              ray_ranges(origin, d, world.segments, world.circles))
+    assert hits > 10_000  # the scenes do hit things
+
+
+def test_kernel_choice_follows_the_environment(monkeypatch):
+    from robot_sim import kernels
+
+    monkeypatch.setenv(kernels.KERNELS_ENV, "python")
+    assert kernels.pick(ray_ranges, "robot_sim.lrf_numba") is ray_ranges
+    monkeypatch.setenv(kernels.KERNELS_ENV, "numba")
+    fn = kernels.pick(ray_ranges, "robot_sim.lrf_numba")
+    assert fn is not ray_ranges and fn.__name__ == "ray_ranges"
+    world = load_world("course")
+    d = beam_angles(EXACT)
+    assert np.array_equal(fn((2.0, 5.0), d, world.segments, world.circles),
+                          ray_ranges((2.0, 5.0), d, world.segments, world.circles))
+    monkeypatch.setenv(kernels.KERNELS_ENV, "fortran")
+    with pytest.raises(ValueError, match="TTC_ASSIST_KERNELS='fortran'"):
+        kernels.pick(ray_ranges, "robot_sim.lrf_numba")
