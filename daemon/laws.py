@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from daemon.assist import ConventionalAssist, NoAssist, ProposedAssist
+from daemon.assist import AssistLaw, ConventionalAssist, NoAssist, ProposedAssist
 
 METHODS = ("proposed", "conventional", "none")
 
 
-def make_assist(config, method: str | None = None):
+def make_assist(config, method: str | None = None) -> AssistLaw:
     """The assist law ``method`` (default: ``assist.method``) with the configured parameters."""
     method = method or config.assist.method
     footprint = dict(half_width=config.robot.D, length=config.robot.length)
@@ -22,4 +22,5 @@ def make_assist(config, method: str | None = None):
 
 
 def vars_of(params) -> dict:
+    """The fields of a params dataclass as keyword arguments."""
     return {name: getattr(params, name) for name in params.__dataclass_fields__}

@@ -1,12 +1,11 @@
-"""TTC (paper Fig. 5, eq. 14-21): hand-derived cases and a cross-check against the plain loop."""
+"""TTC (paper Fig. 5, eq. 14-21): hand-derived cases, and the compiled kernel against the readable one."""
 
 import math
 
 import numpy as np
 import pytest
 
-from daemon.assist import arcs_time_to_collision, time_to_collision
-from reference_ttc import reference_ttc
+from daemon.assist import arcs_time_to_collision, time_to_collision, ttc_numba
 
 D = 0.19
 
@@ -114,14 +113,17 @@ def test_max_length_ignores_far_points():
     assert arcs_time_to_collision(pts, 0.5, [0.0], max_length=2.5)[0] == pytest.approx(4.0)
 
 
-def test_vectorised_matches_plain_loop_on_random_scenes():
+def test_compiled_kernel_matches_the_readable_one_on_random_scenes():
+    """Tolerance rtol 1e-12: the two evaluate the same operations, in the same order per pair."""
+    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
     rng = np.random.default_rng(2020)
-    for _ in range(60):
-        pts = rng.uniform(-4, 4, size=(rng.integers(1, 200), 2))
-        v = rng.uniform(0.01, 0.5)
+    for _ in range(200):
+        pts = rng.uniform(-4, 4, size=(rng.integers(0, 300), 2))
+        v = rng.uniform(-0.05, 0.5)
         omegas = rng.uniform(-1.5, 1.5, size=9)
-        omegas[0] = 0.0
-        length = rng.choice([0.0, 0.45])
-        got = arcs_time_to_collision(pts, v, omegas, length=length)
-        want = [reference_ttc(pts, v, w, length=length) for w in omegas]
-        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+        omegas[0], omegas[1] = 0.0, 0.005  # straight, and below Omega_th
+        kw = dict(length=rng.choice([0.0, 0.45]), max_length=rng.choice([math.inf, 1.0]))
+        want = arcs_time_to_collision(pts, v, omegas, **kw)
+        got = ttc_numba.arcs_time_to_collision(pts, v, omegas, **kw)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=0.0)
+        assert ttc_numba.time_to_collision(pts, v, omegas[2]) == pytest.approx(time_to_collision(pts, v, omegas[2]), rel=1e-12)

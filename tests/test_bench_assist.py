@@ -1,5 +1,5 @@
-"""The assist-step benchmark (daemon.bench.assist): its per-point implementations agree with
-ProposedAssist, its checker catches a disagreement, and run(quick=True) has the expected shape.
+"""The assist-step benchmark (daemon.bench.assist): the step with the compiled TTC agrees with the
+readable one, the checker catches a disagreement, and run(quick=True) has the expected shape.
 
 No timing is asserted anywhere: benchmarks are not tests.
 """
@@ -10,10 +10,8 @@ import math
 import numpy as np
 import pytest
 
-import daemon.assist.ttc as ttc
-from daemon.assist import ProposedAssist
+from daemon.assist import ProposedAssist, ttc_numba
 from daemon.bench import assist as bench
-from daemon.bench import assist_kernels as kernels
 from daemon.bench.result import Section
 from daemon.config import load
 import scenes
@@ -57,15 +55,8 @@ VARIANTS = {
 }
 
 
-def law_kwargs(variant):
-    return {**kernels.assist_kwargs(CONFIG), **VARIANTS[variant]}
-
-
-@pytest.fixture(scope="module")
-def numba_kernel():
-    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
-    kernel, _seconds = kernels.compile_numba()
-    return kernel
+def law_kwargs(variant, **changes):
+    return bench.assist_kwargs(CONFIG, **{**VARIANTS[variant], **changes})
 
 
 @pytest.fixture(scope="module")
@@ -73,12 +64,6 @@ def drives():
     """Seeded LRF scans in the course world and in the dead end (a Case 1 -> Case 2 approach)."""
     planned = bench.plan_drives(CONFIG, course_drives=1, dead_end_drives=1, steps=12, seed=3)
     return [bench.drive_scans(d, CONFIG.lrf) for d in planned]
-
-
-def make_impl(name, kwargs, kernel):
-    if name == "plain":
-        return kernels.PlainAssist(**kwargs)
-    return kernels.NumbaAssist(kernel=kernel, skip_far=name == "numba+skip", **kwargs)
 
 
 def run_pair(reference, other, sequences):
@@ -94,11 +79,10 @@ def run_pair(reference, other, sequences):
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
-@pytest.mark.parametrize("impl", ["plain", "numba", "numba+skip"])
-def test_per_point_implementations_agree_with_proposed_assist(impl, variant, request, drives):
-    kernel = request.getfixturevalue("numba_kernel") if impl != "plain" else None
-    kwargs = law_kwargs(variant)
-    results = run_pair(ProposedAssist(**kwargs), make_impl(impl, kwargs, kernel), [HAND_SEQUENCE, *drives])
+def test_the_compiled_step_agrees_with_the_readable_one(variant, drives):
+    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
+    results = run_pair(ProposedAssist(**law_kwargs(variant, compiled=False)),
+                       ProposedAssist(**law_kwargs(variant, compiled=True)), [HAND_SEQUENCE, *drives])
     # the sequences do visit every case (and the arcs are evaluated on most steps)
     assert {ref.case for ref, _ in results} == {0, 1, 2}
     bad = [(k, diffs) for k, (_, diffs) in enumerate(results) if diffs]
@@ -142,12 +126,12 @@ def test_compare_outputs_flags_each_field_beyond_rtol():
 
 def test_the_interleaved_run_detects_a_perturbed_implementation(drives):
     kwargs = law_kwargs("configured")
-    impls = [bench.Impl("vectorised", ProposedAssist(**kwargs), 1),
-             bench.Impl("exact", kernels.PlainAssist(**kwargs), 1),
-             bench.Impl("perturbed", kernels.PlainAssist(**{**kwargs, "K_omega": kwargs["K_omega"] * (1 + 1e-7)}), 1)]
+    impls = [bench.Impl("readable", ProposedAssist(**kwargs), 1),
+             bench.Impl("exact", ProposedAssist(**kwargs), 1),
+             bench.Impl("perturbed", ProposedAssist(**{**kwargs, "K_omega": kwargs["K_omega"] * (1 + 1e-7)}), 1)]
     result = bench.interleave(impls, [HAND_SEQUENCE, drives[0]], reps=1)
     dis = result["disagreements"]
-    assert dis and all(d.startswith("perturbed vs vectorised") and "f_omega" in d for d in dis)
+    assert dis and all(d.startswith("perturbed vs readable") and "f_omega" in d for d in dis)
     # every step is timed once per implementation, and the case counts are the reference's
     steps = len(HAND_SEQUENCE) + len(drives[0])
     assert [len(im.times_ns) for im in impls] == [steps] * 3 and sum(result["cases"].values()) == steps
@@ -159,16 +143,11 @@ def test_the_interleaved_run_detects_a_perturbed_implementation(drives):
     assert section.notes[0].startswith(f"DISAGREEMENT: {len(dis)} outputs differ")
 
 
-class _PerturbedPlain(kernels.PlainAssist):
-    """The plain step with K_omega off by 1e-7 (relative): every assisted step differs."""
-
-    def __init__(self, **kwargs):
-        super().__init__(**{**kwargs, "K_omega": kwargs["K_omega"] * (1 + 1e-7)})
-
-
 def test_run_reports_a_disagreement_prominently(monkeypatch):
-    monkeypatch.setattr(kernels, "numba_available", lambda: False)
-    monkeypatch.setattr(kernels, "PlainAssist", _PerturbedPlain)
+    """A compiled kernel that is off by 1e-7 (relative) in every TTC is reported first."""
+    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
+    real = ttc_numba.arcs_time_to_collision
+    monkeypatch.setattr(ttc_numba, "arcs_time_to_collision", lambda *a, **k: real(*a, **k) * (1 + 1e-7))
     section = bench.run(quick=True)
     fig = next(f for f in section.figures if f.name.startswith("disagreements"))
     assert fig.value > 0 and fig.met is False
@@ -176,14 +155,10 @@ def test_run_reports_a_disagreement_prominently(monkeypatch):
 
 
 EXPECTED_FIGURES = [
-    "vectorised step, median",
-    "vectorised step, p99",
-    "vectorised vs plain Python, median",
-    "vectorised vs plain Python, p99",
-    "vectorised vs compiled loop, median",
-    "vectorised vs compiled loop, p99",
-    "vectorised vs compiled loop + range skip, median",
-    "compiled loop vs plain Python, median",
+    "readable step, median",
+    "readable step, p99",
+    "readable vs compiled TTC, median",
+    "readable vs compiled TTC, p99",
     "scans that evaluated the arcs",
     "disagreements with ProposedAssist (rtol 1e-09)",
     "scaling: max relative residual of t = a + bM + cN + dNM",
@@ -210,13 +185,13 @@ def test_run_quick_has_the_expected_figures_with_finite_values():
     section.to_dict()  # serialisable shape
 
 
-def test_run_without_numba_says_the_floor_was_not_measured(monkeypatch):
-    monkeypatch.setattr(kernels, "numba_available", lambda: False)
+def test_run_without_numba_says_the_compiled_kernel_was_not_measured(monkeypatch):
+    monkeypatch.setattr(ttc_numba, "available", lambda: False)
     section = bench.run(quick=True)
-    assert "numba not installed: compiled floor not measured" in section.notes
-    fig = next(f for f in section.figures if f.name == "vectorised vs compiled loop, median")
+    assert "numba not installed: compiled kernel not measured" in section.notes
+    fig = next(f for f in section.figures if f.name == "readable vs compiled TTC, median")
     assert fig.met is None and math.isnan(fig.ref_value)
-    assert not any(f.name.startswith("compiled loop") for f in section.figures)
+    assert "readable vs compiled TTC, p99" not in [f.name for f in section.figures]
 
 
 def test_fit_linear_is_exact_on_linear_work_and_flags_quadratic_work():
@@ -241,54 +216,3 @@ def test_drives_are_seeded_and_scans_are_what_the_node_sees():
     for pts, *_ in scans:
         assert pts.shape[1] == 2 and 0 < len(pts) <= 1081 and np.isfinite(pts).all()
     assert all(len(p) <= 270 for p, *_ in bench.drive_scans(a[0], CONFIG.lrf, beams=270))
-
-
-def _arc_inputs(seed, points=800):
-    rng = np.random.default_rng(seed)
-    pts = rng.uniform(-3.0, 3.0, (points, 2))
-    px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
-    radii = np.concatenate([rng.uniform(0.1, 5.0, 40), -rng.uniform(0.1, 5.0, 40), [1e5, -1e5, 0.05]])[:, None]
-    return px, py, radii, rng.uniform(0.5, 3.0, radii.shape[0])
-
-
-def _all_arc_lengths(px, py, radii, reach):
-    return [ttc._arc_lengths(px, py, radii, 0.19),
-            ttc._arc_lengths(px, py, radii, 0.19, reach),
-            ttc._arc_lengths(px, py, radii, 0.19, reach, pair_reach=False)]
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_arc_lengths_in_blocks_and_work_arrays_are_bit_identical(seed, monkeypatch):
-    """daemon.assist.ttc evaluates large N x M in blocks of arcs, in reused work arrays (for
-    the cache and against page faults): the same bits as all pairs at once in fresh arrays."""
-    px, py, radii, reach = _arc_inputs(seed)
-    monkeypatch.setattr(ttc, "_PAIR_BLOCK", 10**12)
-    monkeypatch.setattr(ttc, "_SCRATCH_MIN", 10**12)
-    reference = _all_arc_lengths(px, py, radii, reach)
-    for block in (ttc._PAIR_BLOCK, 7, 1000, 30000):
-        for scratch_min in (0, 16384, 10**12):
-            monkeypatch.setattr(ttc, "_PAIR_BLOCK", block)
-            monkeypatch.setattr(ttc, "_SCRATCH_MIN", scratch_min)
-            for a, b in zip(reference, _all_arc_lengths(px, py, radii, reach)):
-                assert np.array_equal(a, b)
-
-
-def test_work_arrays_are_per_thread(monkeypatch):
-    import threading
-
-    monkeypatch.setattr(ttc, "_SCRATCH_MIN", 0)
-    inputs = [_arc_inputs(seed, points=3000) for seed in (10, 11)]
-    expected = [_all_arc_lengths(*args) for args in inputs]
-    results = {}
-
-    def work(i):
-        results[i] = [_all_arc_lengths(*inputs[i]) for _ in range(5)]
-
-    threads = [threading.Thread(target=work, args=(i,)) for i in (0, 1)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    for i in (0, 1):
-        for got in results[i]:
-            assert all(np.array_equal(a, b) for a, b in zip(expected[i], got))

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from daemon import config
 from daemon.messages import AssistForce, CmdVel, DecodeError, Odom, Scan
-from daemon.nodes.base import NodeRunner
+from daemon.runtime.scheduler import NodeRunner
 from daemon.runtime.bus import InMemoryNetwork, Replies, _MemQuery
 from daemon.runtime.clock import ManualClock
 from daemon.runtime.host import node_class
@@ -227,9 +227,10 @@ def test_more_beams_than_configured_are_accepted_and_used():
     h.tick()
     assert h.node.links["robot/scan"].rejected == 0
     # the nearest point in the |y| < D band of the 1 m arc, from the front edge, at 0.4 m/s
-    from reference_ttc import reference_ttc
+    from daemon.assist.ttc import time_to_collision
 
     a32, r32 = angles.astype("<f4").astype(float), ranges.astype("<f4").astype(float)
     pts = [(0.15 + r * math.cos(a), r * math.sin(a)) for a, r in zip(a32, r32)]
-    assert h.node.out.ttc == pytest.approx(reference_ttc(pts, 0.4, 0.0, CFG.robot.D, 0.01, CFG.robot.length), rel=1e-6)
+    assert h.node.out.ttc == pytest.approx(time_to_collision(pts, 0.4, 0.0, half_width=CFG.robot.D, omega_th=0.01,
+                                                             length=CFG.robot.length), rel=1e-6)
     assert h.node.out.ttc < (1.15 - CFG.robot.length / 2) / 0.4  # the arc's sides are nearer than its middle

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 
 from daemon import config, replay
-from daemon.assist import arcs_time_to_collision
-from daemon.assist.proposed import candidate_curvatures, candidate_ranges
+from daemon.assist import arcs_time_to_collision, ttc_numba
+from daemon.assist.proposed import candidate_curvatures
 from daemon.laws import make_assist
-from reference_ttc import reference_ttc
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "carmen"  # shipped with the repository
 LOGS = ["intel-corrected.log.gz", "aces-corrected.log.gz"]
@@ -45,23 +44,20 @@ def test_a_scan_of_only_max_range_readings_gives_no_force(scans):
     assert pts.shape == (0, 2) and out.case == 0 and out.f_v == out.f_omega == 0.0
 
 
-def test_vectorised_ttc_equals_the_plain_loop_on_every_scan(scans):
+def test_compiled_ttc_equals_the_readable_one_on_every_scan(scans):
+    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
     max_range = replay.log_max_range(scans)
     vel = replay.pose_velocities(scans)
     p = CFG.proposed
-    curv, ranges = candidate_curvatures(p.N, p.R_th), candidate_ranges(p.N, p.R_th)
-    # tests every scan: the current motion (full range) and the N candidate arcs (range R_th)
+    curv = candidate_curvatures(p.N, p.R_th)
+    # tests every scan: the current motion and the N candidate arcs
     for s, (v, omega) in zip(scans, vel):
         v = max(v, 0.05)  # the logs contain stops; force a forward motion so every scan is checked
         pts = replay.scan_points(s, max_range)
-        plain = [tuple(p_) for p_ in pts.tolist()]
         omegas = np.concatenate(([omega], v * curv))
-        limits = np.concatenate(([math.inf], ranges))
-        got = arcs_time_to_collision(pts, v, omegas, half_width=CFG.robot.D, omega_th=p.Omega_th,
-                                     length=CFG.robot.length, max_length=limits)
-        want = [reference_ttc(plain, v, w, CFG.robot.D, p.Omega_th, CFG.robot.length, lim)
-                for w, lim in zip(omegas, limits)]
-        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+        kw = dict(half_width=CFG.robot.D, omega_th=p.Omega_th, length=CFG.robot.length)
+        got = ttc_numba.arcs_time_to_collision(pts, v, omegas, **kw)
+        np.testing.assert_allclose(got, arcs_time_to_collision(pts, v, omegas, **kw), rtol=1e-12, atol=0.0)
 
 
 def test_replay_runs_and_forces_stay_within_the_device_limit(scans, tmp_path):

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from daemon.params import param
+from daemon.params import check, param
 
 from .output import AssistOutput
 from .ttc import as_points, time_to_collision
@@ -45,7 +45,24 @@ class ConventionalParams:
 
 
 def predicted_pose(v: float, omega: float, distance: float) -> tuple[float, float, float]:
-    """Pose (x, y, heading) after travelling ``distance`` along the arc of curvature omega/v."""
+    """Pose after travelling ``distance`` along the arc of curvature omega / v (section III).
+
+    Parameters
+    ----------
+    v : float
+        Commanded translational velocity, m/s (> 0).
+    omega : float
+        Commanded angular velocity, rad/s.
+    distance : float
+        Path length L_p travelled along the arc, m.
+
+    Returns
+    -------
+    x, y : float
+        Predicted position in the robot frame, m.
+    heading : float
+        Predicted direction of travel, rad (CCW from x).
+    """
     k = omega / v
     if abs(k) < STRAIGHT_CURVATURE:
         return distance, 0.0, 0.0
@@ -54,7 +71,20 @@ def predicted_pose(v: float, omega: float, distance: float) -> tuple[float, floa
 
 
 def cluster_starts(points: np.ndarray, gap: float) -> np.ndarray:
-    """Indices where a new obstacle starts, for points in beam order."""
+    """Indices where a new obstacle (cluster) starts.
+
+    Parameters
+    ----------
+    points : numpy.ndarray, shape (M, 2)
+        Scan points in beam order, m.
+    gap : float
+        Consecutive points farther apart than this start a new cluster, m.
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (n,)
+        Index of the first point of every cluster (0 first; empty when M = 0).
+    """
     if points.shape[0] == 0:
         return np.zeros(0, dtype=int)
     jumps = np.linalg.norm(np.diff(points, axis=0), axis=1) > gap
@@ -62,7 +92,25 @@ def cluster_starts(points: np.ndarray, gap: float) -> np.ndarray:
 
 
 def obstacle_forces(points: np.ndarray, v: float, omega: float, p: ConventionalParams) -> np.ndarray:
-    """Eq. 11 for every obstacle (cluster): f_i >= 0, shape (n,)."""
+    """Force of every obstacle (cluster) on the handle (eq. 11).
+
+    Parameters
+    ----------
+    points : numpy.ndarray, shape (M, 2)
+        Scan points in beam order in the robot frame, m.
+    v : float
+        Commanded translational velocity, m/s; no force unless > 0.
+    omega : float
+        Commanded angular velocity, rad/s.
+    p : ConventionalParams
+        L_p, K_p, D_p, alpha and the cluster gap.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        f_i = K_p L_p (D_p - ds_i) >= 0, N, for the obstacles with ds_i <= D_p and
+        |theta_pp_i| <= alpha, else 0 (empty when v <= 0 or M = 0).
+    """
     if not v > 0.0 or points.shape[0] == 0:
         return np.zeros(0)
     px, py, heading = predicted_pose(v, omega, p.L_p)
@@ -70,20 +118,33 @@ def obstacle_forces(points: np.ndarray, v: float, omega: float, p: ConventionalP
     ds = np.hypot(rel[:, 0], rel[:, 1])
     starts = cluster_starts(points, p.cluster_gap)
     cluster_of = np.cumsum(np.isin(np.arange(points.shape[0]), starts)) - 1
-    ds_min = np.minimum.reduceat(ds, starts)
+    ds_min = np.minimum.reduceat(ds, starts)  # ds_i: closest point of obstacle i
     # Closest point of each cluster: the first point whose ds equals its cluster's minimum.
     is_closest = ds == ds_min[cluster_of]
     closest = np.zeros(starts.shape[0], dtype=int)
     closest[cluster_of[is_closest][::-1]] = np.flatnonzero(is_closest)[::-1]
     bearing = np.arctan2(rel[closest, 1], rel[closest, 0]) - heading
     theta_pp = np.abs(np.mod(bearing + math.pi, 2.0 * math.pi) - math.pi)
-    active = (ds_min <= p.D_p) & (theta_pp <= p.alpha)
-    return np.where(active, p.K_p * p.L_p * (p.D_p - ds_min), 0.0)
+    active = (ds_min <= p.D_p) & (theta_pp <= p.alpha)  # eq. 11, its condition
+    return np.where(active, p.K_p * p.L_p * (p.D_p - ds_min), 0.0)  # eq. 11
 
 
 class ConventionalAssist:
-    """Conventional assist; :meth:`step` takes the COMMANDED velocities (the paper's
-    "current input direction of the control device").  Stateless apart from its parameters."""
+    """Conventional assist (eq. 11-13); stateless apart from its parameters.
+
+    Parameters
+    ----------
+    half_width : float, optional
+        Half width D of the robot, m (only for the reported TTC).
+    length : float, optional
+        Footprint length along x, m (only for the reported TTC).
+    f_max : float, optional
+        Device force limit, N.
+    omega_th : float, optional
+        Straight-motion threshold of the reported TTC, rad/s.
+    **params
+        :class:`ConventionalParams` fields.
+    """
 
     def __init__(self, *, half_width: float = 0.19, length: float = 0.0, f_max: float = math.inf,
                  omega_th: float = 0.01, **params):
@@ -95,31 +156,90 @@ class ConventionalAssist:
         self.case = 0
 
     def update_params(self, params: ConventionalParams) -> None:
+        """Apply new (validated) parameters.
+
+        Parameters
+        ----------
+        params : ConventionalParams
+        """
+        check(params)
         self.params = params
 
     def reset(self) -> None:
+        """Back to case 0 (there is no filter)."""
         self.case = 0
 
     def step(self, points, v: float, omega: float, dt: float) -> AssistOutput:
+        """One scan of the conventional method.
+
+        Parameters
+        ----------
+        points : array_like, shape (M, 2)
+            Scan points in beam order in the robot frame, m.
+        v : float
+            COMMANDED translational velocity, m/s (the paper's "current input direction of
+            the control device").
+        omega : float
+            Commanded angular velocity, rad/s.
+        dt : float
+            Time since the previous step, s (unused: the law has no dynamics).
+
+        Returns
+        -------
+        AssistOutput
+            f_v = -min(sum f_i, f_max) N (eq. 12, opposing forward motion), f_omega = 0
+            (eq. 13), case 2 while it pushes else 0, and the TTC of the commanded motion (s).
+        """
         pts = as_points(points)
         ttc = time_to_collision(pts, v, omega, half_width=self.half_width, omega_th=self.omega_th, length=self.length)
-        total = float(obstacle_forces(pts, v, omega, self.params).sum())  # eq. 12
+        total = float(obstacle_forces(pts, v, omega, self.params).sum())  # eq. 12: sum over obstacles
         f_v = -min(total, self.f_max)  # opposes forward motion
         self.case = 2 if total > 0.0 else 0
         return AssistOutput(f_v, 0.0, self.case, ttc)  # eq. 13: f_omega = 0
 
 
 class NoAssist:
-    """No force at all; reports the TTC of the current motion for comparison."""
+    """No force at all; reports the TTC of the current motion for comparison.
 
-    def __init__(self, *, half_width: float = 0.19, length: float = 0.0, omega_th: float = 0.01, **_ignored):
+    Parameters
+    ----------
+    half_width : float, optional
+        Half width D of the robot, m.
+    length : float, optional
+        Footprint length along x, m.
+    omega_th : float, optional
+        Straight-motion threshold of the reported TTC, rad/s.
+    """
+
+    def __init__(self, *, half_width: float = 0.19, length: float = 0.0, omega_th: float = 0.01):
         self.half_width, self.length, self.omega_th = float(half_width), float(length), float(omega_th)
         self.case = 0
 
     def reset(self) -> None:
-        pass
+        """Nothing to reset."""
+
+    def update_params(self, params=None) -> None:
+        """Nothing to update: the law has no parameters."""
 
     def step(self, points, v: float, omega: float, dt: float) -> AssistOutput:
+        """One scan: zero forces and the TTC of the motion.
+
+        Parameters
+        ----------
+        points : array_like, shape (M, 2)
+            Obstacle points in the robot frame, m.
+        v : float
+            Translational velocity, m/s.
+        omega : float
+            Angular velocity, rad/s.
+        dt : float
+            Time since the previous step, s (unused).
+
+        Returns
+        -------
+        AssistOutput
+            f_v = f_omega = 0, case 0, the TTC in s.
+        """
         ttc = time_to_collision(as_points(points), v, omega, half_width=self.half_width, omega_th=self.omega_th,
                                 length=self.length)
         return AssistOutput(0.0, 0.0, 0, ttc)

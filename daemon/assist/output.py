@@ -1,9 +1,11 @@
-"""The result of one assist step, common to every method."""
+"""What every assist law returns (:class:`AssistOutput`) and the interface it implements
+(:class:`AssistLaw`)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -14,9 +16,24 @@ _EMPTY = np.zeros(0)
 class AssistOutput:
     """Force commands for the device and what led to them.
 
-    f_v, f_omega: N, saturated at the device limit; positive pushes the handle toward more
-    forward speed / more left turn.  case: 0 (no assist), 1 (angular only), 2 (both; the
-    conventional method reports 2 whenever it pushes).  ttc: TTC of the current motion (s).
+    Parameters
+    ----------
+    f_v, f_omega : float
+        Force commands, N, saturated at the device limit; positive pushes the handle toward
+        more forward speed / more left turn.
+    case : int
+        0 (no assist), 1 (angular only), 2 (both; the conventional method reports 2 whenever
+        it pushes).
+    ttc : float
+        TTC of the current motion, s.
+    arc_omega : numpy.ndarray, shape (N,)
+        Angular velocities of the candidate arcs, rad/s (proposed method; else empty).
+    arc_ttc : numpy.ndarray, shape (N,)
+        TTC of the candidate arcs, s (``inf`` where not evaluated).
+    chosen : int
+        Index of the chosen arc, -1 when none.
+    v_avo : float
+        Case 2 avoidance speed of eq. 31, m/s (NaN otherwise).
     """
 
     f_v: float = 0.0
@@ -27,3 +44,21 @@ class AssistOutput:
     arc_ttc: np.ndarray = field(default_factory=lambda: _EMPTY)
     chosen: int = -1
     v_avo: float = math.nan
+
+
+class AssistLaw(Protocol):
+    """The interface of the proposed, conventional and no-assist laws."""
+
+    case: int
+
+    def step(self, points: np.ndarray, v: float, omega: float, dt: float) -> AssistOutput:
+        """One scan: ``points`` (M, 2) m in the robot frame, ``v`` m/s, ``omega`` rad/s, ``dt`` s."""
+        ...
+
+    def reset(self) -> None:
+        """Forget the case and the filters' state (force back to zero)."""
+        ...
+
+    def update_params(self, params: Any) -> None:
+        """Apply new parameters of the law's own dataclass, keeping the filters (bumpless)."""
+        ...

@@ -6,17 +6,14 @@ Interpretations of the paper (all in docs/interpretation.md):
   K_omega * LPF(r_p - r_res) (eq. 29, 33).  The radius form is singular when the robot goes
   straight and pushes the handle the wrong way in a left turn; the angular-velocity form
   always pushes toward the chosen arc and stays bounded.
-* Gains in newtons.  K_v = 3.0e6 only makes sense in the paper's device units; here K_v is in
-  N per (m/s), chosen so that a full-speed Case 2 correction (0.45 m/s) asks 2.7 N, the order of
-  the conventional method's K_p*L_p*D_p = 2.45 N per obstacle.  K_omega keeps the paper's
-  number 1.7, now in N per (rad/s).
+* Gains in newtons (the paper's K_v = 3.0e6 is in its own device units), derived from the
+  device's stroke, the velocity mapping of eq. 7-8 and a human arm's stiffness.
 * The LPF filters the force target (K * error), not the error: identical for constant gains,
   but a gain changed at run time then reaches the hand through the filter, without a step.
   When the case returns to 0 the target is 0 and the force decays through the filter.
 * Candidate arcs (eq. 24-27) are evaluated within the operating range R_th: arc i only sees
   obstacles within the centre-path length of its chord of length R_th,
-  R_th * theta_i / sin(theta_i) ("By setting R_th to a high value, the measurement area is
-  increased", section IV).  ``arc_range = "full"`` evaluates them over the whole scan instead.
+  R_th * theta_i / sin(theta_i).  ``arc_range = "full"`` evaluates them over the whole scan.
 * Hysteresis against chatter: entering the assist needs TTC_res <= T_th, leaving it needs
   TTC_res > (1 + hysteresis) * T_th; while in Case 2 an arc must reach (1 + hysteresis) * T_th
   to count as safe again.
@@ -33,12 +30,12 @@ from daemon.params import ParamError, check, param
 
 from .lpf import FirstOrderLowPass
 from .output import AssistOutput
-from .ttc import PreparedPoints, arcs_time_to_collision, time_to_collision
+from . import ttc, ttc_numba
 
 
 @dataclass(frozen=True)
 class ProposedParams:
-    """Table 2 of the paper (gains re-derived in newtons, see the module docstring)."""
+    """Table 2 of the paper (gains re-derived in newtons, see docs/interpretation.md)."""
 
     Omega_th: float = param(0.01, unit="rad/s", lo=0.0, lo_open=True, doc="straight-motion threshold on |omega| (Fig. 5, Step 1-1)")
     K_v: float = param(6.0, unit="N/(m/s)", lo=0.0, doc="translational force gain (eq. 32); paper 3.0e6 in device units")
@@ -49,6 +46,7 @@ class ProposedParams:
     G_LPF: float = param(1.0, unit="rad/s", lo=0.0, lo_open=True, doc="cut-off of the force low-pass filter (eq. 30)")
     hysteresis: float = param(0.1, unit="", lo=0.0, hi=1.0, doc="relative band above T_th before a case is left (anti-chatter)")
     arc_range: str = param("R_th", choices=("R_th", "full"), doc="candidate arcs see obstacles within R_th, or the full scan")
+    compiled: bool = param(False, doc="evaluate the TTC with the numba kernel (daemon/assist/ttc_numba.py) when numba imports; else the numpy one")
 
     def validate(self) -> None:
         if self.N % 2 == 0:
@@ -56,29 +54,103 @@ class ProposedParams:
 
 
 def candidate_angles(n: int) -> np.ndarray:
-    """Eq. 24: theta_i = pi * i / (N - 1) - pi / 2, i = 0 .. N-1."""
-    return math.pi * np.arange(n) / (n - 1) - 0.5 * math.pi
+    """Chord angles of the candidate arcs (eq. 24).
+
+    Parameters
+    ----------
+    n : int
+        Number N of candidate arcs (odd: theta = 0 is one of them).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        theta_i = pi i / (N - 1) - pi / 2, rad, from -pi/2 (right) to pi/2 (left).
+    """
+    return math.pi * np.arange(n) / (n - 1) - 0.5 * math.pi  # eq. 24
 
 
 def candidate_curvatures(n: int, r_th: float) -> np.ndarray:
-    """Eq. 25 inverted: 1 / r_i = 2 sin(theta_i) / R_th (0 for the straight line, no 1/0)."""
-    return 2.0 * np.sin(candidate_angles(n)) / r_th
+    """Curvatures 1 / r_i of the candidate arcs (eq. 25 inverted, no 1/0 for the straight one).
+
+    Parameters
+    ----------
+    n : int
+        Number N of candidate arcs.
+    r_th : float
+        Operating range R_th, m: the chord length of every arc.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        1 / r_i = 2 sin(theta_i) / R_th, 1/m (positive: left).
+    """
+    return 2.0 * np.sin(candidate_angles(n)) / r_th  # eq. 25: r_i = R_th / (2 sin theta_i)
 
 
 def candidate_ranges(n: int, r_th: float) -> np.ndarray:
-    """Centre-path length from the robot to the end of arc i's chord of length R_th."""
+    """Centre-path length from the robot to the end of each arc's chord of length R_th.
+
+    Parameters
+    ----------
+    n : int
+        Number N of candidate arcs.
+    r_th : float
+        Operating range R_th, m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        R_th theta_i / sin(theta_i), m (R_th for the straight line).
+    """
     theta = candidate_angles(n)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.where(theta == 0.0, 1.0, theta / np.sin(theta))
     return r_th * ratio
 
 
-class ProposedAssist:
-    """Stateful proposed assist: call :meth:`step` once per scan.
+def choose_arc(arc_ttc: np.ndarray, arc_omega: np.ndarray, omega_res: float, threshold: float) -> tuple[int, int]:
+    """Pick the case and the arc (Fig. 6, Step 4-5).
 
-    ``half_width`` (D, Table 1) and ``length`` describe the footprint; ``f_max`` is the
-    device's force limit, applied to both outputs.  Other keyword arguments are
-    :class:`ProposedParams` fields.
+    Parameters
+    ----------
+    arc_ttc : numpy.ndarray, shape (N,)
+        TTC of every candidate arc, s.
+    arc_omega : numpy.ndarray, shape (N,)
+        Angular velocity of every candidate arc, rad/s.
+    omega_res : float
+        Angular velocity of the current motion, rad/s.
+    threshold : float
+        TTC an arc needs to count as safe, s.
+
+    Returns
+    -------
+    case : int
+        1 when some arc is safe (eq. 28-29), else 2 (eq. 31-33).
+    chosen : int
+        Case 1: p, the safe arc with the least change |omega_i - omega_res| (first on ties);
+        Case 2: q, the arc with the largest TTC (ties: least change, then first).
+    """
+    change = np.abs(arc_omega - omega_res)
+    safe = arc_ttc >= threshold
+    if safe.any():
+        return 1, int(np.argmin(np.where(safe, change, math.inf)))
+    best = arc_ttc == arc_ttc.max()
+    return 2, int(np.argmin(np.where(best, change, math.inf)))
+
+
+class ProposedAssist:
+    """The proposed assist, stateful (case and filters): call :meth:`step` once per scan.
+
+    Parameters
+    ----------
+    half_width : float, optional
+        Half width D of the robot, m (Table 1).
+    length : float, optional
+        Footprint length along x, m, centred on the robot centre.
+    f_max : float, optional
+        Device force limit, N, applied to both force targets before the filter.
+    **params
+        :class:`ProposedParams` fields.
     """
 
     def __init__(self, *, half_width: float = 0.19, length: float = 0.0, f_max: float = math.inf, **params):
@@ -88,15 +160,17 @@ class ProposedAssist:
         self.params = ProposedParams(**params)
         self._lpf_v = FirstOrderLowPass(self.params.G_LPF)
         self._lpf_omega = FirstOrderLowPass(self.params.G_LPF)
-        self.configure(self.params)
-
-    def configure(self, params: ProposedParams | None = None) -> None:
-        """Apply (validated) parameters and reset the case and the filters."""
-        self.update_params(self.params if params is None else params)
+        self.update_params(self.params)
         self.reset()
 
     def update_params(self, params: ProposedParams) -> None:
-        """Change parameters at run time without resetting the filters (bumpless)."""
+        """Change parameters at run time without resetting the filters (bumpless).
+
+        Parameters
+        ----------
+        params : ProposedParams
+            The new parameters; validated first (:class:`daemon.params.ParamError` names a bad one).
+        """
         check(params)
         self.params = params
         self._curvature = candidate_curvatures(params.N, params.R_th)
@@ -105,72 +179,60 @@ class ProposedAssist:
         self._ranges = (candidate_ranges(params.N, params.R_th) + 0.5 * self.length
                         if params.arc_range == "R_th" else math.inf)
         self._lpf_v.cutoff = self._lpf_omega.cutoff = params.G_LPF
+        self._ttc = ttc_numba if params.compiled and ttc_numba.available() else ttc
 
     def reset(self) -> None:
+        """Back to Case 0 with both filters at zero force."""
         self.case = 0
         self._lpf_v.reset()
         self._lpf_omega.reset()
 
     def step(self, points, v_res: float, omega_res: float, dt: float) -> AssistOutput:
+        """One scan of the proposed method (Fig. 6).
+
+        Parameters
+        ----------
+        points : array_like, shape (M, 2)
+            Obstacle points in the robot frame, m.
+        v_res : float
+            Translational velocity response of the robot, m/s (eq. 22).
+        omega_res : float
+            Angular velocity response, rad/s (eq. 23).
+        dt : float
+            Time since the previous step, s (the filters advance by it; <= 0 holds them).
+
+        Returns
+        -------
+        AssistOutput
+            Filtered force commands f_v, f_omega (N, within +-f_max), the case, TTC_res (s),
+            the N arcs' omega_i (rad/s) and TTC_i (s), the chosen arc and v_avo (m/s, Case 2).
+        """
         p = self.params
-        pts = PreparedPoints(points)  # validated once for both TTC evaluations below
+        pts = ttc.as_points(points)
         kw = dict(half_width=self.half_width, omega_th=p.Omega_th, length=self.length)
-        # Step 0-1 (eq. 22-23): TTC of the current motion over the whole scan.
-        ttc_res = time_to_collision(pts, v_res, omega_res, **kw)
+        ttc_res = self._ttc.time_to_collision(pts, v_res, omega_res, **kw)  # Step 0-1 (eq. 22-23)
         band = 1.0 + p.hysteresis
-        # Step 2: no force while the collision possibility is low.
-        in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)
+        in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)  # Step 2
         arc_omega = v_res * self._curvature  # eq. 26: omega_i = v_res / r_i
-        chosen, v_avo = -1, math.nan
-        target_v = target_omega = 0.0
+        arc_ttc = np.full(arc_omega.shape, math.inf)
+        chosen, v_avo, target_v, target_omega = -1, math.nan, 0.0, 0.0
         if not in_danger:
             self.case = 0
-            arc_ttc = np.full(arc_omega.shape, math.inf)
         else:
-            # Step 3 (eq. 24-27): TTC of every candidate arc at the same v_res.
-            arc_ttc = arcs_time_to_collision(pts, v_res, arc_omega, max_length=self._ranges, **kw)
+            # Step 3 (eq. 27): TTC of every candidate arc at the same v_res.
+            arc_ttc = self._ttc.arcs_time_to_collision(pts, v_res, arc_omega, max_length=self._ranges, **kw)
             # Step 4, with hysteresis when coming out of Case 2.
-            thr = p.T_th * band if self.case == 2 else p.T_th
-            w_res = float(omega_res)
-            ttcs, oms = arc_ttc.tolist(), arc_omega.tolist()
-            change = [abs(w - w_res) for w in oms]
-            if math.isfinite(sum(change)) and not math.isnan(sum(ttcs)):
-                # on the N arcs as Python floats: the same comparisons and differences as the
-                # array form below, and with finite changes (and no NaN TTC) min() and max()
-                # pick what argmin and .max() pick: min keeps the first of equal changes
-                safe = [i for i, t in enumerate(ttcs) if t >= thr]
-                if safe:
-                    # Case 1 (eq. 28-29): the safe arc closest to the current motion.
-                    self.case = 1
-                    chosen = min(safe, key=change.__getitem__)
-                else:
-                    # Case 2 (eq. 31-33): the arc with the largest TTC (ties: least change).
-                    self.case = 2
-                    top = max(ttcs)
-                    chosen = min((i for i, t in enumerate(ttcs) if t == top), key=change.__getitem__)
-                arc_ttc_chosen, omega_chosen = ttcs[chosen], oms[chosen]
-            else:
-                safe = arc_ttc >= thr
-                change = np.abs(arc_omega - omega_res)
-                if safe.any():
-                    self.case = 1
-                    chosen = int(np.argmin(np.where(safe, change, np.inf)))
-                else:
-                    self.case = 2
-                    best = arc_ttc == arc_ttc.max()
-                    chosen = int(np.argmin(np.where(best, change, np.inf)))
-                arc_ttc_chosen, omega_chosen = float(arc_ttc[chosen]), float(arc_omega[chosen])
+            self.case, chosen = choose_arc(arc_ttc, arc_omega, omega_res, p.T_th * band if self.case == 2 else p.T_th)
             if self.case == 2:
-                # and the speed at which that TTC would equal T_th: eq. 31, capped at v_res
-                # (inside the hysteresis band TTC_q may exceed T_th, and Case 2 must never push
-                # toward more speed).
-                v_avo = v_res * min(arc_ttc_chosen / p.T_th, 1.0)
+                # eq. 31, capped at v_res (inside the hysteresis band TTC_q may exceed T_th, and
+                # Case 2 must never push toward more speed)
+                v_avo = v_res * min(arc_ttc[chosen] / p.T_th, 1.0)
                 target_v = p.K_v * (v_avo - v_res)  # eq. 32
-            target_omega = p.K_omega * (omega_chosen - w_res)  # eq. 29 / 33
-        # Targets are saturated before the filter, so the filtered force never exceeds f_max.
+            target_omega = p.K_omega * (arc_omega[chosen] - omega_res)  # eq. 29, eq. 33
+        # Targets are saturated before the filter (eq. 30), so the filtered force never exceeds f_max.
         f_v = self._lpf_v.step(self._saturate(target_v), dt)
         f_omega = self._lpf_omega.step(self._saturate(target_omega), dt)
-        return AssistOutput(f_v, f_omega, self.case, ttc_res, arc_omega, arc_ttc, chosen, v_avo)
+        return AssistOutput(f_v, f_omega, self.case, ttc_res, arc_omega, arc_ttc, chosen, float(v_avo))
 
     def _saturate(self, f: float) -> float:
-        return max(-self.f_max, min(self.f_max, f))
+        return max(-self.f_max, min(self.f_max, float(f)))

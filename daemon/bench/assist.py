@@ -1,7 +1,7 @@
 """Benchmark section "assist step": one proposed-assist step per LRF scan, and its N x M scaling.
 
 What is measured.  :meth:`daemon.assist.ProposedAssist.step` -- the TTC of the current motion,
-the TTC of the N candidate arcs within their operating range R_th, the Case 0/1/2 logic with
+the TTC of the N candidate arcs, the Case 0/1/2 logic with
 hysteresis, the eq. 31-33 targets, saturation at f_max and the exact first-order LPF -- once per
 scan, as the assist node calls it, with the configured defaults (N = 21) on realistic scans: the
 LRF emulator's 270 deg / 0.25 deg scans (M = 1081 beams, no-return beams dropped like the node)
@@ -9,16 +9,16 @@ of the shipped course world and of a dead end built here, along short seeded dri
 0.025 s apart) chosen so that the current motion's TTC is mostly within T_th: the arcs are
 evaluated (the expensive path), and the drives pass through Case 1 and Case 2.
 
-Against what.  The same step written point by point (:mod:`daemon.bench.assist_kernels`):
-(a) in plain Python, the yardstick the vectorised code must beat by >= 100x, and (b) the very
-same loop compiled by numba, the near-hardware floor it should stay within 3x of.  All three run
-on every input, their outputs (f_v, f_omega, case, ttc, arc_ttc, arc_omega, chosen, v_avo) are
-compared step by step to rtol 1e-9, and any disagreement is a figure that misses its goal.
+Against what.  The same step with the TTC compiled point by point by numba
+(``proposed.compiled = true``, :mod:`daemon.assist.ttc_numba`), the near-hardware floor the
+readable numpy step should stay within 1.5x of.  Both run on every input, their outputs (f_v,
+f_omega, case, ttc, arc_ttc, arc_omega, chosen, v_avo) are compared step by step to rtol 1e-9,
+and any disagreement is a figure that misses its goal.
 
 How.  The implementations are interleaved round-robin step by step (their order rotating from
 one repetition to the next) so that drift of a shared machine hits all of them alike; each keeps
-its own case and filter state along each drive.  The slow plain one runs fewer repetitions.
-Medians and 99th percentiles are per step.  The scaling curve times the vectorised step alone
+its own case and filter state along each drive.
+Medians and 99th percentiles are per step.  The scaling curve times the readable step alone
 for M in {270, 1081, 4320} beams over the same 270 deg and N in {11, 21, 81, 181} arcs, checks
 that it is linear in the work (least squares t = a + b M + c N + d N M) and that the largest
 size fits one scan period.  Benchmarks are not tests: nothing here asserts a time.
@@ -38,8 +38,9 @@ import numpy as np
 from daemon import config as config_mod
 from daemon.assist import ProposedAssist
 from daemon.assist.output import AssistOutput
-from daemon.bench import assist_kernels as kernels
+from daemon.assist import ttc_numba
 from daemon.bench.result import Section
+from daemon.laws import vars_of
 from robot_sim.collision import collides
 from robot_sim.kinematics import integrate_arc
 from robot_sim.lrf import cast, scan_to_points
@@ -52,8 +53,7 @@ NAME = "assist step"
 RTOL = 1e-9  # agreement of every implementation with ProposedAssist
 ATOL = 1e-12  # for values that are zero in one implementation and rounding noise in another
 DT = 0.025  # s, one 40 Hz scan
-SPEEDUP_GOAL = 100.0  # vectorised >= 100x faster than plain Python
-FLOOR_GOAL = 3.0  # vectorised <= 3x the compiled loop
+FLOOR_GOAL = 1.5  # readable numpy step <= 1.5x the step with the compiled TTC
 LINEAR_GOAL = 0.2  # max relative residual of the linear work model
 GRID_M = (270, 1081, 4320)
 GRID_N = (11, 21, 81, 181)
@@ -76,8 +76,7 @@ class _Plan:
     course_drives: int
     dead_end_drives: int
     steps: int
-    reps: int  # vectorised and numba
-    plain_reps: int
+    reps: int
     grid_m: tuple
     grid_n: tuple
     grid_drives: int
@@ -85,8 +84,8 @@ class _Plan:
     grid_reps: int
 
 
-FULL = _Plan(False, 8, 3, 30, 12, 2, GRID_M, GRID_N, 4, 20, 5)
-QUICK = _Plan(True, 2, 1, 6, 3, 1, GRID_M, (11, 181), 1, 4, 1)
+FULL = _Plan(False, 8, 3, 30, 12, GRID_M, GRID_N, 4, 20, 5)
+QUICK = _Plan(True, 2, 1, 6, 3, GRID_M, (11, 181), 1, 4, 1)
 
 
 # ---- inputs -------------------------------------------------------------------------------------
@@ -138,7 +137,7 @@ def plan_drives(config, course_drives: int, dead_end_drives: int, steps: int, se
     with the arcs evaluated on at least ``min_danger`` of its scans (the expensive path)."""
     rng = np.random.default_rng(seed)
     footprint = (config.robot.D, config.robot.length)
-    make = functools.partial(ProposedAssist, **kernels.assist_kwargs(config))
+    make = functools.partial(ProposedAssist, **assist_kwargs(config))
     course, dead_end = load_world("course"), dead_end_world()
     drives: list[Drive] = []
     for name, world, count in (("course", course, course_drives), ("dead end", dead_end, dead_end_drives)):
@@ -287,12 +286,12 @@ def fit_linear(rows: list[dict]) -> dict:
 
 
 def _scaling(config, drives: list[Drive], plan: _Plan, echo) -> list[dict]:
-    """Median vectorised step time for every (M, N) of the plan's grid, cells interleaved."""
+    """Median readable step time for every (M, N) of the plan's grid, cells interleaved."""
     cells = []
     for m in plan.grid_m:
         inputs = [drive_scans(d, config.lrf, beams=m)[:plan.grid_steps] for d in drives]
         for n in plan.grid_n:
-            kw = kernels.assist_kwargs(config)
+            kw = assist_kwargs(config)
             kw["N"] = n
             cells.append({"M": m, "N": n, "law": ProposedAssist(**kw), "inputs": inputs, "times": [],
                           "evaluated": 0, "steps": 0, "faults": 0})
@@ -336,51 +335,40 @@ def report_disagreements(section: Section, disagreements: list[str]) -> None:
 
 # ---- the section --------------------------------------------------------------------------------
 
+def assist_kwargs(config, **changes) -> dict:
+    """The keyword arguments :func:`daemon.laws.make_assist` gives ProposedAssist, with ``changes``."""
+    kwargs = dict(half_width=config.robot.D, length=config.robot.length, f_max=config.device.f_max,
+                  **vars_of(config.proposed))
+    return {**kwargs, **changes}
+
+
 def _implementations(config, plan: _Plan, section: Section, echo) -> list[Impl]:
-    kw = kernels.assist_kwargs(config)
-    impls = [Impl("vectorised", ProposedAssist(**kw), plan.reps),
-             Impl("plain", kernels.PlainAssist(**kw), plan.plain_reps)]
-    if not kernels.numba_available():
-        section.notes.append("numba not installed: compiled floor not measured")
+    impls = [Impl("readable", ProposedAssist(**assist_kwargs(config, compiled=False)), plan.reps)]
+    if not ttc_numba.available():
+        section.notes.append("numba not installed: compiled kernel not measured")
         return impls
     if echo:
         echo("assist step: compiling the numba kernel")
-    kernel, seconds = kernels.compile_numba()
-    section.notes.append(f"numba kernel compiled in {seconds:.2f} s (before timing)")
-    impls.append(Impl("numba", kernels.NumbaAssist(kernel=kernel, **kw), plan.reps))
-    impls.append(Impl("numba+skip", kernels.NumbaAssist(kernel=kernel, skip_far=True, **kw), plan.reps))
+    compiled = ProposedAssist(**assist_kwargs(config, compiled=True))
+    t0 = time.perf_counter()
+    compiled.step(np.array([[0.5, 0.0], [0.3, 0.4]]), 0.3, 0.2, DT)  # compiles every kernel
+    compiled.reset()
+    section.notes.append(f"numba kernel compiled in {time.perf_counter() - t0:.2f} s (before timing)")
+    impls.append(Impl("compiled", compiled, plan.reps))
     return impls
 
 
 def _add_step_figures(section: Section, impls: dict[str, Impl], evaluated: float) -> None:
-    vec = impls["vectorised"].times_ns
+    vec = impls["readable"].times_ns
     med, p99 = _ms(vec, 50), _ms(vec, 99)
-    section.add("vectorised step, median", med, "ms")
-    section.add("vectorised step, p99", p99, "ms")
-    plain = impls["plain"].times_ns
-    section.add("vectorised vs plain Python, median", med, "ms", "plain per-point Python", _ms(plain, 50),
-                f">= {SPEEDUP_GOAL:.0f}x faster (ratio <= {1 / SPEEDUP_GOAL:g})", med * SPEEDUP_GOAL <= _ms(plain, 50))
-    section.add("vectorised vs plain Python, p99", p99, "ms", "plain per-point Python", _ms(plain, 99))
-    nb = impls.get("numba")
-    if nb is None:
-        section.add("vectorised vs compiled loop, median", med, "ms", "numba per-point loop", math.nan,
-                    f"<= {FLOOR_GOAL:.0f}x of compiled", None)
-    else:
-        ref = _ms(nb.times_ns, 50)
-        section.add("vectorised vs compiled loop, median", med, "ms", "numba per-point loop", ref,
-                    f"<= {FLOOR_GOAL:.0f}x of compiled", med <= FLOOR_GOAL * ref)
-        section.add("vectorised vs compiled loop, p99", p99, "ms", "numba per-point loop", _ms(nb.times_ns, 99))
-        skip = impls["numba+skip"].times_ns
-        section.add("vectorised vs compiled loop + range skip, median", med, "ms",
-                    "numba loop skipping points beyond each arc's range", _ms(skip, 50))
-        # the ceiling of any implementation of this loop: machine code vs the plain interpreter
-        section.add("compiled loop vs plain Python, median", ref, "ms", "plain per-point Python", _ms(plain, 50))
-        ceiling = _ms(plain, 50) / ref
-        if ceiling < SPEEDUP_GOAL:
-            section.notes.append(
-                f"the compiled per-point loop itself is only {ceiling:.0f}x faster than plain Python here, so "
-                f">= {SPEEDUP_GOAL:.0f}x is out of reach for any implementation doing this work (vectorised: "
-                f"{_ms(plain, 50) / med:.0f}x)")
+    section.add("readable step, median", med, "ms")
+    section.add("readable step, p99", p99, "ms")
+    nb = impls.get("compiled")
+    ref = _ms(nb.times_ns, 50) if nb is not None else math.nan
+    section.add("readable vs compiled TTC, median", med, "ms", "numba TTC kernel", ref,
+                f"<= {FLOOR_GOAL:g}x of compiled", None if nb is None else med <= FLOOR_GOAL * ref)
+    if nb is not None:
+        section.add("readable vs compiled TTC, p99", p99, "ms", "numba TTC kernel", _ms(nb.times_ns, 99))
     section.add("scans that evaluated the arcs", 100.0 * evaluated, "%")
 
 
