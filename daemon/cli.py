@@ -216,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("run", help=cmd_run.__doc__)
-    p.add_argument("node", choices=("device", "robot", "assist"))
+    p.add_argument("node", choices=("device", "robot", "assist"), help="which node this process runs")
     _common(p)
     p.set_defaults(func=cmd_run)
 
@@ -225,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_up)
 
     p = sub.add_parser("demo", help=cmd_demo.__doc__)
-    p.add_argument("--method", default="proposed", choices=("proposed", "conventional", "none"))
+    p.add_argument("--method", default="proposed", choices=("proposed", "conventional", "none"),
+                   help="force assist law of the run (default proposed)")
     p.add_argument("--out", default="out/demo", metavar="DIR", help="where the run is written (default out/demo)")
     p.add_argument("--duration", type=float, default=180.0, metavar="S", help="time limit (default 180 s)")
     _common(p)

@@ -32,13 +32,17 @@ def param(
     lo_open: bool = False,
     choices: tuple | None = None,
     doc: str = "",
+    startup_only: str = "",
 ) -> Any:
     """A dataclass field carrying its unit, bounds and meaning as metadata.
 
     ``lo``/``hi`` are inclusive unless ``lo_open`` (then ``value > lo``).  The field's type
-    annotation is the type that is checked (``float`` also accepts ``int``).
+    annotation is the type that is checked (``float`` also accepts ``int``).  ``startup_only``:
+    why the value cannot change while a node runs ("" = it can, where its section is a runtime
+    section of a node); it is read once at start, or changing it could switch a safety off.
     """
-    meta = {"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc}
+    meta = {"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc,
+            "startup_only": startup_only}
     if isinstance(default, (list, dict, set)):
         return dataclasses.field(default_factory=lambda: type(default)(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -87,6 +91,11 @@ def coerce_value(f: dataclasses.Field, value: Any, key: str) -> Any:
     if hi is not None and value > hi:
         raise ParamError(key, f"must be <= {hi} {meta.get('unit', '')}".rstrip() + f"; got {value!r}")
     return value
+
+
+def runtime_settable(f: dataclasses.Field) -> str | None:
+    """None if field ``f`` may change at run time, else the reason it may not."""
+    return f.metadata.get("startup_only") or None
 
 
 def build(cls: type, values: dict[str, Any], section: str = "") -> Any:

@@ -17,7 +17,7 @@ import uuid
 from pathlib import Path
 
 from daemon import config as config_mod
-from daemon.inspect import collect_status
+from daemon.remote import collect_status
 from daemon.runtime.bus import ZenohBus
 from daemon.runtime.host import zenoh_settings
 from daemon.runtime.proc import free_port_base, stop_process_groups

@@ -16,7 +16,7 @@ MS = 1_000_000
 STATS_KEYS = {
     "name", "period_s", "target_hz", "rate_hz", "latency_p50_us", "latency_p99_us",
     "latency_p999_us", "latency_max_us", "step_p50_us", "step_p99_us", "step_max_us", "missed", "window_ticks",
-    "ticks_total", "missed_total", "heartbeat_ns", "running", "sched",
+    "ticks_total", "missed_total", "heartbeat_ns", "running", "sched", "wakes_total",
 }
 
 

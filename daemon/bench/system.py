@@ -140,7 +140,7 @@ class BenchSystem:
         self.bus = ZenohBus(zenoh_settings(self.config, None))
 
     def status(self) -> dict:
-        from daemon.inspect import collect_status
+        from daemon.remote import collect_status
 
         return collect_status(self.bus, self.config, timeout_s=2.0)
 
@@ -161,7 +161,7 @@ class BenchSystem:
         raise RuntimeError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
     def set(self, dotted: str, value: str) -> None:
-        from daemon.inspect import split_key
+        from daemon.remote import split_key
 
         section, name = split_key(dotted)
         ns = self.config.system.namespace

@@ -156,7 +156,7 @@ def register(subparsers, add_common) -> None:
 
     p = subparsers.add_parser("net-config", help=cmd_net_config.__doc__)
     p.add_argument("topology", choices=tuple(deploy.RENDER))
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory the topology's files are written to (created)")
     site = deploy.Site()
     p.add_argument("--operator-host", default=site.operator_host, help=f"device host address (default {site.operator_host})")
     p.add_argument("--robot-host", default=site.robot_host, help=f"robot host address (default {site.robot_host})")

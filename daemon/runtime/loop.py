@@ -9,6 +9,12 @@
   SKIPPED and counted as missed ticks; the next call is at the first deadline that is not in
   the past.  There is never a burst of catch-up calls.
 
+With ``wake`` (a :class:`threading.Event`) and ``on_wake``, the runner also waits for events
+between deadlines: when ``wake`` is set (e.g. by a subscription callback that just stored a
+sample), it is cleared and ``on_wake(t_ns, dt_s)`` runs at once; the deadlines stay where they
+are, so the periodic step still runs on time (a timeout for staleness checks).  Wake-ups are
+counted (``wakes_total``), not recorded as ticks.
+
 Per tick the runner writes three numbers into preallocated ring buffers (``array.array``):
 wake time, wake-up lateness and step duration, plus the missed count.  Percentiles are only
 computed when :meth:`LoopRunner.stats` is called.
@@ -46,6 +52,8 @@ class LoopRunner:
         name: str = "loop",
         window_s: float = 2.0,
         rt_priority: int = 0,
+        wake: threading.Event | None = None,
+        on_wake: StepFn | None = None,
     ):
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
@@ -53,6 +61,10 @@ class LoopRunner:
         self.period_s = float(period_s)
         self.period_ns = max(1, round(period_s * 1e9))
         self.step = step
+        if (wake is None) != (on_wake is None):
+            raise ValueError("wake and on_wake go together")
+        self.wake, self.on_wake = wake, on_wake
+        self.wakes_total = 0
         self.name = name
         self.rt_priority = rt_priority  # > 0: the loop thread asks for SCHED_FIFO at this priority
         self.sched = "other"  # the policy the loop thread got
@@ -92,6 +104,8 @@ class LoopRunner:
         try:
             while not is_set():
                 d = deadline
+                if self.wake is not None:
+                    self._serve_wakes(d)
                 sleep_until(d)
                 t = now()
                 dt = self.period_s if prev is None else (t - prev) * 1e-9
@@ -119,6 +133,17 @@ class LoopRunner:
                 self._i = i
         finally:
             self.running = False
+
+    def _serve_wakes(self, deadline_ns: int) -> None:
+        """Until ``deadline_ns``: wait for the wake event, run ``on_wake`` on each."""
+        now, wake = self.clock.now_ns, self.wake
+        prev = None
+        while (left := deadline_ns - now()) > 0 and wake.wait(left * 1e-9):
+            wake.clear()  # before the call: an arrival during it wakes the next wait
+            t = now()
+            self.on_wake(t, 0.0 if prev is None else (t - prev) * 1e-9)
+            prev = t
+            self.wakes_total += 1
 
     @property
     def ticks_total(self) -> int:
@@ -161,6 +186,7 @@ class LoopRunner:
             "heartbeat_ns": self.heartbeat_ns,
             "running": self.running,
             "sched": self.sched,
+            "wakes_total": self.wakes_total,
         }
         if count == 0:
             return out

@@ -371,7 +371,7 @@ def _case_words(case: int) -> str:
 # --------------------------------------------------------------------------- the command
 def run_drive(config, node_args: list[str], *, attach: bool = False, stdin=None, stdout=None) -> int:
     """Start the nodes (unless ``attach``), drive until quit, stop the robot, stop the nodes."""
-    from daemon.inspect import open_client
+    from daemon.remote import open_client
 
     stdin = stdin or sys.stdin
     stdout = stdout or sys.stdout

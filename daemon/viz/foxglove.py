@@ -73,7 +73,7 @@ class LiveBridge:
         import foxglove
         from foxglove.websocket import Capability
 
-        from daemon.inspect import open_client
+        from daemon.remote import open_client
 
         self.config = config
         self.ns = config.system.namespace

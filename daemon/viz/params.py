@@ -1,6 +1,6 @@
 """Runtime parameters over a persistent client bus.
 
-The same queries as ``ttc-assist get|set`` (:func:`daemon.inspect.get_or_set`): a ``get`` on
+The same queries as ``ttc-assist get|set`` (:func:`daemon.remote.get_or_set`): a ``get`` on
 ``{ns}/*/config/{section}/{key}`` (latency: ``{ns}/*/config/latency/{link}/{key}``), a payload
 (TOML literal) sets, and the node that owns the parameter validates it and answers, or refuses
 with a reason and changes nothing.  ``get_or_set`` opens a Zenoh session per call (about half a
@@ -15,7 +15,7 @@ import math
 import threading
 import time
 
-from daemon.inspect import QUERY_TIMEOUT_S, split_key
+from daemon.remote import QUERY_TIMEOUT_S, split_key
 
 
 class ParamError(ValueError):

@@ -219,7 +219,7 @@ class _Progress:
 def record_live(config, path, *, duration_s: float | None = None, out=sys.stderr, stop=None) -> dict:
     """Record every key under the namespace until ``duration_s`` (None: until SIGINT/SIGTERM or
     ``stop()`` returns True).  Returns the summary (see :meth:`McapRecorder.close`)."""
-    from daemon.inspect import open_client
+    from daemon.remote import open_client
     from daemon.viz.params import ParamWatcher
 
     ns = config.system.namespace

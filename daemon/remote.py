@@ -76,6 +76,9 @@ def format_status(s: dict) -> str:
         if loop.get("sched", "other") != "other":
             lines.append(f"{'':<8} loop thread scheduled {loop['sched']}")
         for link, ls in d.get("links", {}).items():
+            if not ls.get("received"):
+                lines.append(f"{'':<8} <- {link:<16} nothing received yet, rejected {ls.get('rejected')}")
+                continue
             lines.append(f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, latency p50/p99 "
                          f"{_fmt(ls.get('latency_ms_p50'))}/{_fmt(ls.get('latency_ms_p99'))} ms, "
                          f"loss {_fmt(ls.get('loss'), '.1%') if ls.get('loss') is not None else '-'}, "
@@ -94,7 +97,7 @@ def format_status(s: dict) -> str:
 
 def details(name: str, d: dict) -> str:
     if not d:
-        return "no status"
+        return "no status: not running, or not answering its status query"
     if name == "device":
         return (f"handle {_fmt(d.get('handle_m', ['-'])[0], '+.4f')}/{_fmt(d.get('handle_m', [0, '-'])[1], '+.4f')} m, "
                 f"force {_fmt(d.get('force_cmd_N', ['-'])[0], '+.2f')}/{_fmt(d.get('force_cmd_N', [0, '-'])[1], '+.2f')} N, "
@@ -139,9 +142,32 @@ def split_key(dotted: str) -> tuple[str, str]:
     return section, name
 
 
-def get_or_set(config, dotted: str, value: str | None) -> tuple[int, list[str]]:
-    """Ask every node that owns ``section`` to read (value None) or change the parameter."""
+def check_key(dotted: str, setting: bool) -> tuple[str, str]:
+    """(section, key) of a parameter some running node reads and changes; ValueError naming the
+    key and the reason for an unknown one or one that no node may change at run time."""
+    import dataclasses
+
+    from daemon.nodes.config_query import key_refusal
+    from daemon.runtime.shaping import LinkLatency
+
     section, name = split_key(dotted)
+    if section == "latency":
+        known = [f.name for f in dataclasses.fields(LinkLatency)]
+        if name.rsplit("/", 1)[1] not in known:
+            raise ValueError(f"{dotted}: unknown parameter (known: {', '.join(known)})")
+        return section, name
+    refusal = key_refusal(section, name, setting)
+    if refusal is not None:
+        raise ValueError(refusal)
+    return section, name
+
+
+def get_or_set(config, dotted: str, value: str | None) -> tuple[int, list[str]]:
+    """Ask every node that owns ``section`` to read (value None) or change the parameter.
+
+    Exit code 0 when every answer is a value, 2 when a node refused (each distinct refusal
+    printed once: the nodes word them alike), 1 when no node answered."""
+    section, name = check_key(dotted, setting=value is not None)
     bus = open_client(config)
     try:
         replies = bus.get(f"{config.system.namespace}/*/config/{section}/{name}",
@@ -149,9 +175,8 @@ def get_or_set(config, dotted: str, value: str | None) -> tuple[int, list[str]]:
     finally:
         bus.close()
     ns = config.system.namespace
-    lines = [f"{key[len(ns) + 1:].split('/')[0]}: {payload.decode()}" for key, payload in replies]
-    errors = [e.decode(errors="replace") for e in getattr(replies, "errors", [])]
-    lines += [f"refused: {e}" for e in errors]
+    lines = [f"{key[len(ns) + 1:].split('/')[0]}: {payload.decode(errors='replace')}" for key, payload in replies]
+    errors = list(dict.fromkeys(e.decode(errors="replace") for e in getattr(replies, "errors", [])))
     if not replies and not errors:
-        return 1, [f"{dotted}: no running node answered (is the system up? is it a runtime parameter?)"]
-    return (0 if replies and not errors else 2), lines
+        return 1, [f"{dotted}: no running node answered (is the system up?)"]
+    return (0 if not errors else 2), lines + errors
