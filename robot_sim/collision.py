@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from . import kernels
+from . import collision_numba
 from .world import World
 
 TOUCH_TOL = 1e-9  # m
@@ -120,13 +120,71 @@ def clearance(world: World, pose, D: float, length: float) -> float:
     return float(d.min()) if d.size else math.inf
 
 
-def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL) -> bool:
-    """Whether the footprint at ``pose`` touches or overlaps an obstacle (within ``tol`` m):
-    ``clearance(world, pose, D, length) <= tol``."""
-    return _clearance(world, pose, D, length) <= tol
+def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL, *,
+             compiled: bool = False) -> bool:
+    """Whether the footprint at ``pose`` touches or overlaps an obstacle (within ``tol`` m).
+
+    The same answer as ``clearance(world, pose, D, length) <= tol``, which is computed unless
+    every obstacle is provably farther: the footprint lies in the disc of radius
+    ``hypot(length/2, D)`` around its centre, so (triangle inequality) no obstacle whose
+    distance from the centre exceeds that radius plus ``tol`` (plus 1 µm for rounding) can touch
+    it, unless the centre is inside a box.
+
+    Parameters
+    ----------
+    world : World
+        The obstacles.
+    pose : sequence of float
+        Robot pose (x m, y m, theta rad) in Sigma_GL.
+    D : float
+        Half width of the footprint, m.
+    length : float
+        Length of the footprint along the robot's x axis, m.
+    tol : float, optional
+        Contact tolerance, m.
+    compiled : bool, optional
+        Compute the clearance with the numba twin :func:`robot_sim.collision_numba.clearance`
+        (when numba imports) instead of :func:`clearance`; the same answer.
+
+    Returns
+    -------
+    bool
+        True when the footprint touches an obstacle.
+    """
+    x, y = float(pose[0]), float(pose[1])
+    reach = math.hypot(0.5 * length, D)
+    if not inside_box(world, x, y) and centre_distance(world, x, y) - reach > tol + _ROUNDING_M:
+        return False  # False too for a non-finite pose: NaN > ... is False
+    exact = collision_numba.clearance if compiled and collision_numba.available() else clearance
+    return exact(world, pose, D, length) <= tol
 
 
-_clearance = kernels.pick(clearance, "robot_sim.collision_numba")  # the compiled twin, or clearance
+_ROUNDING_M = 1e-6  # m; the float error of the distances is ~1e-15 m
+
+
+def centre_distance(world: World, x: float, y: float) -> float:
+    """Distance from the point (x, y) to the nearest segment or circle.
+
+    Parameters
+    ----------
+    world : World
+        The obstacles.
+    x, y : float
+        The point in Sigma_GL, m.
+
+    Returns
+    -------
+    float
+        Distance in m; 0 on an obstacle's boundary (negative inside a circle); +inf in an empty
+        world.
+    """
+    d = math.inf
+    if world.segments.shape[0]:
+        d = min(d, float(point_segment_distance(x, y, world.segments).min()))
+    if world.circles.shape[0]:
+        c = world.circles
+        d = min(d, float((np.hypot(x - c[:, 0], y - c[:, 1]) - c[:, 2]).min()))
+    return d
 
 
 def path_clearance(world: World, p0, p1) -> float:

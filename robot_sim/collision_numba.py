@@ -11,18 +11,19 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-__all__ = ["clearance"]
+from .jit import available, njit
+
+__all__ = ["available", "clearance"]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@njit
 def _box_distance(px: float, py: float, hx: float, hy: float) -> float:
     return math.hypot(max(abs(px) - hx, 0.0), max(abs(py) - hy, 0.0))
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@njit
 def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
     ex, ey = bx - ax, by - ay
     ee = ex * ex + ey * ey
@@ -31,7 +32,7 @@ def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: fl
     return math.hypot(px - (ax + u * ex), py - (ay + u * ey))
 
 
-@numba.njit(cache=True, nogil=True)
+@njit
 def _clearance(x: float, y: float, c: float, s: float, hx: float, hy: float, segments: np.ndarray,
                circles: np.ndarray, boxes: np.ndarray, box_cos: np.ndarray, box_sin: np.ndarray) -> float:
     for j in range(boxes.shape[0]):  # inside_box
@@ -72,6 +73,8 @@ def _clearance(x: float, y: float, c: float, s: float, hx: float, hy: float, seg
 
 def clearance(world, pose, D: float, length: float) -> float:
     """:func:`robot_sim.collision.clearance`, compiled; see there for the parameters."""
+    if not available():
+        raise ImportError("numba is not installed: use robot_sim.collision.clearance")
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
         from .collision import clearance as readable

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
+from . import lrf_numba
 from .params import LrfParams
 from .world import World
 
@@ -94,9 +94,6 @@ def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
     return best
 
 
-_ray_ranges = kernels.pick(ray_ranges, "robot_sim.lrf_numba")  # the compiled twin, or ray_ranges
-
-
 def cast(world: World, pose_xytheta, params: LrfParams,
          rng: np.random.Generator | None) -> Scan:
     """One scan of ``world`` from robot pose (x, y, theta) in Sigma_GL; see the module doc.
@@ -105,7 +102,8 @@ def cast(world: World, pose_xytheta, params: LrfParams,
     """
     angles = beam_angles(params)
     sx, sy, sth = sensor_pose(pose_xytheta, params)
-    ranges = _ray_ranges((sx, sy), sth + angles, world.segments, world.circles)
+    caster = lrf_numba.ray_ranges if params.compiled and lrf_numba.available() else ray_ranges
+    ranges = caster((sx, sy), sth + angles, world.segments, world.circles)
     if params.noise_sigma > 0.0:
         if rng is None:
             raise ValueError("cast: an rng is required when noise_sigma > 0")

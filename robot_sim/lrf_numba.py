@@ -3,20 +3,21 @@
 The beam directions' cosines and sines are taken with numpy, as in the readable caster, so the
 kernel sees the same operands; each (ray, obstacle) pair then performs the same IEEE operations
 in the same order (no fast-math), so the ranges are bit-identical to the readable caster's
-(tests/test_robot_lrf.py checks it on random scenes).  Chosen by :mod:`robot_sim.kernels`.
+(tests/test_robot_lrf.py checks it on random scenes).  Chosen by the config's ``compiled`` switch (default off).
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-__all__ = ["ray_ranges"]
+from .jit import available, njit
+
+__all__ = ["available", "ray_ranges"]
 
 
-@numba.njit(cache=True, nogil=True)
+@njit
 def _ray_ranges(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, segments: np.ndarray,
                 circles: np.ndarray) -> np.ndarray:
     K = dx.shape[0]
@@ -55,6 +56,8 @@ def _ray_ranges(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, segments: 
 def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
                circles: np.ndarray) -> np.ndarray:
     """:func:`robot_sim.lrf.ray_ranges`, compiled; see there for the parameters."""
+    if not available():
+        raise ImportError("numba is not installed: use robot_sim.lrf.ray_ranges")
     d = np.asarray(directions, dtype=float)
     seg = np.ascontiguousarray(segments, dtype=float).reshape(-1, 4)
     cir = np.ascontiguousarray(circles, dtype=float).reshape(-1, 3)

@@ -162,3 +162,27 @@ def test_compiled_clearance_equals_the_readable_one():
         nan_pose = (math.nan, 0.0, 0.0)  # not finite: the twin takes the readable path
         assert repr(collision_numba.clearance(world, nan_pose, D, L)) == repr(clearance(world, nan_pose, D, L))
     assert touching > 300  # near and far poses both covered
+
+
+def test_collides_is_the_clearance_test_on_both_kernels():
+    """The far-from-everything bound of collides() never changes the answer of the clearance
+    test, readable or compiled (contact within rounding included)."""
+    from robot_sim.world import load_world
+
+    world = load_world("course")
+    rng = np.random.default_rng(33)
+    x0, y0, x1, y1 = world.bounds()
+    poses = [(rng.uniform(x0 - 1, x1 + 1), rng.uniform(y0 - 1, y1 + 1), rng.uniform(-4, 4)) for _ in range(1500)]
+    for ax, ay, bx, by in world.segments:
+        n = np.array([-(by - ay), bx - ax]) / math.hypot(bx - ax, by - ay)
+        for d in (D, D + 1e-9, D - 1e-9, math.hypot(HX, D), math.hypot(HX, D) + 1e-7):
+            c = np.array([ax, ay]) + 0.3 * np.array([bx - ax, by - ay]) + d * n
+            poses += [(c[0], c[1], 0.0), (c[0], c[1], math.atan2(by - ay, bx - ax)), (c[0], c[1], 1.0)]
+    hits = 0
+    for pose in poses:
+        want = clearance(world, pose, D, L) <= 1e-9
+        assert collides(world, pose, D, L) == want == collides(world, pose, D, L, compiled=True), pose
+        hits += want
+    for cx, cy, *_ in world.boxes:  # a centre inside a box is a collision however far the edges
+        assert collides(world, (cx, cy, 0.0), D, L) and collides(world, (cx, cy, 0.0), D, L, compiled=True)
+    assert 50 < hits < len(poses) - 500

@@ -282,18 +282,9 @@ def test_compiled_ray_caster_is_bit_identical_to_the_readable_one():
     assert hits > 10_000  # the scenes do hit things
 
 
-def test_kernel_choice_follows_the_environment(monkeypatch):
-    from robot_sim import kernels
-
-    monkeypatch.setenv(kernels.KERNELS_ENV, "python")
-    assert kernels.pick(ray_ranges, "robot_sim.lrf_numba") is ray_ranges
-    monkeypatch.setenv(kernels.KERNELS_ENV, "numba")
-    fn = kernels.pick(ray_ranges, "robot_sim.lrf_numba")
-    assert fn is not ray_ranges and fn.__name__ == "ray_ranges"
+def test_the_compiled_switch_chooses_the_kernel_and_changes_nothing():
     world = load_world("course")
-    d = beam_angles(EXACT)
-    assert np.array_equal(fn((2.0, 5.0), d, world.segments, world.circles),
-                          ray_ranges((2.0, 5.0), d, world.segments, world.circles))
-    monkeypatch.setenv(kernels.KERNELS_ENV, "fortran")
-    with pytest.raises(ValueError, match="TTC_ASSIST_KERNELS='fortran'"):
-        kernels.pick(ray_ranges, "robot_sim.lrf_numba")
+    pose = tuple(world.start_pose)
+    a = cast(world, pose, LrfParams(compiled=False), np.random.default_rng(5))
+    b = cast(world, pose, LrfParams(compiled=True), np.random.default_rng(5))
+    assert np.array_equal(a.ranges, b.ranges) and np.array_equal(a.index, b.index) and len(a) > 1000

@@ -65,7 +65,7 @@ class RobotNode(Node):
         r = self.config.robot
         before = self.state_xy
         after = kinematics.step(before, *self.cmd, dt, r)
-        if collides(self.world, after.pose, r.D, r.length):
+        if collides(self.world, after.pose, r.D, r.length, compiled=r.compiled):
             if not self.in_contact:
                 self.collisions += 1
                 self.event(t_ns, "collision", before.x, before.y)
