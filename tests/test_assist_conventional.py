@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from daemon.assist import ConventionalAssist, NoAssist
+from daemon.assist import ConventionalAssist, ConventionalParams, NoAssist
 from daemon.assist.conventional import cluster_starts, predicted_pose
 import scenes
 
 DT = 0.025
+K_P = ConventionalParams().K_p
 
 
 def beam_scan(obstacle_fn, resolution_deg, fov_deg=270.0):
@@ -34,7 +35,7 @@ def wall_at(distance):
 def test_force_is_eq_11_for_a_wall_ahead(d):
     # predicted position 0.7 m ahead; wall at d: ds = d - 0.7; f = K_p L_p (D_p - ds)
     out = ConventionalAssist().step(scenes.scene(scenes.segment(d, -2, d, 2, spacing=0.005)), 0.4, 0.0, DT)
-    assert out.f_v == pytest.approx(-5.0 * 0.7 * (0.7 - (d - 0.7)), abs=1e-9)
+    assert out.f_v == pytest.approx(-K_P * 0.7 * (0.7 - (d - 0.7)), abs=1e-9)
     assert out.f_omega == 0.0 and out.case == 2
 
 
@@ -83,7 +84,7 @@ def test_prediction_follows_the_commanded_arc():
     assert (x, y, heading) == pytest.approx((math.sin(0.7), 1 - math.cos(0.7), 0.7))
     # an obstacle at the predicted point of a left arc pushes; mirrored to the right, it does not
     pt = np.array([[x + 0.1 * math.cos(0.7), y + 0.1 * math.sin(0.7)]])
-    assert ConventionalAssist().step(pt, 0.4, 0.4, DT).f_v == pytest.approx(-5 * 0.7 * 0.6)
+    assert ConventionalAssist().step(pt, 0.4, 0.4, DT).f_v == pytest.approx(-K_P * 0.7 * 0.6)
     assert ConventionalAssist().step(pt * [1, -1], 0.4, 0.4, DT).f_v == 0.0
 
 
@@ -95,3 +96,29 @@ def test_force_saturates_at_device_limit():
 def test_no_assist_reports_ttc_and_no_force():
     out = NoAssist().step(scenes.scene(scenes.segment(2.0, -1, 2.0, 1)), 0.5, 0.0, DT)
     assert (out.f_v, out.f_omega, out.case) == (0.0, 0.0, 0) and out.ttc == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("bearing, pushes", [(1.2, True), (1.5, True), (1.65, False), (2.5, False)])
+def test_detection_angle_alpha_around_the_predicted_direction(bearing, pushes):
+    # going straight, the predicted position is (0.7, 0) heading 0; a point 0.3 m from it at
+    # bearing b pushes iff |b| <= alpha = pi/2, with f = K_p L_p (D_p - 0.3) (eq. 11)
+    for side in (1, -1):
+        pt = np.array([[0.7 + 0.3 * math.cos(bearing), side * 0.3 * math.sin(bearing)]])
+        f_v = ConventionalAssist().step(pt, 0.4, 0.0, DT).f_v
+        assert f_v == (pytest.approx(-K_P * 0.7 * 0.4) if pushes else 0.0)
+
+
+def test_each_obstacle_counts_once_at_its_closest_point():
+    # one cluster (a 0.5 m wall segment, points 1 cm apart) whose closest point to the predicted
+    # position (0.7, 0) is (1.0, 0.1): ds = hypot(0.3, 0.1), one force, not one per point
+    pts = scenes.segment(1.0, 0.1, 1.0, 0.6)
+    out = ConventionalAssist().step(pts, 0.4, 0.0, DT)
+    assert out.f_v == pytest.approx(-K_P * 0.7 * (0.7 - math.hypot(0.3, 0.1)))
+
+
+def test_angular_force_is_always_zero():
+    rng = np.random.default_rng(4)
+    law = ConventionalAssist()
+    for _ in range(100):
+        out = law.step(rng.uniform(-2, 2, size=(rng.integers(0, 100), 2)), rng.uniform(0, 0.45), rng.uniform(-1.5, 1.5), DT)
+        assert out.f_omega == 0.0 and out.f_v <= 0.0  # eq. 13; eq. 12 opposes forward motion

@@ -45,30 +45,90 @@ def test_far_wall_beyond_t_th_is_case_0():
     assert out.ttc == pytest.approx(5.0 / 0.45) and out.case == 0 and out.f_v == out.f_omega == 0.0
 
 
-def test_obstacle_ahead_with_room_beside_is_case_1_turning_to_the_free_side():
+# Canonical scenes: robot at 0.4 m/s going straight, default parameters (T_th = 10 s, so
+# v * T_th = 4 m ahead is where the assist starts to care).
+
+
+@pytest.mark.parametrize("distance", [0.5, 1.0, 2.0, 3.5])
+def test_obstacle_ahead_with_one_side_free_is_case_1_turning_to_the_free_side(distance):
     assist = ProposedAssist()
-    out = run(assist, scenes.block_ahead_right(), 0.4, 0.0, 20)
-    assert out.case == 1
-    assert out.f_v == 0.0
+    pts = scenes.block_ahead_right(distance)
+    out = assist.step(pts, 0.4, 0.0, DT)
+    assert out.case == 1 and out.ttc <= assist.params.T_th
+    assert out.f_v == 0.0  # eq. 28
     assert out.f_omega > 0.0  # pushes toward a left turn, where it is free
     assert out.arc_omega[out.chosen] > 0.0
     assert out.arc_ttc[out.chosen] >= assist.params.T_th
     # the chosen arc is the safe one closest to the current motion (minimal change)
     safe = np.flatnonzero(out.arc_ttc >= assist.params.T_th)
     assert out.chosen == safe[np.argmin(np.abs(out.arc_omega[safe]))]
+    # the force grows through the LPF toward K_omega (omega_p - omega_res) (eq. 29-30): after one
+    # time constant 1 / G_LPF it has covered 1 - 1/e of the way, monotonically
+    target = assist.params.K_omega * out.arc_omega[out.chosen]
+    tau_steps = round(1.0 / assist.params.G_LPF / DT)
+    forces = [out.f_omega] + [assist.step(pts, 0.4, 0.0, DT).f_omega for _ in range(tau_steps - 1)]
+    assert all(b > a for a, b in zip(forces, forces[1:]))
+    assert forces[-1] == pytest.approx(target * (1.0 - math.exp(-1.0)), rel=1e-9)
+
+
+@pytest.mark.parametrize("depth", [0.45, 1.0, 2.0, 3.5])
+def test_corridor_closed_ahead_is_case_2_slowing_down(depth):
+    assist = ProposedAssist()
+    out = run(assist, scenes.dead_end(depth=depth), 0.4, 0.0, 4)
+    assert out.case == 2 and out.f_v < 0.0
+    assert np.all(out.arc_ttc < assist.params.T_th)
+
+
+@pytest.mark.parametrize("scene", [scenes.block_ahead_right, lambda d: scenes.dead_end(depth=d)], ids=["block", "dead end"])
+def test_the_same_obstacle_beyond_v_t_th_is_case_0(scene):
+    out = run(ProposedAssist(), scene(0.225 + 0.4 * 10.0 + 0.05), 0.4, 0.0, 10)
+    assert out.ttc > 10.0 and (out.case, out.f_v, out.f_omega) == (0, 0.0, 0.0)
+
+
+def test_the_motion_that_triggered_the_assist_is_never_the_chosen_arc():
+    # A wall 3 m ahead (TTC 6.9 s): the straight arc has the same TTC as the current motion, so
+    # it is not safe; a gentle left or right arc is, and the force asks for it.
+    pts = scenes.scene(scenes.segment(3.0, -1, 3.0, 1))
+    out = run(ProposedAssist(), pts, 0.4, 0.0, 20)
+    assert out.case == 1 and out.chosen != 10 and out.arc_ttc[10] == pytest.approx(out.ttc)
+    assert abs(out.f_omega) > 0.0 and out.f_v == 0.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_scenes_case_1_and_2_choose_better_arcs_and_ask_for_a_change(seed):
+    """Whenever the case is 1 or 2, the chosen arc's TTC exceeds TTC_res (Case 1) or is the
+    largest available (Case 2), and the force target is not zero: the chosen omega differs from
+    omega_res (Case 1), v_avo < v_res (Case 2).  States carry over (hysteresis bands included)."""
+    rng = np.random.default_rng(seed)
+    assist = ProposedAssist(length=0.45)
+    seen = {0: 0, 1: 0, 2: 0}
+    for k in range(300):
+        if k % 20 == 0:
+            assist.reset()
+        kind = rng.integers(3)
+        if kind == 0:
+            pts = rng.uniform(-5, 5, size=(rng.integers(0, 200), 2))
+            pts = pts[np.hypot(pts[:, 0], pts[:, 1]) > 0.4]  # not touching
+        elif kind == 1:
+            pts = scenes.dead_end(depth=rng.uniform(0.4, 4.0), half_width=rng.uniform(0.3, 1.0))
+        else:
+            pts = scenes.block_ahead_right(rng.uniform(0.4, 5.0)) * [1, rng.choice([-1, 1])]
+        v, w = rng.uniform(0.05, 0.45), rng.choice([0.0, rng.uniform(-1.0, 1.0)])
+        out = assist.step(pts, v, w, DT)
+        seen[out.case] += 1
+        if out.case == 1:
+            assert out.arc_ttc[out.chosen] > out.ttc and out.arc_ttc[out.chosen] >= 10.0
+            assert out.arc_omega[out.chosen] != w
+        elif out.case == 2:
+            assert out.arc_ttc[out.chosen] == out.arc_ttc.max()
+            assert out.v_avo < v
+    assert min(seen.values()) > 20  # every case visited often
 
 
 def test_mirror_scene_pushes_the_other_way():
     left = run(ProposedAssist(), scenes.block_ahead_right(), 0.4, 0.0, 20)
     right = run(ProposedAssist(), scenes.block_ahead_right() * [1, -1], 0.4, 0.0, 20)
     assert right.case == 1 and right.f_omega == pytest.approx(-left.f_omega)
-
-
-def test_already_on_a_safe_arc_needs_no_force():
-    # Danger on the current (straight) path far ahead, but the straight arc is clear within R_th.
-    pts = scenes.scene(scenes.segment(3.0, -1, 3.0, 1))
-    out = run(ProposedAssist(), pts, 0.45, 0.0, 20)
-    assert out.case == 1 and out.chosen == 10 and out.f_omega == 0.0 and out.f_v == 0.0
 
 
 def test_dead_end_is_case_2_slowing_down():
@@ -79,8 +139,9 @@ def test_dead_end_is_case_2_slowing_down():
     assert np.all(out.arc_ttc < assist.params.T_th)
     q = int(np.argmax(out.arc_ttc))
     assert out.arc_ttc[out.chosen] == out.arc_ttc[q]
-    # eq. 31: v_avo = v_res * TTC_q / T_th, below v_res
-    assert out.v_avo == pytest.approx(0.4 * out.arc_ttc[q] / assist.params.T_th)
+    # eq. 31: v_avo = v_res * TTC_q / T_th, below v_res, with T_th -> (1 + 0.1) T_th, the TTC at
+    # which the assist releases (docs/interpretation.md)
+    assert out.v_avo == pytest.approx(0.4 * out.arc_ttc[q] / (1.1 * assist.params.T_th))
     assert out.v_avo < 0.4
 
 
@@ -88,6 +149,19 @@ def test_case_2_force_converges_to_eq_32_through_the_filter():
     assist = ProposedAssist(K_v=6.0, G_LPF=1.0)
     out = run(assist, scenes.dead_end(), 0.4, 0.0, 400)  # 10 s >> 1 / G_LPF
     assert out.f_v == pytest.approx(6.0 * (out.v_avo - 0.4), rel=1e-3)
+
+
+def test_case_2_inside_the_hysteresis_band_still_slows_down():
+    # The best arc reaches 10.4 s: above T_th but below (1 + 0.1) T_th, so once in Case 2 the
+    # assist stays there, and eq. 31 aims at 11 s: v_avo = v * 10.4 / 11 < v (eq. 31 with T_th
+    # would ask for more speed).
+    assist = ProposedAssist(hysteresis=0.1)
+    run(assist, scenes.dead_end(depth=1.0), 0.4, 0.0, 2)
+    assert assist.case == 2
+    pts = scenes.dead_end(depth=0.225 + 0.4 * 10.4, half_width=0.6)
+    out = assist.step(pts, 0.4, 0.0, DT)
+    assert out.case == 2 and 10.0 < out.arc_ttc.max() < 11.0
+    assert out.v_avo == pytest.approx(0.4 * out.arc_ttc[out.chosen] / 11.0) and out.v_avo < 0.4
 
 
 def test_case_2_turns_toward_the_opening():
@@ -167,15 +241,8 @@ def test_lpf_is_exact_for_any_step(dt):
         assert lpf.step(1.0, dt) == pytest.approx(1.0 - math.exp(-2.0 * dt * k), rel=1e-12)
 
 
-def test_full_arc_range_option_sees_far_obstacles():
-    pts = scenes.scene(scenes.segment(3.0, -1, 3.0, 1))
-    near = ProposedAssist(arc_range="R_th").step(pts, 0.45, 0.0, DT)
-    full = ProposedAssist(arc_range="full").step(pts, 0.45, 0.0, DT)
-    assert near.arc_ttc[10] == math.inf and full.arc_ttc[10] == pytest.approx(3.0 / 0.45)
-
-
 @pytest.mark.parametrize("bad, key", [({"N": 20}, "N"), ({"T_th": 0.0}, "T_th"), ({"K_v": -1.0}, "K_v"),
-                                      ({"arc_range": "far"}, "arc_range")])
+                                      ({"compiled": "yes"}, "compiled")])
 def test_invalid_parameters_are_rejected_naming_the_key(bad, key):
     with pytest.raises(ParamError) as err:
         ProposedAssist(**bad)
@@ -183,15 +250,5 @@ def test_invalid_parameters_are_rejected_naming_the_key(bad, key):
 
 
 def test_paper_defaults():
-    p = ProposedParams()
-    assert (p.Omega_th, p.K_omega, p.R_th, p.N, p.T_th, p.G_LPF) == (0.01, 1.7, 0.7, 21, 10.0, 1.0)
-
-
-def test_operating_range_is_measured_from_the_front_edge():
-    # footprint 0.45 m long: a wall 0.65 m ahead of the bumper is inside R_th = 0.7, 0.75 m is not
-    for gap, inside in [(0.65, True), (0.75, False)]:
-        pts = scenes.scene(scenes.segment(0.225 + gap, -1.5, 0.225 + gap, 1.5))
-        out = ProposedAssist(length=0.45).step(pts, 0.45, 0.0, DT)
-        assert (out.arc_ttc[10] < math.inf) == inside
-        if inside:
-            assert out.arc_ttc[10] == pytest.approx(gap / 0.45)
+    p = ProposedParams()  # Table 2, except the gains (in newtons, derived in docs/interpretation.md)
+    assert (p.Omega_th, p.R_th, p.N, p.T_th, p.G_LPF) == (0.01, 0.7, 21, 10.0, 1.0)

@@ -107,12 +107,6 @@ def test_bad_points_shape_is_rejected():
         time_to_collision(np.array([[np.nan, 0.0]]), 0.4, 0.0)
 
 
-def test_max_length_ignores_far_points():
-    pts = wall_ahead(2.0)
-    assert arcs_time_to_collision(pts, 0.5, [0.0], max_length=1.0)[0] == math.inf
-    assert arcs_time_to_collision(pts, 0.5, [0.0], max_length=2.5)[0] == pytest.approx(4.0)
-
-
 def test_compiled_kernel_matches_the_readable_one_on_random_scenes():
     """Tolerance rtol 1e-12: the two evaluate the same operations, in the same order per pair."""
     pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
@@ -122,7 +116,7 @@ def test_compiled_kernel_matches_the_readable_one_on_random_scenes():
         v = rng.uniform(-0.05, 0.5)
         omegas = rng.uniform(-1.5, 1.5, size=9)
         omegas[0], omegas[1] = 0.0, 0.005  # straight, and below Omega_th
-        kw = dict(length=rng.choice([0.0, 0.45]), max_length=rng.choice([math.inf, 1.0]))
+        kw = dict(length=rng.choice([0.0, 0.45]))
         want = arcs_time_to_collision(pts, v, omegas, **kw)
         got = ttc_numba.arcs_time_to_collision(pts, v, omegas, **kw)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=0.0)

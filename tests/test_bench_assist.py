@@ -50,7 +50,7 @@ VARIANTS = {
     "configured": {},
     "paper footprint": {"length": 0.0, "f_max": math.inf},
     "saturated": {"f_max": 0.3},
-    "full range, N=11": {"arc_range": "full", "N": 11},
+    "N=11": {"N": 11},
     "N=81 (array form)": {"N": 81},
 }
 

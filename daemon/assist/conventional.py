@@ -38,7 +38,7 @@ class ConventionalParams:
     """Table 2, conventional-method rows."""
 
     L_p: float = param(0.7, unit="m", lo=0.0, doc="prediction distance along the commanded arc (= R_th)")
-    K_p: float = param(5.0, unit="N/m^2", lo=0.0, doc="force gain of eq. 11 (K_p*L_p*D_p = 2.45 N per obstacle at most)")
+    K_p: float = param(6.9, unit="N/m^2", lo=0.0, doc="force gain of eq. 11: K_p*L_p*D_p = 3.4 N per obstacle at most, the proposed K_v*V_max (half the stroke against a relaxed arm)")
     D_p: float = param(0.7, unit="m", lo=0.0, lo_open=True, doc="detection distance of obstacles")
     alpha: float = param(math.pi / 2, unit="rad", lo=0.0, hi=math.pi, doc="detection angle around the predicted direction")
     cluster_gap: float = param(0.15, unit="m", lo=0.0, lo_open=True, doc="consecutive scan points farther apart start a new obstacle")

@@ -7,16 +7,18 @@ Interpretations of the paper (all in docs/interpretation.md):
   straight and pushes the handle the wrong way in a left turn; the angular-velocity form
   always pushes toward the chosen arc and stays bounded.
 * Gains in newtons (the paper's K_v = 3.0e6 is in its own device units), derived from the
-  device's stroke, the velocity mapping of eq. 7-8 and a human arm's stiffness.
+  device's stroke, the velocity mapping of eq. 7-8 and a relaxed human arm's stiffness.
 * The LPF filters the force target (K * error), not the error: identical for constant gains,
   but a gain changed at run time then reaches the hand through the filter, without a step.
   When the case returns to 0 the target is 0 and the force decays through the filter.
-* Candidate arcs (eq. 24-27) are evaluated within the operating range R_th: arc i only sees
-  obstacles within the centre-path length of its chord of length R_th,
-  R_th * theta_i / sin(theta_i).  ``arc_range = "full"`` evaluates them over the whole scan.
+* One horizon: the current motion (Step 1) and every candidate arc (Step 3) are judged by the
+  same TTC over the whole scan.  R_th keeps its role of eq. 25: it shapes the arcs (radius
+  R_th / (2 sin theta_i)).  An arc is safe when its TTC reaches the threshold AND exceeds
+  TTC_res, so the chosen arc is never the motion that triggered the assist.
 * Hysteresis against chatter: entering the assist needs TTC_res <= T_th, leaving it needs
   TTC_res > (1 + hysteresis) * T_th; while in Case 2 an arc must reach (1 + hysteresis) * T_th
-  to count as safe again.
+  to count as safe again.  Eq. 31 aims at (1 + hysteresis) T_th, the TTC at which the assist
+  releases, so that v_avo < v_res in every Case 2 step, inside the band too.
 """
 
 from __future__ import annotations
@@ -38,14 +40,13 @@ class ProposedParams:
     """Table 2 of the paper (gains re-derived in newtons, see docs/interpretation.md)."""
 
     Omega_th: float = param(0.01, unit="rad/s", lo=0.0, lo_open=True, doc="straight-motion threshold on |omega| (Fig. 5, Step 1-1)")
-    K_v: float = param(6.0, unit="N/(m/s)", lo=0.0, doc="translational force gain (eq. 32); paper 3.0e6 in device units")
-    K_omega: float = param(1.7, unit="N/(rad/s)", lo=0.0, doc="angular force gain (eq. 29, 33), applied to omega_p - omega_res")
-    R_th: float = param(0.7, unit="m", lo=0.0, lo_open=True, doc="operating range of the candidate arcs (eq. 25)")
+    K_v: float = param(7.5, unit="N/(m/s)", lo=0.0, doc="translational force gain (eq. 32): a relaxed arm (135 N/m) yields half the asked speed change through eq. 7; paper 3.0e6 in device units")
+    K_omega: float = param(2.25, unit="N/(rad/s)", lo=0.0, doc="angular force gain (eq. 29, 33) on omega_p - omega_res: a relaxed arm (135 N/m) yields half the asked change through eq. 8")
+    R_th: float = param(0.7, unit="m", lo=0.0, lo_open=True, doc="operating range: chord length of the candidate arcs, r_i = R_th / (2 sin theta_i) (eq. 25)")
     N: int = param(21, unit="", lo=3, hi=1001, doc="number of candidate arcs (eq. 24); odd so that the straight line is one")
     T_th: float = param(10.0, unit="s", lo=0.0, lo_open=True, doc="time threshold for safe operation (Fig. 6, Step 2 and 4)")
     G_LPF: float = param(1.0, unit="rad/s", lo=0.0, lo_open=True, doc="cut-off of the force low-pass filter (eq. 30)")
     hysteresis: float = param(0.1, unit="", lo=0.0, hi=1.0, doc="relative band above T_th before a case is left (anti-chatter)")
-    arc_range: str = param("R_th", choices=("R_th", "full"), doc="candidate arcs see obstacles within R_th, or the full scan")
     compiled: bool = param(False, doc="evaluate the TTC with the numba kernel (daemon/assist/ttc_numba.py) when numba imports; else the numpy one")
 
     def validate(self) -> None:
@@ -88,7 +89,8 @@ def candidate_curvatures(n: int, r_th: float) -> np.ndarray:
 
 
 def candidate_ranges(n: int, r_th: float) -> np.ndarray:
-    """Centre-path length from the robot to the end of each arc's chord of length R_th.
+    """Centre-path length from the robot to the end of each arc's chord of length R_th
+    (where Fig. 7 draws the arcs; the assist judges them over the whole scan).
 
     Parameters
     ----------
@@ -108,7 +110,8 @@ def candidate_ranges(n: int, r_th: float) -> np.ndarray:
     return r_th * ratio
 
 
-def choose_arc(arc_ttc: np.ndarray, arc_omega: np.ndarray, omega_res: float, threshold: float) -> tuple[int, int]:
+def choose_arc(arc_ttc: np.ndarray, arc_omega: np.ndarray, omega_res: float, threshold: float,
+               ttc_res: float) -> tuple[int, int]:
     """Pick the case and the arc (Fig. 6, Step 4-5).
 
     Parameters
@@ -121,17 +124,20 @@ def choose_arc(arc_ttc: np.ndarray, arc_omega: np.ndarray, omega_res: float, thr
         Angular velocity of the current motion, rad/s.
     threshold : float
         TTC an arc needs to count as safe, s.
+    ttc_res : float
+        TTC of the current motion, s: a safe arc must also do better than it.
 
     Returns
     -------
     case : int
-        1 when some arc is safe (eq. 28-29), else 2 (eq. 31-33).
+        1 when some arc is safe, TTC_i >= threshold and TTC_i > ttc_res (eq. 28-29), else 2
+        (eq. 31-33).
     chosen : int
         Case 1: p, the safe arc with the least change |omega_i - omega_res| (first on ties);
         Case 2: q, the arc with the largest TTC (ties: least change, then first).
     """
     change = np.abs(arc_omega - omega_res)
-    safe = arc_ttc >= threshold
+    safe = (arc_ttc >= threshold) & (arc_ttc > ttc_res)  # Step 4
     if safe.any():
         return 1, int(np.argmin(np.where(safe, change, math.inf)))
     best = arc_ttc == arc_ttc.max()
@@ -174,10 +180,6 @@ class ProposedAssist:
         check(params)
         self.params = params
         self._curvature = candidate_curvatures(params.N, params.R_th)
-        # The operating range is measured from the front edge of the footprint, like the TTC itself:
-        # centre-path limit = chord arc length + length/2 (= R_th ahead of the bumper going straight).
-        self._ranges = (candidate_ranges(params.N, params.R_th) + 0.5 * self.length
-                        if params.arc_range == "R_th" else math.inf)
         self._lpf_v.cutoff = self._lpf_omega.cutoff = params.G_LPF
         self._ttc = ttc_numba if params.compiled and ttc_numba.available() else ttc
 
@@ -213,20 +215,22 @@ class ProposedAssist:
         ttc_res = self._ttc.time_to_collision(pts, v_res, omega_res, **kw)  # Step 0-1 (eq. 22-23)
         band = 1.0 + p.hysteresis
         in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)  # Step 2
+        # An arc counts as safe from T_th, or from (1 + hysteresis) T_th while in Case 2.
+        threshold = p.T_th * band if self.case == 2 else p.T_th
         arc_omega = v_res * self._curvature  # eq. 26: omega_i = v_res / r_i
         arc_ttc = np.full(arc_omega.shape, math.inf)
         chosen, v_avo, target_v, target_omega = -1, math.nan, 0.0, 0.0
         if not in_danger:
             self.case = 0
         else:
-            # Step 3 (eq. 27): TTC of every candidate arc at the same v_res.
-            arc_ttc = self._ttc.arcs_time_to_collision(pts, v_res, arc_omega, max_length=self._ranges, **kw)
-            # Step 4, with hysteresis when coming out of Case 2.
-            self.case, chosen = choose_arc(arc_ttc, arc_omega, omega_res, p.T_th * band if self.case == 2 else p.T_th)
+            # Step 3 (eq. 27): TTC of every candidate arc at the same v_res, over the same scan.
+            arc_ttc = self._ttc.arcs_time_to_collision(pts, v_res, arc_omega, **kw)
+            self.case, chosen = choose_arc(arc_ttc, arc_omega, omega_res, threshold, ttc_res)  # Step 4
             if self.case == 2:
-                # eq. 31, capped at v_res (inside the hysteresis band TTC_q may exceed T_th, and
-                # Case 2 must never push toward more speed)
-                v_avo = v_res * min(arc_ttc[chosen] / p.T_th, 1.0)
+                # eq. 31, aiming at the TTC where the assist releases, (1 + hysteresis) T_th: no arc
+                # is safe, so TTC_q <= TTC_res or TTC_q < threshold, both at most that TTC, and
+                # v_avo < v_res (Case 2 always slows down, also inside the hysteresis band)
+                v_avo = v_res * arc_ttc[chosen] / (p.T_th * band)
                 target_v = p.K_v * (v_avo - v_res)  # eq. 32
             target_omega = p.K_omega * (arc_omega[chosen] - omega_res)  # eq. 29, eq. 33
         # Targets are saturated before the filter (eq. 30), so the filtered force never exceeds f_max.

@@ -136,7 +136,7 @@ def arc_path_lengths(points: np.ndarray, radii, half_width: float) -> np.ndarray
 
 
 def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19, omega_th: float = 0.01,
-                           length: float = 0.0, max_length=math.inf) -> np.ndarray:
+                           length: float = 0.0) -> np.ndarray:
     """TTC of N motions (v, omega_i) against the same points (Fig. 5, eq. 14-21).
 
     Parameters
@@ -153,8 +153,6 @@ def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19
         Straight-motion threshold Omega_th on |omega|, rad/s (Fig. 5, Step 1-1).
     length : float, optional
         Footprint length along x, m; 0 is the paper's distance from the centre.
-    max_length : float or array_like of shape (N,), optional
-        Centre-path length, m, beyond which points are ignored for a motion.
 
     Returns
     -------
@@ -173,7 +171,6 @@ def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19
     lengths = np.full(omegas.shape, math.inf)
     lengths[straight] = straight_path_length(pts, half_width)  # Step 1-2A
     lengths[~straight] = arc_path_lengths(pts, v / omegas[~straight], half_width)  # Step 1-2B, eq. 17
-    lengths[lengths > max_length] = math.inf
     return np.maximum(lengths - 0.5 * length, 0.0) / v  # eq. 21, from the front edge
 
 

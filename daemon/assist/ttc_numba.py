@@ -60,7 +60,7 @@ def _arc_length(xs, ys, r, half_width):
     return abs_r * best  # eq. 20
 
 
-def _arcs_ttc(xs, ys, v, omegas, half_width, omega_th, length, max_length, out):
+def _arcs_ttc(xs, ys, v, omegas, half_width, omega_th, length, out):
     half_len = 0.5 * length
     touched = _touched(xs, ys, half_width, half_len)
     straight = math.nan
@@ -77,8 +77,6 @@ def _arcs_ttc(xs, ys, v, omegas, half_width, omega_th, length, max_length, out):
             l = straight
         else:
             l = _arc_length(xs, ys, v / omegas[i], half_width)  # eq. 17
-        if l > max_length[i]:
-            l = math.inf
         out[i] = max(l - half_len, 0.0) / v  # eq. 21
 
 
@@ -90,16 +88,14 @@ if numba is not None:
 
 
 def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19, omega_th: float = 0.01,
-                           length: float = 0.0, max_length=math.inf) -> np.ndarray:
+                           length: float = 0.0) -> np.ndarray:
     if numba is None:
         raise ImportError("numba is not installed: use daemon.assist.ttc")
     pts = as_points(points)
     omegas = np.atleast_1d(np.asarray(omegas, dtype=float))
-    limit = np.broadcast_to(np.asarray(max_length, dtype=float), omegas.shape)
     out = np.empty(omegas.shape)
     xs, ys = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
-    _arcs_ttc(xs, ys, float(v), omegas, float(half_width), float(omega_th), float(length),
-              np.ascontiguousarray(limit), out)
+    _arcs_ttc(xs, ys, float(v), omegas, float(half_width), float(omega_th), float(length), out)
     return out
 
 
