@@ -202,3 +202,69 @@ def test_plot_refuses_a_file_that_is_not_a_recording(tmp_path):
     bad.write_bytes(b"not an mcap file at all")
     with pytest.raises(PlotError, match="not a readable MCAP"):
         recording_to_trace(bad)
+
+
+def test_a_recorder_killed_mid_write_loses_at_most_the_last_flush_interval(tmp_path):
+    """What a killed recorder leaves is what it had handed to the OS: read a copy of the file
+    taken while it is still open (no summary, no index) -- every complete chunk comes back, and
+    the newest recovered message is at most FLUSH_S of log time behind the newest written one."""
+    import shutil
+
+    from daemon.messages import Odom
+    from daemon.viz.record import FLUSH_S, McapRecorder, read_messages
+
+    cfg = config_mod.load()
+    path = tmp_path / "open.mcap"
+    rec = McapRecorder(path, cfg, source="virtual")
+    period_ns = 10_000_000  # odometry at 100 Hz of log time
+    for n in range(1, 1001):  # 10 s
+        rec.record("robot/odom", Odom(seq=n, t=n * period_ns, x=0.01 * n, y=0.0, theta=0.0, v=0.3, omega=0.0,
+                                      collided=False).to_bytes(), n * period_ns)
+        if n in (250, 1000):  # a "kill" at 2.5 s and at 10 s: the bytes on disk right now
+            shutil.copy(path, tmp_path / f"killed_at_{n}.mcap")
+    for n in (250, 1000):
+        cut = tmp_path / f"killed_at_{n}.mcap"
+        with pytest.raises(Exception), open(cut, "rb") as fh:  # the indexed reader refuses it
+            list(make_reader(fh).iter_messages())
+        meta, rows, complete = read_messages(cut, ["/robot/odom"])
+        assert not complete and meta["source"] == "virtual"
+        times = [r[2] for r in rows]
+        assert times == [k * period_ns for k in range(1, len(times) + 1)]  # nothing lost before the cut
+        assert n * period_ns - times[-1] <= FLUSH_S * 1e9, (n, len(times))
+    rec.close()
+    meta, rows, complete = read_messages(path, ["/robot/odom"])
+    assert complete and len(rows) == 1000
+
+
+def test_a_sigkilled_recorder_leaves_a_file_that_plot_reads(make_system, tmp_path):
+    import os
+    import signal
+
+    from daemon.viz.plot import STREAMS, read_recording
+    from daemon.viz.record import read_messages
+    from system import wait_for
+
+    sut = make_system()
+    sut.run_nodes()
+    path = tmp_path / "killed.mcap"
+    rec = sut.start("record", str(path))
+
+    def odom_span_ns() -> int:  # of what is on disk now (the file is open: streamed)
+        t = [r[2] for r in read_messages(path, ["/robot/odom"])[1]]
+        return t[-1] - t[0]
+
+    seen = wait_for(lambda: path.exists() and (s := odom_span_ns()) > 3e9 and s, what="3 s of odometry on disk")
+    os.kill(rec.pid, signal.SIGKILL)
+    rec.wait(10)
+    with pytest.raises(Exception), open(path, "rb") as fh:
+        list(make_reader(fh).iter_messages())  # no summary: the indexed reader refuses the file
+    meta, series = read_recording(path)
+    assert meta["namespace"] == sut.namespace
+    for topic in STREAMS:
+        t = [r[0] for r in series[topic]]
+        assert len(t) > 50 and (t[-1] - t[0]) > 2.5e9, topic  # the flushed seconds of each stream
+    assert series["/robot/odom"][-1][0] - series["/robot/odom"][0][0] >= seen  # nothing on disk was lost
+    out = tmp_path / "plots"
+    p = sut.cli("plot", str(path), "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert (out / "forces.png").stat().st_size > 5000

@@ -28,62 +28,22 @@ def read_recording(path) -> tuple[dict, dict[str, list[tuple[int, dict]]]]:
     """(metadata, {topic: [(log_time_ns, decoded JSON)]}) for the JSON channels of a recording.
 
     A complete file is read through its index; a file cut short (the recorder was killed) is
-    read record by record up to where it ends."""
-    from mcap.reader import make_reader
+    read record by record: every complete chunk (:func:`daemon.viz.record.read_messages`)."""
+    from daemon.viz.record import RecordingReadError, read_messages
 
-    path = Path(path)
-    if not path.is_file():
-        raise PlotError(f"{path}: no such file")
     want = {*STREAMS, "/robot/event", "/system/params"}
+    try:
+        meta, rows, _complete = read_messages(path, want)
+    except RecordingReadError as e:
+        raise PlotError(str(e)) from None
     series: dict[str, list] = {t: [] for t in want}
-    meta: dict = {}
-
-    def add(topic, encoding, log_time, data):
-        if topic in want and encoding == "json":
+    for topic, encoding, log_time, data in rows:
+        if encoding == "json":
             try:
                 series[topic].append((log_time, json.loads(data)))
             except ValueError:
                 pass
-
-    try:
-        with open(path, "rb") as fh:
-            reader = make_reader(fh)
-            for md in reader.iter_metadata():
-                if md.name == "ttc-assist":
-                    meta = dict(md.metadata)
-            for _schema, channel, message in reader.iter_messages(topics=sorted(want), log_time_order=True):
-                add(channel.topic, channel.message_encoding, message.log_time, message.data)
-    except Exception as e:  # the mcap reader raises McapError kinds; truncated files struct/zstd errors
-        if type(e).__name__ == "InvalidMagic":
-            raise PlotError(f"{path}: not a readable MCAP file (no MCAP magic: not an MCAP file)") from None
-        series = {t: [] for t in want}
-        meta = _read_truncated(path, add)
-        if not any(series.values()):
-            raise PlotError(f"{path}: not a readable MCAP file ({type(e).__name__}: {e})") from None
-    for rows in series.values():
-        rows.sort(key=lambda r: r[0])
     return meta, series
-
-
-def _read_truncated(path: Path, add) -> dict:
-    """Stream the records of a file without a summary (cut short), until they end."""
-    from mcap.records import Channel, Message, Metadata
-    from mcap.stream_reader import StreamReader
-
-    chans, meta = {}, {}
-    with open(path, "rb") as fh:
-        try:
-            for rec in StreamReader(fh).records:
-                if isinstance(rec, Channel):
-                    chans[rec.id] = rec
-                elif isinstance(rec, Message) and rec.channel_id in chans:
-                    ch = chans[rec.channel_id]
-                    add(ch.topic, ch.message_encoding, rec.log_time, rec.data)
-                elif isinstance(rec, Metadata) and rec.name == "ttc-assist":
-                    meta = dict(rec.metadata)
-        except Exception:  # the end of what was written
-            pass
-    return meta
 
 
 def _hold(times: np.ndarray, grid: np.ndarray) -> np.ndarray:

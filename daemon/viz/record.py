@@ -19,6 +19,12 @@
 Every file carries an MCAP metadata record ``ttc-assist`` (namespace, world, method, T_th, source
 real|virtual, the effective configuration as TOML, plus the caller's metadata), which
 ``ttc-assist plot`` reads back.  Log times are non-decreasing within the file.
+
+A recorder killed mid-write (SIGKILL, power loss) leaves a file without its summary and index.
+To bound what is lost, the open chunk is closed and handed to the OS whenever ``FLUSH_S`` (1 s)
+of log time has passed since the last flush, or once it holds ``CHUNK_BYTES`` (256 kB): a kill
+loses at most the last second of messages (less at high data rates).  :func:`read_messages`
+reads such a file record by record and recovers every complete chunk.
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ from pathlib import Path
 from daemon.viz.convert import Converter, Out, channels, runtime_params_from_config
 
 INBOX_SIZE = 8192
+FLUSH_S = 1.0  # [s of log time] the open chunk is written out at least this often
+CHUNK_BYTES = 256 * 1024  # [bytes, uncompressed] or when it holds this much
 METADATA_NAME = "ttc-assist"
 LIVE_POLL_S = 0.01
 PROGRESS_PERIOD_S = 0.5
@@ -72,7 +80,7 @@ class McapRecorder:
         except OSError as e:
             raise RecordError(f"{self.path}: cannot write ({e.strerror or e})") from None
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
-        self._w = Writer(self._fh, compression=comp)
+        self._w = Writer(self._fh, compression=comp, chunk_size=CHUNK_BYTES)
         self._w.start(profile="", library=f"ttc-assist {_version()} (mcap-python)")
         self.config = config
         self.converter = Converter(config, stamp_offset_ns=stamp_offset_ns, world=world)
@@ -81,6 +89,7 @@ class McapRecorder:
         self.counts: dict[str, int] = {}
         self.bytes_in = 0
         self._last_log = 0
+        self._last_flush: int | None = None  # log time of the last flush
         self._closed = False
         meta = {"namespace": config.system.namespace, "world": str(config.robot.world),
                 "method": config.assist.method, "T_th": repr(float(config.proposed.T_th)), "source": source,
@@ -127,6 +136,19 @@ class McapRecorder:
             except OSError as e:
                 raise RecordError(f"{self.path}: write failed ({e.strerror or e})") from None
             self.counts[o.topic] = n + 1
+        self._maybe_flush()
+
+    def _maybe_flush(self) -> None:
+        """Close the open chunk and write it to the file every FLUSH_S of log time (bounded
+        loss if the process is killed)."""
+        if self._last_flush is None:
+            self._last_flush = self._last_log
+        elif self._last_log - self._last_flush >= FLUSH_S * 1e9:
+            self._last_flush = self._last_log
+            try:
+                self._w.flush()
+            except OSError as e:
+                raise RecordError(f"{self.path}: write failed ({e.strerror or e})") from None
 
     def start(self, log_time: int) -> None:
         """The static scene (world, footprint) at the start of the recording."""
@@ -159,6 +181,63 @@ class McapRecorder:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# ================================================================== reading back
+class RecordingReadError(ValueError):
+    """The file is not a readable MCAP file."""
+
+
+def read_messages(path, topics) -> tuple[dict, list[tuple[str, str, int, bytes]], bool]:
+    """``(ttc-assist metadata, [(topic, encoding, log_time, data)], complete)`` of the messages
+    on ``topics`` in a recording, in log-time order.
+
+    A finished file is read through its index (``complete`` True).  A file without summary (its
+    recorder was killed) is streamed record by record: every complete chunk is recovered, the
+    cut one at the end is not (``complete`` False)."""
+    from mcap.reader import make_reader
+
+    path, want = Path(path), set(topics)
+    if not path.is_file():
+        raise RecordingReadError(f"{path}: no such file")
+    try:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            meta = next((dict(md.metadata) for md in reader.iter_metadata() if md.name == METADATA_NAME), {})
+            rows = [(ch.topic, ch.message_encoding, m.log_time, m.data)
+                    for _s, ch, m in reader.iter_messages(topics=sorted(want), log_time_order=True)]
+        return meta, rows, True
+    except Exception as e:  # McapError kinds; a cut file gives struct/zstd/EOF errors
+        if type(e).__name__ == "InvalidMagic":
+            raise RecordingReadError(f"{path}: not a readable MCAP file (no MCAP magic: not an MCAP file)") from None
+        error = e
+    meta, rows = _stream_messages(path, want)
+    if not rows:
+        raise RecordingReadError(f"{path}: not a readable MCAP file ({type(error).__name__}: {error})")
+    rows.sort(key=lambda r: r[2])
+    return meta, rows, False
+
+
+def _stream_messages(path: Path, want: set) -> tuple[dict, list]:
+    """Stream the records of a file without a summary, up to where they end."""
+    from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    chans, meta, rows = {}, {}, []
+    with open(path, "rb") as fh:
+        try:
+            for rec in StreamReader(fh).records:
+                if isinstance(rec, Channel):
+                    chans[rec.id] = rec
+                elif isinstance(rec, Message) and rec.channel_id in chans:
+                    ch = chans[rec.channel_id]
+                    if ch.topic in want:
+                        rows.append((ch.topic, ch.message_encoding, rec.log_time, rec.data))
+                elif isinstance(rec, Metadata) and rec.name == METADATA_NAME:
+                    meta = dict(rec.metadata)
+        except Exception:  # the end of what was written: a cut chunk or record
+            pass
+    return meta, rows
 
 
 # ================================================================== real time
