@@ -1,6 +1,7 @@
 """``ttc-assist drive`` under a pseudo-terminal: a key moves the robot, 'q' stops it and the nodes."""
 
 import fcntl
+import json
 import os
 import struct
 import subprocess
@@ -96,3 +97,30 @@ def test_keys_are_parsed_from_escape_sequences():
     assert parse_keys("\x1b[A\x1b[Bwasd q") == ["up", "down", "up", "left", "down", "right", "stop", "quit"]
     assert parse_keys("\x1bOC\x1b[Zm\x03") == ["right", "method", "quit"]  # unknown sequences are skipped
     assert parse_keys("\x1b") == ["quit"]
+
+
+def test_drive_attach_gives_the_operator_back_when_it_quits(make_system):
+    """--attach switches a running system's operator to hold; quitting must not leave it there."""
+    sut = make_system("operator.hold_v=0.1")
+    sut.run_nodes()
+    wait_for(lambda: sut.status()["healthy"], what="healthy")
+
+    def operator(key):
+        got = sut.cli("get", f"operator.{key}")
+        assert got.returncode == 0, got.stderr
+        return json.loads(got.stdout.split(": ", 1)[1])[f"operator.{key}"]  # device: {"operator.x": v}
+
+    assert operator("intent") == "course"
+    term = Pty([sys.executable, "-m", "daemon", "drive", "--attach", *sut.args()])
+    try:
+        wait_for(lambda: "top view" in term.text(), timeout_s=60, what="the drive screen")
+        wait_for(lambda: operator("intent") == "hold", what="the operator taken over")
+        term.send(b"w")
+        wait_for(lambda: "v +0.05 m/s" in term.text(), what="the intent on screen")
+        term.send(b"q")
+        assert term.proc.wait(30) == 0
+        wait_for(lambda: "operator.intent back to course" in term.text(), timeout_s=5, what="the goodbye line")
+    finally:
+        term.close()
+    assert operator("intent") == "course" and operator("hold_v") == 0.1
+    assert all(sut.status()["nodes"][n]["alive"] for n in ("device", "robot", "assist"))  # attach stops nothing

@@ -7,8 +7,9 @@ simulated operator in ``operator.intent = hold``, so the operator's hand holds t
 (the same validated queries as ``ttc-assist set``).  The assist still pushes the handles: the
 screen shows the intended and the actual handle positions, the force pushing them, the TTC,
 the case and a small top view (walls ``#``, scan returns ``+``, the current motion's arc ``.``,
-the robot as an arrow).  ``--attach`` drives an already running system instead (it switches
-the device's operator to ``hold``).
+the robot as an arrow).  ``--attach`` drives an already running system instead: it switches
+the device's operator to ``hold`` and, on quitting, after the robot has stopped, gives back the
+operator's intent and hold velocities as they were before it attached.
 
 Keys: up/w faster, down/s slower, left/a turn left, right/d turn right, c straight, space or x
 stop, m next assist method, q (or Ctrl-C, Esc) quit.  Quitting asks for zero velocity, waits
@@ -369,6 +370,33 @@ def _case_words(case: int) -> str:
 
 
 # --------------------------------------------------------------------------- the command
+RESTORED = ("hold_v", "hold_omega", "intent")  # the intent last: the hold velocities are set first
+
+
+def _operator_before(bus, config) -> dict:
+    """The operator's intent and hold velocities of the running system, before ``--attach``."""
+    from daemon.viz.params import fetch
+
+    op = fetch(bus, config).get("operator", {})
+    return {k: op[k] for k in RESTORED if k in op}
+
+
+def _give_back(bus, config, before: dict) -> str:
+    """Set the operator's parameters back to ``before``; the words for the goodbye line."""
+    from daemon.viz.params import ParamError, set_param, toml_literal
+
+    failed = []
+    for k in RESTORED:
+        if k in before:
+            try:
+                set_param(bus, config, f"operator.{k}", toml_literal(before[k]))
+            except (ParamError, ValueError):
+                failed.append(k)
+    if failed:
+        return f"; could not give back operator.{', operator.'.join(failed)} (still in hold: `ttc-assist set` them)"
+    return f"; operator.intent back to {before.get('intent', '?')}"
+
+
 def run_drive(config, node_args: list[str], *, attach: bool = False, stdin=None, stdout=None) -> int:
     """Start the nodes (unless ``attach``), drive until quit, stop the robot, stop the nodes."""
     from daemon.remote import open_client
@@ -380,6 +408,7 @@ def run_drive(config, node_args: list[str], *, attach: bool = False, stdin=None,
     sup = log = None
     bus = None
     final = ""
+    restore: dict = {}
 
     def interrupted(*_):  # SIGTERM: unwind like Ctrl-C (terminal restored, nodes stopped below)
         raise KeyboardInterrupt
@@ -400,6 +429,7 @@ def run_drive(config, node_args: list[str], *, attach: bool = False, stdin=None,
         bus = open_client(config)
         drv = Driver(config, bus)
         if attach:
+            restore = _operator_before(bus, config)
             if not drv._set("operator.intent", "hold"):
                 raise DriveFailed(f"cannot take over the device ({drv.message}); is the system up?")
         drv.stop_robot()
@@ -436,6 +466,8 @@ def run_drive(config, node_args: list[str], *, attach: bool = False, stdin=None,
             final = "ttc-assist drive: no odometry was received"
     finally:
         if bus is not None:
+            if restore:
+                final = (final or "ttc-assist drive: quit") + _give_back(bus, config, restore)
             bus.close()
         if sup is not None:
             sup.shutdown()
