@@ -219,7 +219,13 @@ class NoAssist:
         """Nothing to reset."""
 
     def update_params(self, params=None) -> None:
-        """Nothing to update: the law has no parameters."""
+        """Nothing to update: the law has no parameters.
+
+        Parameters
+        ----------
+        params : object, optional
+            Ignored.
+        """
 
     def step(self, points, v: float, omega: float, dt: float) -> AssistOutput:
         """One scan: zero forces and the TTC of the motion.

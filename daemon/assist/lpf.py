@@ -10,6 +10,13 @@ class FirstOrderLowPass:
 
     Exact for any step ``dt``, so the filter behaves the same whatever the scan rate or the
     jitter of the loop that calls it.
+
+    Parameters
+    ----------
+    cutoff : float
+        Cut-off G_LPF, rad/s (time constant 1 / G_LPF s).
+    y0 : float, optional
+        Initial output (the unit of the filtered signal, here N).
     """
 
     __slots__ = ("cutoff", "y")
@@ -19,9 +26,30 @@ class FirstOrderLowPass:
         self.y = float(y0)
 
     def step(self, u: float, dt: float) -> float:
+        """Advance by ``dt``.
+
+        Parameters
+        ----------
+        u : float
+            Input held over the step (here a force target, N).
+        dt : float
+            Step, s; <= 0 leaves the output unchanged.
+
+        Returns
+        -------
+        float
+            The output after the step.
+        """
         if dt > 0.0:
-            self.y += (1.0 - math.exp(-self.cutoff * dt)) * (u - self.y)
+            self.y += (1.0 - math.exp(-self.cutoff * dt)) * (u - self.y)  # eq. 30, exact for a held u
         return self.y
 
     def reset(self, y0: float = 0.0) -> None:
+        """Set the output to ``y0``.
+
+        Parameters
+        ----------
+        y0 : float, optional
+            New output.
+        """
         self.y = float(y0)

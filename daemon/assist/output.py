@@ -52,7 +52,23 @@ class AssistLaw(Protocol):
     case: int
 
     def step(self, points: np.ndarray, v: float, omega: float, dt: float) -> AssistOutput:
-        """One scan: ``points`` (M, 2) m in the robot frame, ``v`` m/s, ``omega`` rad/s, ``dt`` s."""
+        """One scan.
+
+        Parameters
+        ----------
+        points : numpy.ndarray, shape (M, 2)
+            Obstacle points in the robot frame, m.
+        v : float
+            Translational velocity the law works on, m/s.
+        omega : float
+            Angular velocity, rad/s.
+        dt : float
+            Time since the previous step, s.
+
+        Returns
+        -------
+        AssistOutput
+        """
         ...
 
     def reset(self) -> None:
@@ -60,5 +76,11 @@ class AssistLaw(Protocol):
         ...
 
     def update_params(self, params: Any) -> None:
-        """Apply new parameters of the law's own dataclass, keeping the filters (bumpless)."""
+        """Apply new parameters, keeping the filters (bumpless).
+
+        Parameters
+        ----------
+        params : dataclass
+            The law's own parameters (:class:`ProposedParams`, :class:`ConventionalParams`).
+        """
         ...

@@ -50,6 +50,7 @@ class ProposedParams:
     compiled: bool = param(False, doc="evaluate the TTC with the numba kernel (daemon/assist/ttc_numba.py) when numba imports; else the numpy one")
 
     def validate(self) -> None:
+        """Raise :class:`daemon.params.ParamError` naming N when N is even."""
         if self.N % 2 == 0:
             raise ParamError("N", f"must be odd so that the straight line is a candidate; got {self.N}")
 
@@ -212,14 +213,16 @@ class ProposedAssist:
         p = self.params
         pts = ttc.as_points(points)
         kw = dict(half_width=self.half_width, omega_th=p.Omega_th, length=self.length)
-        ttc_res = self._ttc.time_to_collision(pts, v_res, omega_res, **kw)  # Step 0-1 (eq. 22-23)
+        # Step 0 (eq. 22, eq. 23: v_set = v_res, omega_set = omega_res), Step 1: TTC_res over the whole scan.
+        ttc_res = self._ttc.time_to_collision(pts, v_res, omega_res, **kw)
         band = 1.0 + p.hysteresis
         in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)  # Step 2
         # An arc counts as safe from T_th, or from (1 + hysteresis) T_th while in Case 2.
         threshold = p.T_th * band if self.case == 2 else p.T_th
         arc_omega = v_res * self._curvature  # eq. 26: omega_i = v_res / r_i
         arc_ttc = np.full(arc_omega.shape, math.inf)
-        chosen, v_avo, target_v, target_omega = -1, math.nan, 0.0, 0.0
+        chosen, v_avo, target_omega = -1, math.nan, 0.0
+        target_v = 0.0  # eq. 28 (Case 1) and Step 2's no force (Case 0)
         if not in_danger:
             self.case = 0
         else:
@@ -233,9 +236,9 @@ class ProposedAssist:
                 v_avo = v_res * arc_ttc[chosen] / (p.T_th * band)
                 target_v = p.K_v * (v_avo - v_res)  # eq. 32
             target_omega = p.K_omega * (arc_omega[chosen] - omega_res)  # eq. 29, eq. 33
-        # Targets are saturated before the filter (eq. 30), so the filtered force never exceeds f_max.
-        f_v = self._lpf_v.step(self._saturate(target_v), dt)
-        f_omega = self._lpf_omega.step(self._saturate(target_omega), dt)
+        # Targets are saturated before the filter, so the filtered force never exceeds f_max.
+        f_v = self._lpf_v.step(self._saturate(target_v), dt)  # eq. 30: g_LPF(s) of eq. 32
+        f_omega = self._lpf_omega.step(self._saturate(target_omega), dt)  # eq. 30: g_LPF(s) of eq. 29, 33
         return AssistOutput(f_v, f_omega, self.case, ttc_res, arc_omega, arc_ttc, chosen, float(v_avo))
 
     def _saturate(self, f: float) -> float:
