@@ -177,16 +177,16 @@ def _get_or_set(cfg, key, value) -> int:
 
 def cmd_units(args, cfg) -> int:
     """Print the systemd unit files, or install them into a directory."""
-    from daemon.runtime.units import render_units, write_units
+    from daemon.runtime.units import detect_installation, install, render_units
 
-    bindir = args.bindir or os.path.dirname(os.path.abspath(sys.argv[0]))
-    config_path = os.path.abspath(args.unit_config)
     try:
+        inst = detect_installation(args.bindir, os.path.abspath(args.unit_config))
         if args.install:
-            for path in write_units(args.install, bindir, config_path):
+            for path in install(args.install, inst, config_mod.to_toml(cfg) + "\n"):
                 print(path)
         else:
-            for name, text in render_units(bindir, config_path).items():
+            for name, text in render_units(inst.bindir, inst.config_path, protect_home=inst.protect_home,
+                                           user=inst.user).items():
                 print(f"# ---- {name}\n{text}")
     except ValueError as err:
         raise UsageError(str(err)) from None
@@ -269,7 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("units", help=cmd_units.__doc__)
     p.add_argument("--install", metavar="DIR", help="write the units into DIR (e.g. /etc/systemd/system)")
     p.add_argument("--bindir", help="directory of the ttc-assist executable (default: this one's)")
-    p.add_argument("--unit-config", default="/etc/ttc-assist/config.toml", help="config path the units pass")
+    p.add_argument("--unit-config", default="/etc/ttc-assist/config.toml",
+                   help="config path the units pass (--install creates it from this config when missing)")
     _common(p)
     p.set_defaults(func=cmd_units)
     return parser

@@ -96,6 +96,50 @@ def test_systemd_analyze_verify_prints_nothing(installed):
     assert r.stdout == "" and r.stderr == "", f"systemd-analyze verify is not silent:\n{r.stdout}{r.stderr}"
 
 
+def test_a_home_or_private_installation_relaxes_exactly_protect_home_and_dynamic_user(tmp_path):
+    from daemon.runtime.units import Installation, detect_installation, install
+
+    home = render_units(protect_home="read-only", user="nobody")
+    for name in SERVICES:
+        d = directives(home[name])
+        assert d["ProtectHome"] == ["read-only"] and d["User"] == ["nobody"] and "DynamicUser" not in d
+        assert {k: v for k, v in d.items() if k not in ("ProtectHome", "User")} == \
+            {k: v for k, v in directives(render_units()[name]).items() if k not in ("ProtectHome", "DynamicUser")}
+    with pytest.raises(ValueError):
+        render_units(protect_home="no")
+    with pytest.raises(ValueError):
+        render_units(user="root\nExecStartPre=/bin/sh")
+    # a private directory (0700) on the way to the executable: run as its owner
+    private = tmp_path / "private"
+    (private / "bin").mkdir(parents=True)
+    (private / "bin" / "ttc-assist").write_text("#!/bin/sh\n")
+    private.chmod(0o700)
+    assert detect_installation(str(private / "bin"), str(tmp_path / "c.toml")).user is not None
+    inst = Installation(str(private / "bin"), str(tmp_path / "etc" / "c.toml"), "read-only", "nobody")
+    written = install(tmp_path / "units", inst, "[system]\n")
+    assert (tmp_path / "etc" / "c.toml").read_text() == "[system]\n" and len(written) == 5
+
+
+@needs_analyze
+@pytest.mark.parametrize("name", SERVICES)
+def test_home_installation_units_verify_silently_and_stay_ok(tmp_path, name):
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    (bindir / "ttc-assist").write_text("#!/bin/sh\nexit 0\n")
+    (bindir / "ttc-assist").chmod(0o755)
+    import pwd
+
+    me = pwd.getpwuid(os.getuid()).pw_name  # a real user (verify warns about "nobody")
+    paths = {p.name: p for p in write_units(tmp_path / "units", bindir, tmp_path / "c.toml",
+                                            protect_home="read-only", user=me)}
+    r = subprocess.run([ANALYZE, "verify", str(paths[name])], capture_output=True, text=True, timeout=60)
+    assert (r.returncode, r.stdout, r.stderr) == (0, "", ""), r.stdout + r.stderr
+    r = subprocess.run([ANALYZE, "security", "--offline=yes", str(paths[name])], capture_output=True, text=True,
+                       timeout=60)
+    m = re.search(r"Overall exposure level for \S+: ([0-9.]+) (\w+)", r.stdout + r.stderr)
+    assert m and float(m.group(1)) <= 4.9, r.stdout + r.stderr
+
+
 @needs_analyze
 def test_verify_would_catch_a_typo(installed, tmp_path):
     """The check above is meaningful: an unknown key makes verify print (while exiting 0)."""
