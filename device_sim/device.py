@@ -104,8 +104,14 @@ class DeviceAxis:
         self.current = 0.0
 
     def seed(self, x: float) -> None:
-        """Seed the velocity filter at the measured position ``x`` (m), at rest, and zero both
-        observers' estimates."""
+        """Seed the velocity filter at a measured position, at rest, and zero both observers'
+        estimates.
+
+        Parameters
+        ----------
+        x : float
+            Measured position, m.
+        """
         self.vel.reset(x)
         self.dob.reset()
         self.rfob.reset()
@@ -208,7 +214,13 @@ class HapticDevice:
 
     # --- lifecycle ----------------------------------------------------------------------
     def configure(self, x1: float = 0.0, x2: float = 0.0) -> None:
-        """Reset the plant (handles at rest at ``x1``, ``x2``, m) and the estimators; motor off."""
+        """Reset the plant and the estimators; motor off.
+
+        Parameters
+        ----------
+        x1, x2 : float, optional
+            Where the handles rest, m.
+        """
         for axis, x in zip(self.axes, (x1, x2)):
             axis.plant.reset(x)
             axis.current = 0.0

@@ -24,7 +24,20 @@ __all__ = ["ForceController", "saturate"]
 
 
 def saturate(u: float, limit: float) -> float:
-    """Clamp ``u`` to ``[−limit, limit]``; a NaN becomes 0 (fail safe).  Runs in the 1 kHz path."""
+    """Clamp ``u`` to ``[−limit, limit]``; a NaN becomes 0 (fail safe).  Runs in the 1 kHz path.
+
+    Parameters
+    ----------
+    u : float
+        Value (any unit).
+    limit : float
+        Bound (the same unit, >= 0).
+
+    Returns
+    -------
+    float
+        The clamped value.
+    """
     if -limit <= u <= limit:
         return u
     if u > limit:
@@ -35,7 +48,13 @@ def saturate(u: float, limit: float) -> float:
 
 
 class ForceController:
-    """Acceleration reference of eq. 9-10 with virtual damping and saturations."""
+    """Acceleration reference of eq. 9-10 with virtual damping and saturations.
+
+    Parameters
+    ----------
+    params : DeviceParams
+        ``K_f``, ``B_v``, ``M_n``, ``f_max`` and ``I_max`` are used.
+    """
 
     __slots__ = ("K_f", "B_v", "M_n", "f_max", "I_max")
 
@@ -47,7 +66,18 @@ class ForceController:
         self.I_max = params.I_max
 
     def limit_force(self, f_cmd: float) -> float:
-        """Force command saturated at ±f_max (N); NaN → 0.  Runs in the 1 kHz path."""
+        """Force command saturated at ±f_max; NaN → 0.  Runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        f_cmd : float
+            Force command, N.
+
+        Returns
+        -------
+        float
+            Saturated command, N.
+        """
         return saturate(f_cmd, self.f_max)
 
     def acc_ref(self, f_cmd: float, f_ext_hat: float, v: float) -> float:
@@ -55,9 +85,34 @@ class ForceController:
 
         ``f_cmd`` is used as given (saturate it with :meth:`limit_force` first).  Runs in the
         1 kHz path.
+
+        Parameters
+        ----------
+        f_cmd : float
+            Force command, N.
+        f_ext_hat : float
+            RFOB estimate f̂_ext, N (Ohnishi sign).
+        v : float
+            Handle velocity, m/s.
+
+        Returns
+        -------
+        float
+            Acceleration reference, m/s².
         """
         return self.K_f * (f_cmd - f_ext_hat) - self.B_v / self.M_n * v  # c·ẋ with c = B_v/M_n
 
     def saturate_current(self, current: float) -> float:
-        """Current reference clamped at ±I_max (A); NaN → 0.  Runs in the 1 kHz path."""
+        """Current reference clamped at ±I_max; NaN → 0.  Runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        current : float
+            Current reference, A.
+
+        Returns
+        -------
+        float
+            Saturated current, A.
+        """
         return saturate(current, self.I_max)

@@ -39,12 +39,33 @@ _tanh = math.tanh
 
 
 def lpf_alpha(g: float, dt: float) -> float:
-    """Exact discrete gain of ``g/(s+g)`` over ``dt`` for a held input: ``1 − e^{−g·dt}``."""
+    """Exact discrete gain of ``g/(s+g)`` over ``dt`` for a held input: ``1 − e^{−g·dt}``.
+
+    Parameters
+    ----------
+    g : float
+        Cut-off, rad/s.
+    dt : float
+        Step, s.
+
+    Returns
+    -------
+    float
+        The gain, in [0, 1).
+    """
     return 1.0 - _exp(-g * dt)
 
 
 class LowPass:
-    """First-order low-pass ``g/(s+g)``, exact for an input held constant over each step."""
+    """First-order low-pass ``g/(s+g)``, exact for an input held constant over each step.
+
+    Parameters
+    ----------
+    g : float
+        Cut-off, rad/s.
+    y0 : float, optional
+        Initial output (the input's unit).
+    """
 
     __slots__ = ("g", "y", "_dt", "_a")
 
@@ -55,10 +76,30 @@ class LowPass:
         self._a = 0.0
 
     def reset(self, y0: float = 0.0) -> None:
+        """Set the output.
+
+        Parameters
+        ----------
+        y0 : float, optional
+            New output (the input's unit).
+        """
         self.y = float(y0)
 
     def update(self, u: float, dt: float) -> float:
-        """``y += (1 − e^{−g·dt})·(u − y)``; runs in the 1 kHz path."""
+        """``y += (1 − e^{−g·dt})·(u − y)``; runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        u : float
+            Input held over the step.
+        dt : float
+            Step, s.
+
+        Returns
+        -------
+        float
+            The new output.
+        """
         if dt != self._dt:
             self._dt = dt
             self._a = 1.0 - _exp(-self.g * dt)
@@ -89,7 +130,15 @@ class _ForceObserver:
         self.reset()
 
     def reset(self, v: float = 0.0, f_hat: float = 0.0) -> None:
-        """Start with estimate ``f_hat`` (N) at measured velocity ``v`` (m/s)."""
+        """Restart the estimate.
+
+        Parameters
+        ----------
+        v : float, optional
+            Measured velocity now, m/s.
+        f_hat : float, optional
+            Estimate, N.
+        """
         self.v_prev = float(v)
         self.f_hat = float(f_hat)
 
@@ -97,6 +146,20 @@ class _ForceObserver:
         """New estimate from the current applied over the last ``dt`` and the velocity now.
 
         Runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        current : float
+            Current that flowed over the interval, A.
+        v : float
+            Measured velocity now, m/s.
+        dt : float
+            Interval, s.
+
+        Returns
+        -------
+        float
+            The estimate ``f̂``, N.
         """
         if dt != self._dt:
             self._dt = dt
@@ -114,6 +177,15 @@ class DisturbanceObserver(_ForceObserver):
     """DOB for acceleration control of one axis (Ohnishi 1996).
 
     ``f_hat`` is the lumped disturbance in the convention ``M_n·ẍ = K_tn·I − f_dis``.
+
+    Parameters
+    ----------
+    g : float
+        Observer cut-off, rad/s.
+    M_n : float
+        Nominal mass, kg.
+    K_tn : float
+        Nominal force constant, N/A.
     """
 
     __slots__ = ()
@@ -122,9 +194,19 @@ class DisturbanceObserver(_ForceObserver):
         super().__init__(g, M_n, K_tn)
 
     def current_ref(self, acc_ref: float) -> float:
-        """Acceleration control: ``I_ref = (M_n·ẍ_ref + f̂_dis)/K_tn`` (A), unsaturated.
+        """Acceleration control: ``I_ref = (M_n·ẍ_ref + f̂_dis)/K_tn``, unsaturated.
 
         Runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        acc_ref : float
+            Acceleration reference ẍ_ref, m/s².
+
+        Returns
+        -------
+        float
+            Current reference, A.
         """
         return (self.M_n * acc_ref + self.f_hat) / self.K_tn
 
@@ -134,6 +216,17 @@ class ReactionForceObserver(_ForceObserver):
 
     The friction model is removed inside the filter.  :attr:`operator_force` is ``−f̂_ext``,
     the estimate of the hand's force.
+
+    Parameters
+    ----------
+    g, M_n, K_tn
+        As for :class:`DisturbanceObserver`.
+    coulomb : float, optional
+        Identified Coulomb friction, N.
+    viscous : float, optional
+        Identified viscous friction, N·s/m.
+    v_eps : float, optional
+        Velocity scale of the smoothed Coulomb term, m/s.
     """
 
     __slots__ = ()

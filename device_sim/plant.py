@@ -31,7 +31,24 @@ _ceil = math.ceil
 
 
 def plant_friction(v: float, coulomb: float, viscous: float, v_eps: float) -> float:
-    """Friction force opposing motion: ``F_c·tanh(v/v_eps) + B·v`` (runs in the 1 kHz path)."""
+    """Friction force opposing motion: ``F_c·tanh(v/v_eps) + B·v`` (runs in the 1 kHz path).
+
+    Parameters
+    ----------
+    v : float
+        Velocity, m/s.
+    coulomb : float
+        Coulomb friction F_c, N.
+    viscous : float
+        Viscous friction B, N·s/m.
+    v_eps : float
+        Velocity scale of the smoothed Coulomb term, m/s.
+
+    Returns
+    -------
+    float
+        Friction force, N.
+    """
     return coulomb * _tanh(v / v_eps) + viscous * v
 
 
@@ -40,6 +57,11 @@ class LinearMotorAxis:
 
     State ``x`` (m) and ``v`` (m/s) are the true values; ``f_hand`` is the hand force at the
     end of the last :meth:`advance`.
+
+    Parameters
+    ----------
+    params : DeviceParams
+        Mass, motor constant, friction, stroke and end stops of the axis.
     """
 
     __slots__ = ("M", "K_t", "F_c", "B", "v_eps", "L_max", "k_stop", "b_stop", "h_max",
@@ -58,7 +80,15 @@ class LinearMotorAxis:
         self.reset()
 
     def reset(self, x: float = 0.0, v: float = 0.0) -> None:
-        """Put the handle at ``x`` (m) moving at ``v`` (m/s)."""
+        """Put the handle at ``x`` moving at ``v``.
+
+        Parameters
+        ----------
+        x : float, optional
+            Position, m.
+        v : float, optional
+            Velocity, m/s.
+        """
         self.x = float(x)
         self.v = float(v)
         self.f_hand = 0.0
@@ -71,6 +101,26 @@ class LinearMotorAxis:
         the spring-damper ``K_h·(x_des − x) − B_h·ẋ`` (same law as :func:`device_sim.hand.hand_force`),
         re-evaluated at every sub-step; ``f_dist`` (N) is an extra constant external force
         (tests).  Sub-steps are no longer than ``1/rate_hz``.
+
+        Parameters
+        ----------
+        dt : float
+            Step, s.
+        current : float
+            Motor current held over the step, A.
+        x_des : float, optional
+            Where the hand wants the handle, m.
+        K_h : float, optional
+            Hand stiffness, N/m.
+        B_h : float, optional
+            Hand damping, N·s/m.
+        f_dist : float, optional
+            Extra constant external force, N.
+
+        Returns
+        -------
+        float
+            Hand force at the new state, N.
         """
         h_max = self.h_max
         if dt <= h_max * 1.000001:
@@ -111,7 +161,13 @@ class LinearMotorAxis:
 
 
 class Encoder:
-    """Linear encoder: position quantised to a multiple of ``resolution`` (m)."""
+    """Linear encoder: position quantised to a multiple of ``resolution``.
+
+    Parameters
+    ----------
+    resolution : float
+        One count, m (> 0).
+    """
 
     __slots__ = ("resolution",)
 
@@ -121,11 +177,33 @@ class Encoder:
         self.resolution = float(resolution)
 
     def counts(self, x: float) -> int:
-        """Integer encoder count of true position ``x`` (nearest count)."""
+        """Integer encoder count of a true position (nearest count).
+
+        Parameters
+        ----------
+        x : float
+            True position, m.
+
+        Returns
+        -------
+        int
+            The count.
+        """
         return round(x / self.resolution)
 
     def measure(self, x: float) -> float:
-        """Measured position (m), ``counts(x)·resolution``; runs in the 1 kHz path."""
+        """Measured position ``counts(x)·resolution``; runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        x
+            True position (m), as for :meth:`counts`.
+
+        Returns
+        -------
+        float
+            Measured position, m.
+        """
         r = self.resolution
         return round(x / r) * r
 
@@ -139,6 +217,11 @@ class PseudoDerivative:
     has the exact (step-invariant) solution ``v_k = v_{k−1} + (1 − e^{−g·dt})·(u − v_{k−1})``.
     A ramp ``x = V·t`` therefore gives exactly the continuous response ``V·(1 − e^{−g·t})``
     and no steady-state bias, for any dt.
+
+    Parameters
+    ----------
+    g : float
+        Cut-off, rad/s.
     """
 
     __slots__ = ("g", "x_prev", "v", "_dt", "_a")
@@ -150,12 +233,31 @@ class PseudoDerivative:
         self.reset(0.0)
 
     def reset(self, x: float, v: float = 0.0) -> None:
-        """Seed with the measured position ``x`` (m) and velocity ``v`` (m/s)."""
+        """Seed the filter with a measured position ``x`` (m) and a velocity ``v`` (m/s).
+
+        Parameters
+        ----------
+        x, v
+            As for :meth:`LinearMotorAxis.reset` (``x`` required here).
+        """
         self.x_prev = float(x)
         self.v = float(v)
 
     def update(self, x: float, dt: float) -> float:
-        """Feed the new measured position; return the velocity (m/s).  Runs in the 1 kHz path."""
+        """Feed the new measured position.  Runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        x : float
+            Measured position, m.
+        dt : float
+            Time since the previous position, s.
+
+        Returns
+        -------
+        float
+            Velocity, m/s.
+        """
         if dt != self._dt:
             self._dt = dt
             self._a = 1.0 - _exp(-self.g * dt)

@@ -18,7 +18,17 @@ __all__ = ["VelocityCommandGenerator"]
 
 
 class VelocityCommandGenerator:
-    """Maps handle displacements to (v^cmd, ω^cmd); V_max/Ω_max come from the robot section."""
+    """Maps handle displacements to (v^cmd, ω^cmd); V_max/Ω_max come from the robot section.
+
+    Parameters
+    ----------
+    V_max : float
+        Robot's maximum translational velocity, m/s (> 0).
+    Omega_max : float
+        Robot's maximum angular velocity, rad/s (> 0).
+    L_max : float
+        Handle stroke, m (> 0).
+    """
 
     __slots__ = ("V_max", "Omega_max", "L_max", "_kv", "_kw")
 
@@ -33,7 +43,18 @@ class VelocityCommandGenerator:
         self._kw = self.Omega_max / self.L_max
 
     def command(self, x1: float, x2: float) -> tuple[float, float]:
-        """``(v^cmd, ω^cmd)`` in (m/s, rad/s) from displacements in m.  Runs in the 1 kHz path."""
+        """Eq. 7-8, saturated.  Runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        x1, x2 : float
+            Measured displacements of axis 1 and 2, m.
+
+        Returns
+        -------
+        tuple of float
+            ``(v^cmd, ω^cmd)`` in m/s and rad/s.
+        """
         v = self._kv * x1  # (7)
         w = self._kw * x2  # (8)
         V = self.V_max

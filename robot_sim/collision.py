@@ -17,14 +17,24 @@ import math
 
 import numpy as np
 
-from . import collision_numba
 from .world import World
 
 TOUCH_TOL = 1e-9  # m
 
 
 def footprint_corners(pose, D: float, length: float) -> np.ndarray:
-    """(4, 2) global corners of the footprint, CCW from front-left."""
+    """Global corners of the footprint, CCW from front-left.
+
+    Parameters
+    ----------
+    pose, D, length
+        As for :func:`clearance`.
+
+    Returns
+    -------
+    numpy.ndarray
+        (4, 2) corners, m.
+    """
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     c, s = math.cos(th), math.sin(th)
     hx, hy = 0.5 * length, D
@@ -45,7 +55,20 @@ def _point_box_distance(px, py, hx, hy):
 
 
 def point_segment_distance(px, py, segments: np.ndarray) -> np.ndarray:
-    """Distance from point(s) (broadcastable against (S,)) to each segment row [ax, ay, bx, by]."""
+    """Distance from point(s) to each segment.
+
+    Parameters
+    ----------
+    px, py : float or numpy.ndarray
+        Point coordinates, m, broadcastable against (S,).
+    segments : numpy.ndarray
+        (S, 4) rows [ax, ay, bx, by], m.
+
+    Returns
+    -------
+    numpy.ndarray
+        (S,) distances, m (broadcast shape).
+    """
     ax, ay, bx, by = segments[:, 0], segments[:, 1], segments[:, 2], segments[:, 3]
     ex, ey = bx - ax, by - ay
     ee = ex * ex + ey * ey
@@ -79,9 +102,21 @@ def _segments_box_distance(seg_local: np.ndarray, hx: float, hy: float) -> np.nd
 
 
 def obstacle_distances(world: World, pose, D: float, length: float) -> tuple[np.ndarray, np.ndarray]:
-    """Footprint-to-obstacle distances: ((S,) per segment, (C,) per circle), 0 when touching.
+    """Footprint-to-obstacle distances, 0 when touching.
 
     Segments are treated as lines here (a footprint inside a box is not seen; see clearance).
+
+    Parameters
+    ----------
+    world, pose, D, length
+        As for :func:`clearance`.
+
+    Returns
+    -------
+    d_seg : numpy.ndarray
+        (S,) distance to each segment, m.
+    d_cir : numpy.ndarray
+        (C,) distance to each circle, m.
     """
     hx, hy = 0.5 * length, D
     seg = world.segments
@@ -101,7 +136,20 @@ def obstacle_distances(world: World, pose, D: float, length: float) -> tuple[np.
 
 
 def inside_box(world: World, x: float, y: float) -> bool:
-    """Whether the point (x, y) lies in (or on) one of the world's boxes."""
+    """Whether a point lies in (or on) one of the world's boxes.
+
+    Parameters
+    ----------
+    world : World
+        ``boxes`` is used.
+    x, y : float
+        The point in Sigma_GL, m.
+
+    Returns
+    -------
+    bool
+        True inside or on a box.
+    """
     b = world.boxes
     if not b.shape[0]:
         return False
@@ -112,7 +160,24 @@ def inside_box(world: World, x: float, y: float) -> bool:
 
 
 def clearance(world: World, pose, D: float, length: float) -> float:
-    """Minimum distance [m] from the footprint at ``pose`` to any obstacle; 0 if touching."""
+    """Minimum distance from the footprint at ``pose`` to any obstacle; 0 if touching.
+
+    Parameters
+    ----------
+    world : World
+        The obstacles.
+    pose : sequence of float
+        Robot pose (x m, y m, theta rad) in Sigma_GL.
+    D : float
+        Half width of the footprint, m.
+    length : float
+        Length of the footprint along the robot's x axis, m.
+
+    Returns
+    -------
+    float
+        Clearance, m (0 touching or inside a box; +inf in an empty world).
+    """
     if inside_box(world, float(pose[0]), float(pose[1])):
         return 0.0
     d_seg, d_cir = obstacle_distances(world, pose, D, length)
@@ -132,14 +197,8 @@ def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL
 
     Parameters
     ----------
-    world : World
-        The obstacles.
-    pose : sequence of float
-        Robot pose (x m, y m, theta rad) in Sigma_GL.
-    D : float
-        Half width of the footprint, m.
-    length : float
-        Length of the footprint along the robot's x axis, m.
+    world, pose, D, length
+        As for :func:`clearance`.
     tol : float, optional
         Contact tolerance, m.
     compiled : bool, optional
@@ -155,7 +214,11 @@ def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL
     reach = math.hypot(0.5 * length, D)
     if not inside_box(world, x, y) and centre_distance(world, x, y) - reach > tol + _ROUNDING_M:
         return False  # False too for a non-finite pose: NaN > ... is False
-    exact = collision_numba.clearance if compiled and collision_numba.available() else clearance
+    exact = clearance
+    if compiled:
+        from . import collision_numba  # imports this module: not at the top
+
+        exact = collision_numba.clearance if collision_numba.available() else clearance
     return exact(world, pose, D, length) <= tol
 
 
@@ -188,9 +251,21 @@ def centre_distance(world: World, x: float, y: float) -> float:
 
 
 def path_clearance(world: World, p0, p1) -> float:
-    """Minimum distance [m] from the line segment p0-p1 to any obstacle (0 if it crosses one).
+    """Minimum distance from the line segment p0-p1 to any obstacle (0 if it crosses one).
 
     For checking a route: a point robot's straight path; add the robot's half width yourself.
+
+    Parameters
+    ----------
+    world : World
+        The obstacles.
+    p0, p1 : sequence of float
+        End points (x, y) of the path, m.
+
+    Returns
+    -------
+    float
+        Distance, m (+inf in an empty world).
     """
     x0, y0, x1, y1 = float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1])
     if inside_box(world, x0, y0) or inside_box(world, x1, y1):

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from . import collision
 from .jit import available, njit
 
 __all__ = ["available", "clearance"]
@@ -72,16 +73,17 @@ def _clearance(x: float, y: float, c: float, s: float, hx: float, hy: float, seg
 
 
 def clearance(world, pose, D: float, length: float) -> float:
-    """:func:`robot_sim.collision.clearance`, compiled; see there for the parameters."""
     if not available():
         raise ImportError("numba is not installed: use robot_sim.collision.clearance")
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
-        from .collision import clearance as readable
-
-        return readable(world, pose, D, length)
+        return collision.clearance(world, pose, D, length)
     boxes = np.ascontiguousarray(world.boxes, dtype=float).reshape(-1, 5)
     return float(_clearance(x, y, math.cos(th), math.sin(th), 0.5 * length, float(D),
                             np.ascontiguousarray(world.segments, dtype=float).reshape(-1, 4),
                             np.ascontiguousarray(world.circles, dtype=float).reshape(-1, 3),
                             boxes, np.cos(boxes[:, 4]), np.sin(boxes[:, 4])))
+
+
+# The same contract as the readable function, so the same documentation.
+clearance.__doc__ = collision.clearance.__doc__

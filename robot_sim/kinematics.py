@@ -33,7 +33,16 @@ class Limits(Protocol):
 class RobotState(NamedTuple):
     """Pose in the global frame Sigma_GL and current velocities.
 
-    x, y [m]; theta [rad], wrapped to [-pi, pi); v [m/s]; omega [rad/s] (CCW positive).
+    Attributes
+    ----------
+    x, y : float
+        Position, m.
+    theta : float
+        Heading, rad, wrapped to [-pi, pi).
+    v : float
+        Translational velocity, m/s.
+    omega : float
+        Angular velocity, rad/s (CCW positive).
     """
 
     x: float = 0.0
@@ -49,7 +58,18 @@ class RobotState(NamedTuple):
 
 
 def wrap_angle(a: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
+    """Wrap an angle to [-pi, pi).
+
+    Parameters
+    ----------
+    a : float
+        Angle, rad.
+
+    Returns
+    -------
+    float
+        The same direction in [-pi, pi), rad.
+    """
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -58,7 +78,22 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 
 def saturate(v_cmd: float, omega_cmd: float, limits: Limits) -> tuple[float, float]:
-    """Commands clipped to [V_min, V_max] and [Omega_min, Omega_max]."""
+    """Commands clipped to [V_min, V_max] and [Omega_min, Omega_max] (Table 1).
+
+    Parameters
+    ----------
+    v_cmd : float
+        Translational velocity command, m/s.
+    omega_cmd : float
+        Angular velocity command, rad/s.
+    limits : Limits
+        The Table 1 limits (:class:`robot_sim.params.RobotParams`).
+
+    Returns
+    -------
+    tuple of float
+        ``(v, omega)`` in m/s and rad/s.
+    """
     return (_clip(v_cmd, limits.V_min, limits.V_max),
             _clip(omega_cmd, limits.Omega_min, limits.Omega_max))
 
@@ -72,7 +107,26 @@ def _sinc(u: float) -> float:
 
 def integrate_arc(x: float, y: float, theta: float, v: float, omega: float,
                   dt: float) -> tuple[float, float, float]:
-    """Exact pose after driving constant (v, omega) for dt from (x, y, theta)."""
+    """Exact pose after driving constant (v, omega) for dt from (x, y, theta) (eq. 1-6).
+
+    Parameters
+    ----------
+    x, y : float
+        Start position, m.
+    theta : float
+        Start heading, rad.
+    v : float
+        Translational velocity, m/s.
+    omega : float
+        Angular velocity, rad/s.
+    dt : float
+        Duration, s.
+
+    Returns
+    -------
+    tuple of float
+        ``(x, y, theta)``: m, m, rad (theta wrapped to [-pi, pi)).
+    """
     half = 0.5 * omega * dt
     chord = v * dt * _sinc(half)
     heading = theta + half
@@ -82,7 +136,26 @@ def integrate_arc(x: float, y: float, theta: float, v: float, omega: float,
 
 def step(state: RobotState, v_cmd: float, omega_cmd: float, dt: float,
          limits: Limits) -> RobotState:
-    """Advance ``state`` by ``dt`` seconds under commands (v_cmd, omega_cmd); see module doc."""
+    """Advance ``state`` by ``dt`` seconds under commands (v_cmd, omega_cmd); see module doc.
+
+    Parameters
+    ----------
+    state : RobotState
+        Pose and velocities now.
+    v_cmd : float
+        Translational velocity command, m/s (finite).
+    omega_cmd : float
+        Angular velocity command, rad/s (finite).
+    dt : float
+        Step, s (finite, >= 0).
+    limits : Limits
+        The Table 1 limits.
+
+    Returns
+    -------
+    RobotState
+        The state after ``dt``; ValueError for a non-finite command or dt.
+    """
     if not (math.isfinite(v_cmd) and math.isfinite(omega_cmd)):
         raise ValueError(f"commands must be finite, got v_cmd={v_cmd!r}, omega_cmd={omega_cmd!r}")
     if not (math.isfinite(dt) and dt >= 0.0):
@@ -97,5 +170,20 @@ def step(state: RobotState, v_cmd: float, omega_cmd: float, dt: float,
 
 
 def stop_step(state: RobotState, dt: float, limits: Limits) -> RobotState:
-    """One step of a safe stop: command (0, 0), i.e. decelerate at the maximum rates."""
+    """One step of a safe stop: command (0, 0), i.e. decelerate at the maximum rates.
+
+    Parameters
+    ----------
+    state : RobotState
+        Pose and velocities now.
+    dt : float
+        Step, s.
+    limits : Limits
+        The Table 1 limits.
+
+    Returns
+    -------
+    RobotState
+        The state after ``dt``.
+    """
     return step(state, 0.0, 0.0, dt, limits)

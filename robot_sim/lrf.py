@@ -17,14 +17,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import lrf_numba
 from .params import LrfParams
 from .world import World
 
 
 @dataclass(frozen=True, eq=False)
 class Scan:
-    """Valid returns of one scan, sensor frame: angles [rad], ranges [m], index = beam numbers."""
+    """Valid returns of one scan, in the sensor frame.
+
+    Parameters
+    ----------
+    angles : numpy.ndarray
+        (M,) beam angles, rad, ascending.
+    ranges : numpy.ndarray
+        (M,) ranges, m, within [range_min, range_max].
+    index : numpy.ndarray
+        (M,) beam numbers of the returns (int).
+    """
 
     angles: np.ndarray
     ranges: np.ndarray
@@ -35,7 +44,18 @@ class Scan:
 
 
 def beam_angles(params: LrfParams) -> np.ndarray:
-    """All beam angles (beams,) in the sensor frame [rad], ascending (right to left)."""
+    """All beam angles in the sensor frame, ascending (right to left).
+
+    Parameters
+    ----------
+    params : LrfParams
+        ``beams`` and ``fov_deg`` are used.
+
+    Returns
+    -------
+    numpy.ndarray
+        (beams,) angles, rad.
+    """
     n = params.beams
     if n == 1:
         return np.zeros(1)
@@ -46,7 +66,20 @@ def beam_angles(params: LrfParams) -> np.ndarray:
 
 
 def sensor_pose(pose, params: LrfParams) -> tuple[float, float, float]:
-    """Global pose of the sensor: the robot pose (x, y, theta) composed with the mount offset."""
+    """Global pose of the sensor: the robot pose composed with the mount offset.
+
+    Parameters
+    ----------
+    pose : sequence of float
+        Robot pose (x m, y m, theta rad) in Sigma_GL.
+    params : LrfParams
+        ``mount_x``, ``mount_y`` (m) and ``mount_yaw`` (rad) are used.
+
+    Returns
+    -------
+    tuple of float
+        Sensor pose (x m, y m, theta rad).
+    """
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     c, s = math.cos(th), math.sin(th)
     return (x + c * params.mount_x - s * params.mount_y,
@@ -56,10 +89,29 @@ def sensor_pose(pose, params: LrfParams) -> tuple[float, float, float]:
 
 def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
                circles: np.ndarray) -> np.ndarray:
-    """Distance along each ray (global direction angles, (K,)) to the first hit; inf if none.
+    """Distance along each ray to the first hit; inf if none.
 
     Vectorised over all K rays x S segments and K rays x C circles.  Hits at distance 0 (the
     origin on an obstacle) are not counted; a ray starting inside a circle hits its far side.
+    A ray ``o + t·d`` meets the segment ``a + u·(b − a)`` at ``t = (w × e)/(d × e)``,
+    ``u = (w × d)/(d × e)`` with ``w = a − o``, ``e = b − a`` (a hit: t > 0, 0 <= u <= 1); a
+    circle at the smaller positive root of ``t² + 2(d·w')t + |w'|² − r² = 0``, ``w' = o − c``.
+
+    Parameters
+    ----------
+    origin : sequence of float
+        Ray origin (x, y), m.
+    directions : numpy.ndarray
+        (K,) global ray directions, rad.
+    segments : numpy.ndarray
+        (S, 4) rows [ax, ay, bx, by], m.
+    circles : numpy.ndarray
+        (C, 3) rows [cx, cy, r], m.
+
+    Returns
+    -------
+    numpy.ndarray
+        (K,) distances, m (inf: no hit).
     """
     ox, oy = float(origin[0]), float(origin[1])
     dx = np.cos(directions)[:, None]
@@ -96,13 +148,33 @@ def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
 
 def cast(world: World, pose_xytheta, params: LrfParams,
          rng: np.random.Generator | None) -> Scan:
-    """One scan of ``world`` from robot pose (x, y, theta) in Sigma_GL; see the module doc.
+    """One scan of ``world`` from a robot pose; see the module doc.
 
-    ``rng`` draws the range noise; it may be None only when ``params.noise_sigma == 0``.
+    Parameters
+    ----------
+    world : World
+        The obstacles.
+    pose_xytheta : sequence of float
+        Robot pose (x m, y m, theta rad) in Sigma_GL.
+    params : LrfParams
+        The scanner; ``params.compiled`` casts with :func:`robot_sim.lrf_numba.ray_ranges`
+        (bit-identical) when numba imports.
+    rng : numpy.random.Generator or None
+        Draws the range noise, one N(0, noise_sigma²) value per beam; None only when
+        ``params.noise_sigma == 0``.
+
+    Returns
+    -------
+    Scan
+        The valid returns (M <= beams).
     """
     angles = beam_angles(params)
     sx, sy, sth = sensor_pose(pose_xytheta, params)
-    caster = lrf_numba.ray_ranges if params.compiled and lrf_numba.available() else ray_ranges
+    caster = ray_ranges
+    if params.compiled:
+        from . import lrf_numba  # imports this module: not at the top
+
+        caster = lrf_numba.ray_ranges if lrf_numba.available() else ray_ranges
     ranges = caster((sx, sy), sth + angles, world.segments, world.circles)
     if params.noise_sigma > 0.0:
         if rng is None:
@@ -115,13 +187,41 @@ def cast(world: World, pose_xytheta, params: LrfParams,
 
 
 def make_rng(params: LrfParams) -> np.random.Generator:
-    """The noise generator for a run, seeded from ``params.seed``."""
+    """The noise generator for a run.
+
+    Parameters
+    ----------
+    params : LrfParams
+        ``seed`` is used.
+
+    Returns
+    -------
+    numpy.random.Generator
+        Seeded from ``params.seed``.
+    """
     return np.random.default_rng(params.seed)
 
 
 def scan_to_points(angles, ranges, mount_x: float = 0.0, mount_y: float = 0.0,
                    mount_yaw: float = 0.0) -> np.ndarray:
-    """Sensor-frame returns -> (M, 2) points in the robot frame Sigma_LC (x forward, y left)."""
+    """Sensor-frame returns -> points in the robot frame Sigma_LC (x forward, y left).
+
+    Parameters
+    ----------
+    angles : array_like
+        (M,) beam angles in the sensor frame, rad.
+    ranges : array_like
+        (M,) ranges, m.
+    mount_x, mount_y : float, optional
+        Sensor position in the robot frame, m.
+    mount_yaw : float, optional
+        Sensor yaw in the robot frame, rad.
+
+    Returns
+    -------
+    numpy.ndarray
+        (M, 2) points [x, y], m.
+    """
     r = np.asarray(ranges, dtype=float)
     a = np.asarray(angles, dtype=float) + mount_yaw
     return np.column_stack([mount_x + r * np.cos(a), mount_y + r * np.sin(a)])

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from . import lrf
 from .jit import available, njit
 
 __all__ = ["available", "ray_ranges"]
@@ -55,10 +56,13 @@ def _ray_ranges(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, segments: 
 
 def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
                circles: np.ndarray) -> np.ndarray:
-    """:func:`robot_sim.lrf.ray_ranges`, compiled; see there for the parameters."""
     if not available():
         raise ImportError("numba is not installed: use robot_sim.lrf.ray_ranges")
     d = np.asarray(directions, dtype=float)
     seg = np.ascontiguousarray(segments, dtype=float).reshape(-1, 4)
     cir = np.ascontiguousarray(circles, dtype=float).reshape(-1, 3)
     return _ray_ranges(float(origin[0]), float(origin[1]), np.cos(d), np.sin(d), seg, cir)
+
+
+# The same contract as the readable function, so the same documentation.
+ray_ranges.__doc__ = lrf.ray_ranges.__doc__

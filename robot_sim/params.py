@@ -40,6 +40,8 @@ class RobotParams:
                                      "or a path to a .toml world file")
 
     def validate(self) -> None:
+        """Cross-field checks (the bounds of each field are checked by :func:`daemon.params.check`):
+        V_min < V_max, Omega_min < Omega_max, a world is named; :class:`ParamError` otherwise."""
         if not self.V_min < self.V_max:
             raise ParamError("robot.V_min", f"must be < V_max ({self.V_max} m/s); got {self.V_min}")
         if not self.Omega_min < self.Omega_max:
@@ -75,6 +77,7 @@ class LrfParams:
                                       "numba imports; else the numpy one (bit-identical ranges)")
 
     def validate(self) -> None:
+        """Cross-field check: range_min < range_max; :class:`ParamError` otherwise."""
         if not self.range_min < self.range_max:
             raise ParamError("lrf.range_min",
                              f"must be < range_max ({self.range_max} m); got {self.range_min}")

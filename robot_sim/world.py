@@ -47,7 +47,17 @@ WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
 
 
 class WorldError(ValueError):
-    """A world file is malformed; the message names the file and the field."""
+    """A world file is malformed; the message names the file and the field.
+
+    Parameters
+    ----------
+    source : str
+        The file (or ``<arrays>``).
+    fieldname : str
+        The offending key, e.g. ``boxes[2].size``.
+    message : str
+        What is wrong.
+    """
 
     def __init__(self, source: str, fieldname: str, message: str):
         super().__init__(f"{source}: {fieldname}: {message}")
@@ -66,6 +76,16 @@ def world_path(name_or_path: str | Path) -> Path:
 
     A name without a directory part and without ``.toml`` is looked up in ``robot_sim/worlds``;
     anything else is taken as a path.  Raises :class:`FileNotFoundError` if nothing is found.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        A shipped world's name or a path.
+
+    Returns
+    -------
+    pathlib.Path
+        The world file.
     """
     s = str(name_or_path)
     p = Path(s)
@@ -81,7 +101,18 @@ def world_path(name_or_path: str | Path) -> Path:
 
 
 def load_world(name_or_path: str | Path) -> "World":
-    """:meth:`World.load` after :func:`world_path`."""
+    """:meth:`World.load` after :func:`world_path`.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        A shipped world's name or a path to a world file.
+
+    Returns
+    -------
+    World
+        The loaded world.
+    """
     return World.load(world_path(name_or_path))
 
 
@@ -92,7 +123,22 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 
 def box_segments(cx: float, cy: float, sx: float, sy: float, yaw: float) -> np.ndarray:
-    """The 4 edges (4, 4) of a box centred at (cx, cy) with size (sx, sy) rotated by yaw."""
+    """The 4 edges of a box.
+
+    Parameters
+    ----------
+    cx, cy : float
+        Centre, m.
+    sx, sy : float
+        Size along the box's own x and y axes, m.
+    yaw : float
+        Rotation, rad.
+
+    Returns
+    -------
+    numpy.ndarray
+        (4, 4) rows [ax, ay, bx, by], m.
+    """
     c, s = math.cos(yaw), math.sin(yaw)
     hx, hy = 0.5 * sx, 0.5 * sy
     local = [(hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)]
@@ -102,11 +148,24 @@ def box_segments(cx: float, cy: float, sx: float, sy: float, yaw: float) -> np.n
 
 @dataclass(frozen=True, eq=False)
 class World:
-    """Obstacles, start/finish and route.  Arrays are read-only.
+    """Obstacles, start/finish and route.  Arrays are read-only; lengths in m, angles in rad.
 
-    segments: (S, 4) rows [ax, ay, bx, by], walls + polylines + box edges;
-    circles: (C, 3) rows [cx, cy, r]; boxes: (B, 5) rows [cx, cy, sx, sy, yaw] (also in segments);
-    start_pose: (3,) [x, y, theta]; start_line, finish_line: (2, 2); route: (K, 2).
+    Parameters
+    ----------
+    segments : numpy.ndarray
+        (S, 4) rows [ax, ay, bx, by]: walls + polylines + box edges.
+    circles : numpy.ndarray
+        (C, 3) rows [cx, cy, r].
+    start_pose : numpy.ndarray
+        (3,) [x, y, theta] of the robot at the start.
+    start_line, finish_line : numpy.ndarray
+        (2, 2) end points of the lines crossed at the start and at the finish.
+    route : numpy.ndarray
+        (K, 2) waypoints for a simulated operator.
+    boxes : numpy.ndarray, optional
+        (B, 5) rows [cx, cy, sx, sy, yaw] (their edges are also in ``segments``).
+    name, description, source : str, optional
+        Labels: the world's name, a description and the file it came from.
     """
 
     segments: np.ndarray
@@ -232,11 +291,28 @@ class World:
         return (float(x.min()), float(y.min()), float(x.max()), float(y.max()))
 
     def crosses_start(self, p0, p1) -> bool:
-        """Whether the move p0 -> p1 crosses the start line."""
+        """Whether the move p0 -> p1 crosses the start line.
+
+        Parameters
+        ----------
+        p0, p1 : sequence of float
+            The move's end points (x, y), m.
+
+        Returns
+        -------
+        bool
+            True when it crosses (touching counts).
+        """
         return segments_cross(self.start_line, p0, p1)
 
     def crosses_finish(self, p0, p1) -> bool:
-        """Whether the move p0 -> p1 crosses the finish line."""
+        """Whether the move p0 -> p1 crosses the finish line (touching counts).
+
+        Parameters
+        ----------
+        p0, p1
+            As for :meth:`crosses_start`.
+        """
         return segments_cross(self.finish_line, p0, p1)
 
 
@@ -246,7 +322,20 @@ def _line_floats(line) -> tuple[float, float, float, float]:
 
 
 def segments_cross(line, p0, p1) -> bool:
-    """Whether segment p0-p1 intersects segment ``line`` ((2, 2)); touching counts."""
+    """Whether segment p0-p1 intersects segment ``line``; touching counts.
+
+    Parameters
+    ----------
+    line : array_like
+        (2, 2) end points of the line, m.
+    p0, p1 : sequence of float
+        The other segment's end points (x, y), m.
+
+    Returns
+    -------
+    bool
+        True when they intersect.
+    """
     return _cross(*_line_floats(line), float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]))
 
 
@@ -270,7 +359,18 @@ def _cross(ax: float, ay: float, bx: float, by: float, px: float, py: float, qx:
 
 
 def signed_area(points) -> float:
-    """Shoelace signed area of a closed polygon; negative when the points run clockwise."""
+    """Shoelace signed area of a closed polygon; negative when the points run clockwise.
+
+    Parameters
+    ----------
+    points : array_like
+        (K, 2) vertices, m.
+
+    Returns
+    -------
+    float
+        Area, m².
+    """
     p = np.asarray(points, dtype=float)
     x, y = p[:, 0], p[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
