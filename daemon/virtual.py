@@ -81,7 +81,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from daemon.config import LINKS
-from daemon.nodes.base import NodeRunner
+from daemon.runtime.scheduler import NodeRunner
 from daemon.runtime.bus import (
     BusError,
     Inbox,

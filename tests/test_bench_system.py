@@ -19,7 +19,8 @@ from daemon import config as config_mod
 from daemon.bench.result import Figure, Section, format_sections
 from daemon.bench.system import cpu_seconds, parse_cyclictest, peak_rss_mib, thread_id
 from daemon.messages import AssistForce
-from daemon.nodes.base import NodeRunner, SampleWindow
+from daemon.nodes.base import SampleWindow
+from daemon.runtime.scheduler import NodeRunner
 from daemon.nodes.device import DeviceNode
 from daemon.runtime.bus import InMemoryNetwork
 from daemon.runtime.clock import ManualClock, set_thread_name

@@ -43,6 +43,9 @@ def test_every_table_parameter_appears_under_its_paper_name():
         ('[latency."robot/scann"]\ndelay_ms = 5.0\n', "latency.robot/scann", "unknown link"),
         ('[latency."robot/scan"]\nloss = 2.0\n', 'latency."robot/scan".loss', "must be <="),
         ("[proposed]\nN = 20\n", "proposed.N", "odd"),
+        ("[timeouts]\ncmd_vel = 1e9\n", "timeouts.cmd_vel", "must be <= 0.5 s"),
+        ("[timeouts]\nforce = 3600\n", "timeouts.force", "must be <= 0.5 s"),
+        ("[timeouts]\nscan = inf\n", "timeouts.scan", "must be finite"),
     ],
 )
 def test_bad_values_are_rejected_naming_key_and_file(tmp_path, toml, key, words):
@@ -78,3 +81,24 @@ def test_cli_reports_bad_config_in_one_line_with_exit_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "device.L_max" in proc.stderr and str(path) in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("value, words", [("[" * 3000, "nested deeper than 8"), ("{a=" * 1000, "nested deeper than 8"),
+                                          ("1" * 5000, "value too long (5000 characters")])
+def test_a_value_too_long_or_too_deep_is_refused_before_the_toml_parser(monkeypatch, value, words):
+    monkeypatch.setattr(config.tomllib, "loads", lambda *a: pytest.fail("the value reached the TOML parser"))
+    with pytest.raises(config.ConfigError) as err:
+        config.parse_override(f"timeouts.cmd_vel={value}")
+    assert err.value.key == "timeouts.cmd_vel" and words in err.value.message
+
+
+def test_values_within_the_limits_still_parse():
+    assert config.parse_override("proposed.T_th=5") == (["proposed", "T_th"], 5)
+    assert config.parse_override("x.y=" + "[" * 8 + "]" * 8)[1] == [[[[[[[[]]]]]]]]
+    assert config.nesting_depth('[1, {a = "]"}]') == 2
+
+
+def test_every_timeout_is_bounded_by_the_safe_limit_and_says_why():
+    for row in config.describe(config.TimeoutParams):
+        if row["name"] != "force_ramp":
+            assert row["hi"] == config.SAFE_TIMEOUT_S and "safety" in row["doc"], row

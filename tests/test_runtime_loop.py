@@ -254,3 +254,61 @@ def test_loop_reports_the_scheduling_policy_its_thread_really_has(rt_priority):
     if rt_priority == 0:
         assert not fifo  # never asked for (this test process runs SCHED_OTHER)
     assert os.sched_getscheduler(0) != os.SCHED_FIFO  # only the loop's own thread changes
+
+
+# ------------------------------------------------------------------ event-driven wake-ups
+def test_a_wake_event_runs_on_wake_between_deadlines_without_moving_them():
+    """Period 3 s on the real clock: each wake event set after a tick is served before the next
+    tick (the order of calls, not their times, is asserted); the ticks stay on their deadlines."""
+    stop = threading.Event()
+    wake = threading.Event()
+    calls: list[tuple[str, int]] = []
+    served = threading.Semaphore(0)
+
+    def on_wake(t, dt):
+        calls.append(("wake", t))
+        served.release()
+
+    def step(t, dt):
+        calls.append(("tick", t))
+        if sum(kind == "tick" for kind, _ in calls) == 2:
+            stop.set()
+        else:
+            wake.set()  # an arrival right after the tick, from the same thread
+
+    loop = LoopRunner(RealClock(), 3.0, step, name="wake", wake=wake, on_wake=on_wake)
+    th = loop.start_thread(stop)
+    assert served.acquire(timeout=30)
+    for _ in range(3):  # three more arrivals from another thread, each served before the next tick
+        wake.set()
+        assert served.acquire(timeout=30)
+    th.join(timeout=30)
+    kinds = [k for k, _ in calls]
+    assert kinds == ["tick", "wake", "wake", "wake", "wake", "tick"], kinds
+    assert loop.wakes_total == 4 and loop.stats()["wakes_total"] == 4 and loop.ticks_total == 2
+    ticks = [t for k, t in calls if k == "tick"]
+    assert all(ticks[0] < t < ticks[1] for k, t in calls if k == "wake")
+
+
+def test_wake_and_on_wake_go_together():
+    with pytest.raises(ValueError, match="go together"):
+        LoopRunner(ManualClock(), 0.01, lambda t, dt: None, wake=threading.Event())
+
+
+def test_node_runner_wake_runs_the_waking_tasks_with_their_own_dt():
+    from daemon.runtime.scheduler import NodeRunner, Task
+
+    calls = []
+    box = object()
+
+    class Node:
+        def all_tasks(self):
+            return [Task("periodic", 0.01, lambda t, dt: calls.append(("periodic", t, dt))),
+                    Task("woken", 0.005, lambda t, dt: calls.append(("woken", t, dt)), wake=box)]
+
+    runner = NodeRunner(Node())
+    assert runner.base_period_s == 0.005 and runner.wake_boxes() == [box]
+    runner.tick(0, 0.005)  # both run; dt = their periods on a first run
+    runner.wake(2 * MS)  # only the waking task, dt since its own last run
+    runner.tick(5 * MS, 0.005)  # the waking task again (every tick), dt since the wake
+    assert calls == [("periodic", 0, 0.01), ("woken", 0, 0.005), ("woken", 2 * MS, 0.002), ("woken", 5 * MS, 0.003)]

@@ -1,4 +1,4 @@
-"""The assist node: TTC force commands computed on every scan.
+"""The assist node: TTC force commands computed on every scan, as soon as it arrives.
 
 Reads ``robot/scan``, ``robot/odom`` (the response velocities v_res, omega_res of eq. 22-23)
 and ``device/cmd_vel`` (the commanded velocities, which the conventional method uses); publishes
@@ -42,7 +42,9 @@ class AssistNode(Node):
         self.seq = 0
 
     def tasks(self) -> list[Task]:
-        return [Task("assist", 1.0 / self.config.assist.poll_hz, self.poll)]
+        # event-driven in real time: a scan's arrival runs poll at once (the period is the
+        # staleness check); the virtual executor keeps the periodic poll
+        return [Task("assist", 1.0 / self.config.assist.poll_hz, self.poll, wake=self.scan_in.mailbox)]
 
     def deactivate(self, t_ns: int) -> None:
         self.publish_zero(t_ns, "off")

@@ -1,11 +1,16 @@
 """What every node shares: declared tasks, monitored subscriptions, status and runtime config.
 
-A node declares its periodic tasks (:class:`Task`), its subscriptions (:meth:`Node.subscribe`,
-latest-value mailboxes decoded strictly, with per-key counters) and its publishers.  An
-executor drives it: :class:`NodeRunner` calls the due tasks from one base tick, so the same node
-runs in a real-time process (``daemon.runtime.host``) or in virtual time.  Status queries and
-runtime parameter changes are served from the node's own loop (the ``service`` task), never
-from a network callback.
+A node declares its periodic tasks (:class:`~daemon.runtime.scheduler.Task`), its
+subscriptions (:meth:`Node.subscribe`, latest-value mailboxes decoded strictly, with per-key
+counters) and its publishers.  An executor drives it
+(:class:`~daemon.runtime.scheduler.NodeRunner`), so the same node runs in a real-time process
+(``daemon.runtime.host``) or in virtual time.  Status queries and runtime parameter changes are
+served from the node's own loop (the ``service`` task), never from a network callback, at a
+bounded cost per tick: at most QUERIES_PER_SERVICE of each kind (the rest wait in the bounded
+query inbox, which refuses and counts what does not fit), status answered from a snapshot
+rebuilt at most every STATUS_REFRESH_S, and no exception from one query leaves the service
+(caught, counted, reported in status under ``queries``).  The config queries themselves are
+:mod:`daemon.nodes.config_query`.
 """
 
 from __future__ import annotations
@@ -16,34 +21,26 @@ import logging
 import math
 import os
 import socket
-from dataclasses import dataclass
-from fractions import Fraction
 from typing import Any, Callable
 
 import numpy as np
 
-import dataclasses
 import zlib
 
-from daemon.config import LINKS, ConfigError, LatencyParams, parse_override
-from daemon.runtime.shaping import LinkLatency, LinkShaper
+from daemon.config import LINKS
+from daemon.nodes.config_query import answer_config
+from daemon.runtime.scheduler import Task
+from daemon.runtime.shaping import LinkShaper
 from daemon.messages import DecodeError
-from daemon.params import ParamError, build
 
 log = logging.getLogger("ttc_assist")
 
 LATENCY_WINDOW = 256  # samples kept per key for latency percentiles
 SERVICE_PERIOD_S = 0.05  # status queries, config changes, watchdog: 20 Hz
+QUERIES_PER_SERVICE = 8  # status (and, separately, config) queries answered per service tick: <= 160/s
+QUERY_INBOX = 16  # pending queries of each kind; more are refused (unanswered) and counted
+STATUS_REFRESH_S = 0.1  # the status snapshot is rebuilt at most this often (10 Hz)
 REJECT_LOG_INTERVAL_NS = 1_000_000_000  # log a rejected payload at most once a second per key
-
-
-@dataclass(frozen=True)
-class Task:
-    """A periodic piece of node work: ``fn(t_ns, dt_s)`` every ``period_s``."""
-
-    name: str
-    period_s: float
-    fn: Callable[[int, float], None]
 
 
 class SampleWindow:
@@ -91,6 +88,11 @@ class Subscription:
         self.out_of_order = 0  # replayed or older than the last accepted message: dropped
         self._first_seq: int | None = None
         self._delivered0 = 0
+
+    @property
+    def mailbox(self):
+        """The bus mailbox this subscription reads (an executor may set its ``waker``)."""
+        return self._mailbox
 
     def poll(self):
         """The newest valid message that arrived since the last poll, else None."""
@@ -173,8 +175,12 @@ class Node:
         self.loop_stats: Callable[[], dict] = lambda: {}
         self.service_hooks: list[Callable[[int], None]] = []
         self.shapers: dict[str, LinkShaper] = {}  # links this node sends on, with injection
-        self._status_q = bus.queryable(self.key(f"{self.name}/status"))
-        self._config_q = bus.queryable(self.key(f"{self.name}/config/**"))
+        self._status_q = bus.queryable(self.key(f"{self.name}/status"), QUERY_INBOX)
+        self._config_q = bus.queryable(self.key(f"{self.name}/config/**"), QUERY_INBOX)
+        self.queries = {"answered": 0, "failed": 0, "last_error": ""}
+        self._query_log_ns = -REJECT_LOG_INTERVAL_NS
+        self._snapshot: bytes | None = None  # the last status document, JSON
+        self._snapshot_ns = 0
 
     # ---- wiring helpers --------------------------------------------------------------------
     def key(self, suffix: str) -> str:
@@ -222,13 +228,39 @@ class Node:
 
     # ---- service: status and runtime parameters, from the node's own loop ------------------
     def service(self, t_ns: int, dt: float) -> None:
-        """Answer pending queries and run hooks (e.g. the watchdog).  Runs in the node's loop."""
-        while (q := self._status_q.try_recv()) is not None:
-            q.reply(json.dumps(self.status(t_ns)).encode())
-        while (q := self._config_q.try_recv()) is not None:
-            self._answer_config(q)
+        """Answer pending queries (a bounded number) and run hooks (e.g. the watchdog)."""
+        self._answer(self._status_q, self._answer_status, t_ns)
+        self._answer(self._config_q, lambda q, _t: answer_config(self, q), t_ns)
         for hook in self.service_hooks:
             hook(t_ns)
+
+    def _answer(self, inbox, answer: Callable[[Any, int], None], t_ns: int) -> None:
+        """At most QUERIES_PER_SERVICE queries of ``inbox``; an exception while answering one is
+        counted, logged (at most once a second) and answered with an error, never raised."""
+        for _ in range(QUERIES_PER_SERVICE):
+            q = inbox.try_recv()
+            if q is None:
+                return
+            try:
+                answer(q, t_ns)
+                self.queries["answered"] += 1
+            except Exception as err:  # noqa: BLE001 - one query must never end the loop
+                self.queries["failed"] += 1
+                self.queries["last_error"] = f"{type(err).__name__}: {err}"[:200]
+                if t_ns - self._query_log_ns >= REJECT_LOG_INTERVAL_NS:
+                    self._query_log_ns = t_ns
+                    log.warning("query %s failed: %s (%d so far)", q.key[:120], self.queries["last_error"],
+                                self.queries["failed"])
+                q.reply_err(f"{self.name}: internal error answering the query ({type(err).__name__}); counted in status")
+            finally:
+                q.close()  # finished now, answered or not (a node that stays silent too)
+
+    def _answer_status(self, q, t_ns: int) -> None:
+        """Reply from the snapshot, rebuilt when older than STATUS_REFRESH_S."""
+        if self._snapshot is None or t_ns - self._snapshot_ns >= STATUS_REFRESH_S * 1e9:
+            self._snapshot_ns = t_ns
+            self._snapshot = json.dumps(self.status(t_ns)).encode()
+        q.reply(self._snapshot)
 
     def status(self, now_ns: int) -> dict:
         return {
@@ -241,141 +273,10 @@ class Node:
             "links": {suffix: sub.status(now_ns) for suffix, sub in self.links.items()},
             "rejected": {suffix: sub.rejected for suffix, sub in self.links.items()},
             "injected": {link: sh.status() for link, sh in self.shapers.items()},
+            "queries": {**self.queries, "refused_full": self._status_q.dropped + self._config_q.dropped},
             **self.node_status(now_ns),
         }
 
     def runtime_params(self) -> dict[str, dict[str, Any]]:
         d = self.config.to_dict()
         return {s: d[s] for s in self.runtime_sections}
-
-    def _answer_config(self, q) -> None:
-        """``{ns}/{node}/config/{section}/{key}``: no payload reads, a payload (TOML literal,
-        as for ``--set``) changes the value.  Replies JSON; a refusal is a reply_err with the
-        reason and changes nothing.  Keys of other nodes' sections get no reply."""
-        prefix = self.key(f"{self.name}/config")
-        # the query may name this node or a wildcard ({ns}/*/config/...): take what follows
-        rest = q.key[len(self.ns) + 1:].split("/config", 1)
-        path = rest[1].strip("/").split("/") if len(rest) == 2 else []
-        if path[:1] == ["latency"]:
-            self._answer_latency(q, prefix, path[1:])
-            return
-        params = self.runtime_params()
-        if path in ([], [""], ["**"]) and not q.payload:
-            q.reply(json.dumps(params).encode(), key=f"{prefix}/**")
-            return
-        if len(path) != 2 or path[0] not in params:
-            if len(path) == 2 and path[0] in self.config.to_dict():
-                return  # another node's section: stay silent
-            q.reply_err(f"{'/'.join(path)}: not a runtime parameter of {self.name} "
-                        f"(sections: {', '.join(self.runtime_sections)})")
-            return
-        section, name = path
-        if name not in params[section]:
-            q.reply_err(f"{section}.{name}: unknown key (known: {', '.join(sorted(params[section]))})")
-            return
-        if not q.payload:
-            q.reply(json.dumps({f"{section}.{name}": params[section][name]}).encode(), key=f"{prefix}/{section}/{name}")
-            return
-        try:
-            _, value = parse_override(f"{section}.{name}={q.payload.decode()}")
-            self.config = self.config.replace(section, **{name: value})
-            self.on_config(section)
-        except (ConfigError, ParamError, UnicodeDecodeError, ValueError) as err:
-            q.reply_err(f"{section}.{name}: refused: {getattr(err, 'message', err)}")
-            return
-        new = getattr(getattr(self.config, section), name)
-        log.info("runtime parameter %s.%s = %r", section, name, new)
-        q.reply(json.dumps({f"{section}.{name}": new, "ok": True}).encode(), key=f"{prefix}/{section}/{name}")
-
-    def _answer_latency(self, q, prefix: str, path: list[str]) -> None:
-        """``.../config/latency/<link>/<key>``: read or change the injection of a link this node
-        sends on (other nodes stay silent, so exactly the sender answers)."""
-        link, name = "/".join(path[:-1]), (path[-1] if path else "")
-        if link not in self.shapers:
-            if (not path or path == ["**"]) and self.shapers:
-                q.reply(json.dumps({k: dataclasses.asdict(sh.params) for k, sh in self.shapers.items()}).encode(),
-                        key=f"{prefix}/latency")
-            return
-        current = dataclasses.asdict(self.shapers[link].params)
-        if name not in current:
-            q.reply_err(f"latency.{link}.{name}: unknown key (known: {', '.join(current)})")
-            return
-        key = f"{prefix}/latency/{link}/{name}"
-        if not q.payload:
-            q.reply(json.dumps({f"latency.{link}.{name}": current[name]}).encode(), key=key)
-            return
-        try:
-            _, value = parse_override(f"latency.{link}.{name}={q.payload.decode()}")
-            new = build(LinkLatency, {**current, name: value}, f'latency."{link}"')
-        except (ConfigError, ParamError, UnicodeDecodeError, ValueError) as err:
-            q.reply_err(f"latency.{link}.{name}: refused: {getattr(err, 'message', err)}")
-            return
-        links = {**self.config.latency.links, link: new}
-        self.config = dataclasses.replace(self.config, latency=LatencyParams(links=links))
-        self.shapers[link].params = new
-        log.info("latency injection %s: %s", link, new)
-        q.reply(json.dumps({f"latency.{link}.{name}": getattr(new, name), "ok": True}).encode(), key=key)
-
-
-class NodeRunner:
-    """Runs a node's tasks from one base tick (the greatest common divisor of their periods).
-
-    ``tick(t_ns, dt)`` is what an executor calls every base period; each task runs on every
-    k-th tick and receives the measured time since its own previous run.
-    """
-
-    def __init__(self, node: Node):
-        self.node = node
-        self.tasks = node.all_tasks()
-        periods = [Fraction(t.period_s).limit_denominator(1_000_000) for t in self.tasks]
-        base = periods[0]
-        for p in periods[1:]:
-            base = Fraction(math.gcd(base.numerator * p.denominator, p.numerator * base.denominator),
-                            base.denominator * p.denominator)
-        self.base_period_s = float(base)
-        self._every = [max(1, round(float(p / base))) for p in periods]
-        self._last = [None] * len(self.tasks)
-        self._k = 0
-        self._sched_for = None  # the tasks list the schedule below was built for
-        self._sched: list = []
-
-    _MAX_CYCLE = 100_000  # longer task cycles use the plain loop
-
-    def _schedule(self):
-        """Per phase of the task cycle (lcm of the task multiples), the indices of the due
-        tasks in order; None when the cycle is too long.  Rebuilt if ``tasks`` is replaced."""
-        every = self._every
-        cycle = 1
-        for e in every:
-            cycle = cycle * e // math.gcd(cycle, e)
-            if cycle > self._MAX_CYCLE:
-                break
-        tasks = self.tasks
-        if cycle > self._MAX_CYCLE or len(every) != len(tasks):
-            sched = None
-        else:
-            sched = [tuple(i for i in range(len(tasks)) if k % every[i] == 0) for k in range(cycle)]
-        self._sched_for = tasks
-        self._sched = sched
-        return sched
-
-    def tick(self, t_ns: int, dt: float) -> None:
-        """Run every task that is due on this tick.  For the device this is the 1 kHz path."""
-        k = self._k
-        self._k = k + 1
-        tasks = self.tasks
-        sched = self._sched if self._sched_for is tasks else self._schedule()
-        if sched is None:
-            for i, task in enumerate(tasks):
-                if k % self._every[i]:
-                    continue
-                last = self._last[i]
-                self._last[i] = t_ns
-                task.fn(t_ns, task.period_s if last is None else (t_ns - last) * 1e-9)
-            return
-        lasts = self._last
-        for i in sched[k % len(sched)]:  # the same tasks, in the same order, as the loop above
-            task = tasks[i]
-            last = lasts[i]
-            lasts[i] = t_ns
-            task.fn(t_ns, task.period_s if last is None else (t_ns - last) * 1e-9)

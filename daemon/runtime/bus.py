@@ -73,19 +73,23 @@ class BusError(RuntimeError):
 
 # ================================================================== mailboxes (shared types)
 class Latest:
-    """Latest-value mailbox.  The delivery side only stores ``(payload, arrival_ns)``."""
+    """Latest-value mailbox.  The delivery side only stores ``(payload, arrival_ns)`` and, if
+    the owner set ``waker`` (a :class:`threading.Event`), sets it: an event-driven loop wakes."""
 
-    __slots__ = ("key", "_slot", "_taken", "received")
+    __slots__ = ("key", "_slot", "_taken", "received", "waker")
 
     def __init__(self, key: str):
         self.key = key
         self._slot: tuple[bytes, int] | None = None
         self._taken: tuple[bytes, int] | None = None
         self.received = 0  # samples delivered (informational)
+        self.waker: threading.Event | None = None
 
     def _deliver(self, payload: bytes, arrival_ns: int) -> None:
         self._slot = (payload, arrival_ns)  # one atomic store: no lock needed
         self.received += 1
+        if self.waker is not None:
+            self.waker.set()
 
     def take(self) -> tuple[bytes, int] | None:
         """The newest ``(payload, arrival_ns)`` not returned before, else None."""
@@ -519,6 +523,8 @@ class ZenohBus:
             t = mono()
             box._slot = (sample.payload.to_bytes(), t)
             box.received += 1
+            if box.waker is not None:
+                box.waker.set()
 
         self._keep(self.session.declare_subscriber(key, on_sample))
         return box

@@ -1,7 +1,8 @@
 """Run one node as an OS process in real time: ``ttc-assist run device|robot|assist``.
 
 One Zenoh session, one loop thread (:class:`LoopRunner` on absolute deadlines driving the
-node's :class:`NodeRunner`), the main thread for signals and sd_notify STATUS.  Order:
+node's :class:`NodeRunner`; between deadlines it also runs the tasks that wake on an arrival,
+e.g. the assist on a scan), the main thread for signals and sd_notify STATUS.  Order:
 
 1. session and node built, ``gc.freeze()`` (no full collection in the loop later);
 2. the loop starts; after its first tick the liveliness token ``{ns}/alive/{node}`` is
@@ -24,7 +25,7 @@ import signal
 import threading
 import time
 
-from daemon.nodes.base import NodeRunner
+from daemon.runtime.scheduler import NodeRunner
 from daemon.runtime.bus import ZenohBus, mesh_config, mesh_ports
 from daemon.runtime.clock import RealClock
 from daemon.runtime.loop import LoopRunner
@@ -90,8 +91,12 @@ def run_node(name: str, config) -> int:
     runner = NodeRunner(node)
     hang = Hang()
     rt = config.system.device_rt_priority if name == "device" else 0
+    wake = threading.Event() if runner.wakers else None  # set by the wake mailboxes' callbacks
+    for box in runner.wake_boxes():
+        box.waker = wake
     loop = LoopRunner(clock, runner.base_period_s, hang.wrap(runner.tick), name=f"{name}-loop",
-                      window_s=config.system.loop_window_s, rt_priority=rt)
+                      window_s=config.system.loop_window_s, rt_priority=rt,
+                      wake=wake, on_wake=hang.wrap(runner.wake) if wake else None)
     node.loop_stats = loop.stats
     notifier = Notifier()
     petter = WatchdogPetter(notifier)
