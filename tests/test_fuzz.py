@@ -7,16 +7,17 @@ and we check: nothing raised, the rejection was counted, and no bad value reache
 """
 
 import math
+import threading
 
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from daemon import config
-from daemon.messages import CLOCK_DOMAIN, INCARNATION, AssistForce, CmdVel, DecodeError, Odom, Scan
+from daemon.messages import AssistForce, CmdVel, DecodeError, Odom, Scan
 from daemon.runtime.scheduler import NodeRunner
-from daemon.runtime.bus import BusError, InMemoryNetwork
+from daemon.runtime.bus import InMemoryNetwork, Replies, _MemQuery
 from daemon.runtime.clock import ManualClock
 from daemon.runtime.host import node_class
 
