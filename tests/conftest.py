@@ -3,6 +3,15 @@ import pytest
 from system import System
 
 
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    """Keep each phase's report on the test item (``item.rep_call``): a fixture can then tell
+    at teardown whether the test itself passed (pytest's documented recipe)."""
+    rep = yield
+    setattr(item, f"rep_{rep.when}", rep)
+    return rep
+
+
 @pytest.fixture
 def system():
     """A fresh system under test (free ports, own namespace); every process is stopped after."""

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import os
+import random
+import socket
 import subprocess
 import sys
 import threading
@@ -20,10 +22,51 @@ from daemon import config as config_mod
 from daemon.remote import collect_status
 from daemon.runtime.bus import ZenohBus
 from daemon.runtime.host import zenoh_settings
-from daemon.runtime.proc import free_port_base, stop_process_groups
+from daemon.runtime.proc import stop_process_groups
 
 ROOT = Path(__file__).resolve().parent.parent
 DEADLINE_S = 30.0  # generous: a shared 2-core VM stalls now and then
+PORTS_PER_SYSTEM = 3  # zenoh.port_base + 0/1/2: the device, robot and assist listeners
+_handed_out: set[int] = set()
+
+
+def free_port_base(count: int = PORTS_PER_SYSTEM) -> int:
+    """``count`` consecutive TCP ports on 127.0.0.1, free now and never handed out before by
+    this process.
+
+    Safe under pytest-xdist and next to other test runs: the ports come from below the kernel's
+    ephemeral range (so no outgoing connection of any process is given one of them between this
+    check and the nodes' bind), each xdist worker draws from its own slice, and within the slice
+    the start is random (another test run on the machine draws elsewhere) and every base is
+    checked free by binding all its ports.
+    """
+    with open("/proc/sys/net/ipv4/ip_local_port_range") as fh:
+        ephemeral_lo = int(fh.read().split()[0])
+    lo, hi = max(1024, ephemeral_lo - 12_000), ephemeral_lo
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+    width = (hi - lo) // max(workers, 1)
+    bases = list(range(lo + worker * width, lo + (worker + 1) * width - count, count))
+    start = random.Random(os.getpid() ^ time.monotonic_ns()).randrange(len(bases))
+    for base in bases[start:] + bases[:start]:
+        if base not in _handed_out and _all_free(base, count):
+            _handed_out.add(base)
+            return base
+    raise RuntimeError(f"no {count} consecutive free ports in {lo + worker * width}..{lo + (worker + 1) * width}")
+
+
+def _all_free(base: int, count: int) -> bool:
+    socks = []
+    try:
+        for port in range(base, base + count):
+            socks.append(sock := socket.socket())
+            sock.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for sock in socks:
+            sock.close()
 
 
 def wait_for(predicate, timeout_s: float = DEADLINE_S, interval_s: float = 0.05, what: str = "condition"):
@@ -38,7 +81,9 @@ def wait_for(predicate, timeout_s: float = DEADLINE_S, interval_s: float = 0.05,
         except Exception as exc:  # noqa: BLE001 - remembered and reported on timeout
             last_exc = exc
         time.sleep(interval_s)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}" + (f" (last error: {last_exc!r})" if last_exc else ""))
+    raise AssertionError(
+        f"timed out after {timeout_s} s waiting for {what}" + (f" (last error: {last_exc!r})" if last_exc else "")
+    )
 
 
 class Output:
@@ -73,10 +118,19 @@ class System:
     def args(self) -> list[str]:
         return [f"--set={o}" for o in self.overrides]
 
-    def start(self, *command: str, env: dict | None = None) -> subprocess.Popen:
-        proc = subprocess.Popen([sys.executable, "-m", "daemon", *command, *self.args()], cwd=ROOT,
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                text=True, env={**os.environ, **(env or {})}, start_new_session=True)
+    def start(self, *command: str, env: dict | None = None, prefix: tuple[str, ...] = ()) -> subprocess.Popen:
+        """Start ``python -m daemon COMMAND`` with this system's settings; ``prefix`` wraps it
+        (e.g. ``("unshare", "-T", "--monotonic=-60")``: a process whose clock is 60 s behind)."""
+        proc = subprocess.Popen(
+            [*prefix, sys.executable, "-m", "daemon", *command, *self.args()],
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, **(env or {})},
+            start_new_session=True,
+        )
         self.procs.append(proc)
         self.outputs[proc.pid] = Output(proc.stderr)
         return proc
@@ -92,8 +146,13 @@ class System:
         return procs
 
     def cli(self, *command: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "daemon", *command, *self.args()], cwd=ROOT,
-                              capture_output=True, text=True, timeout=timeout)
+        return subprocess.run(
+            [sys.executable, "-m", "daemon", *command, *self.args()],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
 
     # ---- Zenoh client ------------------------------------------------------------------------
     @property
