@@ -27,10 +27,20 @@ class UsageError(Exception):
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", default=os.environ.get("TTC_ASSIST_CONFIG"),
-                        help="configuration file (TOML); default: $TTC_ASSIST_CONFIG or built-in defaults")
-    parser.add_argument("--set", dest="overrides", metavar="SECTION.KEY=VALUE", action="append", default=[],
-                        help="override one configuration key (repeatable)")
+    parser.add_argument(
+        "--config",
+        metavar="FILE",
+        default=os.environ.get("TTC_ASSIST_CONFIG"),
+        help="configuration file (TOML); default: $TTC_ASSIST_CONFIG or built-in defaults",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="SECTION.KEY=VALUE",
+        action="append",
+        default=[],
+        help="override one configuration key (repeatable)",
+    )
 
 
 def cmd_config(args, cfg) -> int:
@@ -82,7 +92,8 @@ def format_replay(s: dict) -> str:
         lines.append(
             f"  {m:<12} case 0/1/2 {100 * share['0']:5.1f} / {100 * share['1']:5.1f} / {100 * share['2']:5.1f} % of time"
             f" | TTC p10/p50/p90 {t['p10']:.1f} / {t['p50']:.1f} / {t['p90']:.1f} s, below T_th {100 * t['below_T_th_share']:.1f} %"
-            f" | peak |f_v| {r['peak_abs_f_v']:.2f} N, |f_omega| {r['peak_abs_f_omega']:.2f} N")
+            f" | peak |f_v| {r['peak_abs_f_v']:.2f} N, |f_omega| {r['peak_abs_f_omega']:.2f} N"
+        )
     if "csv" in s:
         lines.append(f"  timeline written to {s['csv']}")
     return "\n".join(lines)
@@ -138,9 +149,20 @@ def cmd_experiment(args, cfg) -> int:
         overrides.append(f"robot.world={args.world}")
         cfg = config_mod.load(args.config, overrides)
     out = Path(args.out)
-    result = run_experiment(cfg, args.config, overrides, methods=methods, subjects=subjects, out_dir=out,
-                            seed=args.seed, sweep=sweep, compare_compensation=args.compare_compensation,
-                            workers=args.workers, time_limit_s=args.time_limit, record=args.record)
+    result = run_experiment(
+        cfg,
+        args.config,
+        overrides,
+        methods=methods,
+        subjects=subjects,
+        out_dir=out,
+        seed=args.seed,
+        sweep=sweep,
+        compare_compensation=args.compare_compensation,
+        workers=args.workers,
+        time_limit_s=args.time_limit,
+        record=args.record,
+    )
     print(f"\nttc-assist experiment: {len(result['rows'])} runs; wrote:")
     for path in result["written"]:
         print(f"  {path}")
@@ -185,8 +207,9 @@ def cmd_units(args, cfg) -> int:
             for path in install(args.install, inst, config_mod.to_toml(cfg) + "\n"):
                 print(path)
         else:
-            for name, text in render_units(inst.bindir, inst.config_path, protect_home=inst.protect_home,
-                                           user=inst.user).items():
+            for name, text in render_units(
+                inst.bindir, inst.config_path, protect_home=inst.protect_home, user=inst.user
+            ).items():
                 print(f"# ---- {name}\n{text}")
     except ValueError as err:
         raise UsageError(str(err)) from None
@@ -225,8 +248,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_up)
 
     p = sub.add_parser("demo", help=cmd_demo.__doc__)
-    p.add_argument("--method", default="proposed", choices=("proposed", "conventional", "none"),
-                   help="force assist law of the run (default proposed)")
+    p.add_argument(
+        "--method",
+        default="proposed",
+        choices=("proposed", "conventional", "none"),
+        help="force assist law of the run (default proposed)",
+    )
     p.add_argument("--out", default="out/demo", metavar="DIR", help="where the run is written (default out/demo)")
     p.add_argument("--duration", type=float, default=180.0, metavar="S", help="time limit (default 180 s)")
     _common(p)
@@ -241,8 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency-sweep", metavar="MS,MS,...", help="one-way delays on the scan and force links")
     p.add_argument("--compare-compensation", action="store_true", help="also run with assist.latency_compensation")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: up to 2 cores)")
-    p.add_argument("--time-limit", type=float, default=240.0, metavar="S", help="virtual seconds per run at most (default 240)")
-    p.add_argument("--record", action="store_true", help="also record every run as MCAP into OUT/mcap/ (opens in Foxglove)")
+    p.add_argument(
+        "--time-limit", type=float, default=240.0, metavar="S", help="virtual seconds per run at most (default 240)"
+    )
+    p.add_argument(
+        "--record", action="store_true", help="also record every run as MCAP into OUT/mcap/ (opens in Foxglove)"
+    )
     _common(p)
     p.set_defaults(func=cmd_experiment)
 
@@ -269,8 +300,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("units", help=cmd_units.__doc__)
     p.add_argument("--install", metavar="DIR", help="write the units into DIR (e.g. /etc/systemd/system)")
     p.add_argument("--bindir", help="directory of the ttc-assist executable (default: this one's)")
-    p.add_argument("--unit-config", default="/etc/ttc-assist/config.toml",
-                   help="config path the units pass (--install creates it from this config when missing)")
+    p.add_argument(
+        "--unit-config",
+        default="/etc/ttc-assist/config.toml",
+        help="config path the units pass (--install creates it from this config when missing)",
+    )
     _common(p)
     p.set_defaults(func=cmd_units)
     return parser

@@ -37,19 +37,58 @@ class ConfigError(Exception):
 class SystemParams:
     namespace: str = param("ttc/robot0", doc="prefix of every Zenoh key of this system")
     log_level: str = param("info", choices=("debug", "info", "warning", "error"), doc="log verbosity")
-    loop_spin_us: int = param(0, unit="us", lo=0, hi=900, doc="busy-wait this long before each loop deadline instead of sleeping (0: sleep only; 200 gives ~1 us wake-up jitter for ~20 % of a core at 1 kHz, see README benchmarks)")
-    device_rt_priority: int = param(0, unit="", lo=0, hi=99, doc="SCHED_FIFO priority of the device's 1 kHz loop thread (0: normal scheduling); needs CAP_SYS_NICE or RLIMIT_RTPRIO, else the loop runs normally and status says sched=other")
-    loop_window_s: float = param(2.0, unit="s", lo=0.5, hi=600.0, doc="sliding window of the loop statistics in status (rate, wake-up latency, missed ticks)")
-    start_timeout_s: float = param(90.0, unit="s", lo=5.0, hi=900.0, doc="`up`: a node must say READY=1 within this after its start or it is killed and restarted (as TimeoutStartSec=); its watchdog runs only from READY=1 on")
+    loop_spin_us: int = param(
+        0,
+        unit="us",
+        lo=0,
+        hi=900,
+        doc="busy-wait this long before each loop deadline instead of sleeping (0: sleep only; 200 gives ~1 us wake-up jitter for ~20 % of a core at 1 kHz, see README benchmarks)",
+    )
+    device_rt_priority: int = param(
+        0,
+        unit="",
+        lo=0,
+        hi=99,
+        doc="SCHED_FIFO priority of the device's 1 kHz loop thread (0: normal scheduling); needs CAP_SYS_NICE or RLIMIT_RTPRIO, else the loop runs normally and status says sched=other",
+    )
+    loop_window_s: float = param(
+        2.0,
+        unit="s",
+        lo=0.5,
+        hi=600.0,
+        doc="sliding window of the loop statistics in status (rate, wake-up latency, missed ticks)",
+    )
+    start_timeout_s: float = param(
+        90.0,
+        unit="s",
+        lo=5.0,
+        hi=900.0,
+        doc="`up`: a node must say READY=1 within this after its start or it is killed and restarted (as TimeoutStartSec=); its watchdog runs only from READY=1 on",
+    )
 
 
 @dataclass(frozen=True)
 class AssistParams:
     method: str = param("proposed", choices=("proposed", "conventional", "none"), doc="force assist law")
-    poll_hz: float = param(200.0, unit="Hz", lo=10.0, hi=2000.0, doc="how often the assist checks its inputs for staleness (a scan is handled on arrival in real time; in virtual time at this rate)",
-                           startup_only="the assist loop's period is fixed when the node starts")
-    latency_compensation: bool = param(False, doc="evaluate the arcs from the pose the robot will have when the force acts (scan age + force_delay_ms); beyond the paper")
-    force_delay_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="expected one-way delay of the force link, added to the measured scan age when compensating")
+    poll_hz: float = param(
+        200.0,
+        unit="Hz",
+        lo=10.0,
+        hi=2000.0,
+        doc="how often the assist checks its inputs for staleness (a scan is handled on arrival in real time; in virtual time at this rate)",
+        startup_only="the assist loop's period is fixed when the node starts",
+    )
+    latency_compensation: bool = param(
+        False,
+        doc="evaluate the arcs from the pose the robot will have when the force acts (scan age + force_delay_ms); beyond the paper",
+    )
+    force_delay_ms: float = param(
+        0.0,
+        unit="ms",
+        lo=0.0,
+        hi=10000.0,
+        doc="expected one-way delay of the force link, added to the measured scan age when compensating",
+    )
 
 
 # The timeouts are the safety of every link: without them a cut link leaves the robot driving on
@@ -63,14 +102,42 @@ SAFE_TIMEOUT_S = 0.5
 
 @dataclass(frozen=True)
 class TimeoutParams:
-    cmd_vel: float = param(0.2, unit="s", lo=0.0, lo_open=True, hi=SAFE_TIMEOUT_S, doc="robot stops when no cmd_vel arrived for this long (at most 0.5 s: safety, see README)")
-    force: float = param(0.25, unit="s", lo=0.0, lo_open=True, hi=SAFE_TIMEOUT_S, doc="device ramps the assist force to zero after this (at most 0.5 s: safety)")
-    scan: float = param(0.25, unit="s", lo=0.0, lo_open=True, hi=SAFE_TIMEOUT_S, doc="assist goes stale and commands zero force after this (at most 0.5 s: safety)")
-    force_ramp: float = param(0.1, unit="s", lo=0.001, doc="the assist force is ramped linearly to zero over the last force_ramp seconds of the force timeout")
+    cmd_vel: float = param(
+        0.2,
+        unit="s",
+        lo=0.0,
+        lo_open=True,
+        hi=SAFE_TIMEOUT_S,
+        doc="robot stops when no cmd_vel arrived for this long (at most 0.5 s: safety, see README)",
+    )
+    force: float = param(
+        0.25,
+        unit="s",
+        lo=0.0,
+        lo_open=True,
+        hi=SAFE_TIMEOUT_S,
+        doc="device ramps the assist force to zero after this (at most 0.5 s: safety)",
+    )
+    scan: float = param(
+        0.25,
+        unit="s",
+        lo=0.0,
+        lo_open=True,
+        hi=SAFE_TIMEOUT_S,
+        doc="assist goes stale and commands zero force after this (at most 0.5 s: safety)",
+    )
+    force_ramp: float = param(
+        0.1,
+        unit="s",
+        lo=0.001,
+        doc="the assist force is ramped linearly to zero over the last force_ramp seconds of the force timeout",
+    )
 
     def validate(self) -> None:
         if self.force_ramp > self.force:
-            raise ParamError("timeouts.force_ramp", f"must be <= timeouts.force ({self.force} s); got {self.force_ramp}")
+            raise ParamError(
+                "timeouts.force_ramp", f"must be <= timeouts.force ({self.force} s); got {self.force_ramp}"
+            )
 
 
 LINKS = ("device/cmd_vel", "device/state", "robot/odom", "robot/scan", "assist/force")
@@ -198,7 +265,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 def _split_key(dotted: str) -> list[str]:
     """Split ``latency.robot/scan.delay_ms`` or ``latency."robot/scan".delay_ms``."""
     if dotted.startswith("latency."):
-        rest = dotted[len("latency."):]
+        rest = dotted[len("latency.") :]
         link, _, key = rest.rpartition(".")
         return ["latency", link.strip('"'), key] if link else ["latency", rest]
     return dotted.split(".")
@@ -236,6 +303,7 @@ def load(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
 
 # --- TOML output (tomllib only reads) -------------------------------------------------------
 
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -265,5 +333,11 @@ def to_toml(config: Config, with_doc: bool = True) -> str:
     for name, cls in SECTIONS.items():
         _table(lines, name, cls, data[name], with_doc)
     for link in LINKS:
-        _table(lines, f'latency."{link}"', LinkLatency, data["latency"].get(link, dataclasses.asdict(LinkLatency())), with_doc)
+        _table(
+            lines,
+            f'latency."{link}"',
+            LinkLatency,
+            data["latency"].get(link, dataclasses.asdict(LinkLatency())),
+            with_doc,
+        )
     return "\n".join(lines)

@@ -41,8 +41,15 @@ def param(
     why the value cannot change while a node runs ("" = it can, where its section is a runtime
     section of a node); it is read once at start, or changing it could switch a safety off.
     """
-    meta = {"unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "doc": doc,
-            "startup_only": startup_only}
+    meta = {
+        "unit": unit,
+        "lo": lo,
+        "hi": hi,
+        "lo_open": lo_open,
+        "choices": choices,
+        "doc": doc,
+        "startup_only": startup_only,
+    }
     if isinstance(default, (list, dict, set)):
         return dataclasses.field(default_factory=lambda: type(default)(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)

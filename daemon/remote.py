@@ -30,8 +30,12 @@ def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S, net: bool = 
     nodes = {}
     for name in NODE_NAMES:
         doc = docs.get(name)
-        nodes[name] = {"alive": name in alive, "fresh": bool(doc) and is_fresh(name, doc, config), "status": doc,
-                       "host": (doc or {}).get("host")}
+        nodes[name] = {
+            "alive": name in alive,
+            "fresh": bool(doc) and is_fresh(name, doc, config),
+            "status": doc,
+            "host": (doc or {}).get("host"),
+        }
     out = {"namespace": ns, "nodes": nodes, "healthy": all(n["alive"] and n["fresh"] for n in nodes.values())}
     if net:
         from daemon.net.probe import collect_net, host_label
@@ -65,29 +69,37 @@ def _fmt(x, spec=".2f") -> str:
 def format_status(s: dict) -> str:
     lines = [f"namespace {s['namespace']}: {'healthy' if s['healthy'] else 'NOT healthy'}"]
     width = max([4, *(len(str(n.get("host") or "-")) for n in s["nodes"].values())])
-    lines.append(f"{'node':<8} {'host':<{width}} {'alive':<6} {'fresh':<6} {'pid':>7} {'uptime':>8} {'loop Hz':>8} {'p99 us':>8} {'missed':>7}  details")
+    lines.append(
+        f"{'node':<8} {'host':<{width}} {'alive':<6} {'fresh':<6} {'pid':>7} {'uptime':>8} {'loop Hz':>8} {'p99 us':>8} {'missed':>7}  details"
+    )
     for name, n in s["nodes"].items():
         d = n["status"] or {}
         loop = d.get("loop", {})
-        lines.append(f"{name:<8} {str(n.get('host') or '-'):<{width}} {'yes' if n['alive'] else 'NO':<6} {'yes' if n['fresh'] else 'NO':<6} "
-                     f"{d.get('pid', '-'):>7} {_fmt(d.get('uptime_s', '-'), '.1f'):>8} "
-                     f"{_fmt(loop.get('rate_hz', '-'), '.1f'):>8} {_fmt(loop.get('latency_p99_us', '-'), '.0f'):>8} "
-                     f"{loop.get('missed', '-'):>7}  {details(name, d)}")
+        lines.append(
+            f"{name:<8} {str(n.get('host') or '-'):<{width}} {'yes' if n['alive'] else 'NO':<6} {'yes' if n['fresh'] else 'NO':<6} "
+            f"{d.get('pid', '-'):>7} {_fmt(d.get('uptime_s', '-'), '.1f'):>8} "
+            f"{_fmt(loop.get('rate_hz', '-'), '.1f'):>8} {_fmt(loop.get('latency_p99_us', '-'), '.0f'):>8} "
+            f"{loop.get('missed', '-'):>7}  {details(name, d)}"
+        )
         if loop.get("sched", "other") != "other":
             lines.append(f"{'':<8} loop thread scheduled {loop['sched']}")
         for link, ls in d.get("links", {}).items():
             if not ls.get("received"):
                 lines.append(f"{'':<8} <- {link:<16} nothing received yet, rejected {ls.get('rejected')}")
                 continue
-            lines.append(f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, latency p50/p99 "
-                         f"{_fmt(ls.get('latency_ms_p50'))}/{_fmt(ls.get('latency_ms_p99'))} ms, "
-                         f"loss {_fmt(ls.get('loss'), '.1%') if ls.get('loss') is not None else '-'}, "
-                         f"received {ls.get('received')}, rejected {ls.get('rejected')}")
+            lines.append(
+                f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, latency p50/p99 "
+                f"{_fmt(ls.get('latency_ms_p50'))}/{_fmt(ls.get('latency_ms_p99'))} ms, "
+                f"loss {_fmt(ls.get('loss'), '.1%') if ls.get('loss') is not None else '-'}, "
+                f"received {ls.get('received')}, rejected {ls.get('rejected')}"
+            )
         for link, inj in d.get("injected", {}).items():
             if any(inj.get(k) for k in ("delay_ms", "jitter_ms", "loss", "outage_s")):
-                lines.append(f"{'':<8} -> {link:<16} INJECTED delay {inj['delay_ms']:g} ms + U(0, {inj['jitter_ms']:g}) ms, "
-                             f"loss {inj['loss']:.0%}, outage {inj['outage_s']:g} s every {inj['outage_every_s']:g} s; "
-                             f"dropped {inj['dropped']} of {inj['sent']}")
+                lines.append(
+                    f"{'':<8} -> {link:<16} INJECTED delay {inj['delay_ms']:g} ms + U(0, {inj['jitter_ms']:g}) ms, "
+                    f"loss {inj['loss']:.0%}, outage {inj['outage_s']:g} s every {inj['outage_every_s']:g} s; "
+                    f"dropped {inj['dropped']} of {inj['sent']}"
+                )
     if s.get("net"):
         from daemon.net.probe import format_net
 
@@ -99,15 +111,21 @@ def details(name: str, d: dict) -> str:
     if not d:
         return "no status: not running, or not answering its status query"
     if name == "device":
-        return (f"handle {_fmt(d.get('handle_m', ['-'])[0], '+.4f')}/{_fmt(d.get('handle_m', [0, '-'])[1], '+.4f')} m, "
-                f"force {_fmt(d.get('force_cmd_N', ['-'])[0], '+.2f')}/{_fmt(d.get('force_cmd_N', [0, '-'])[1], '+.2f')} N, "
-                f"v_cmd {_fmt(d.get('v_cmd'), '+.2f')} w_cmd {_fmt(d.get('omega_cmd'), '+.2f')}, assist {d.get('assist')}")
+        return (
+            f"handle {_fmt(d.get('handle_m', ['-'])[0], '+.4f')}/{_fmt(d.get('handle_m', [0, '-'])[1], '+.4f')} m, "
+            f"force {_fmt(d.get('force_cmd_N', ['-'])[0], '+.2f')}/{_fmt(d.get('force_cmd_N', [0, '-'])[1], '+.2f')} N, "
+            f"v_cmd {_fmt(d.get('v_cmd'), '+.2f')} w_cmd {_fmt(d.get('omega_cmd'), '+.2f')}, assist {d.get('assist')}"
+        )
     if name == "robot":
         p = d.get("pose", ["-"] * 3)
-        return (f"pose ({_fmt(p[0])}, {_fmt(p[1])}, {_fmt(p[2], '+.2f')}), v {_fmt(d.get('v'), '+.2f')} "
-                f"w {_fmt(d.get('omega'), '+.2f')}, collisions {d.get('collisions')}, clearance {_fmt(d.get('clearance_m'))} m")
-    return (f"{d.get('method')} {d.get('assist_state')}, case {d.get('case', '-')}, TTC {_fmt(d.get('ttc_s', '-'))} s, "
-            f"f_v {_fmt(d.get('f_v', '-'), '+.2f')} f_w {_fmt(d.get('f_omega', '-'), '+.2f')} N")
+        return (
+            f"pose ({_fmt(p[0])}, {_fmt(p[1])}, {_fmt(p[2], '+.2f')}), v {_fmt(d.get('v'), '+.2f')} "
+            f"w {_fmt(d.get('omega'), '+.2f')}, collisions {d.get('collisions')}, clearance {_fmt(d.get('clearance_m'))} m"
+        )
+    return (
+        f"{d.get('method')} {d.get('assist_state')}, case {d.get('case', '-')}, TTC {_fmt(d.get('ttc_s', '-'))} s, "
+        f"f_v {_fmt(d.get('f_v', '-'), '+.2f')} f_w {_fmt(d.get('f_omega', '-'), '+.2f')} N"
+    )
 
 
 def status(config, as_json: bool, watch: float | None, out) -> int:
@@ -170,12 +188,15 @@ def get_or_set(config, dotted: str, value: str | None) -> tuple[int, list[str]]:
     section, name = check_key(dotted, setting=value is not None)
     bus = open_client(config)
     try:
-        replies = bus.get(f"{config.system.namespace}/*/config/{section}/{name}",
-                          payload=None if value is None else value.encode(), timeout_s=QUERY_TIMEOUT_S)
+        replies = bus.get(
+            f"{config.system.namespace}/*/config/{section}/{name}",
+            payload=None if value is None else value.encode(),
+            timeout_s=QUERY_TIMEOUT_S,
+        )
     finally:
         bus.close()
     ns = config.system.namespace
-    lines = [f"{key[len(ns) + 1:].split('/')[0]}: {payload.decode(errors='replace')}" for key, payload in replies]
+    lines = [f"{key[len(ns) + 1 :].split('/')[0]}: {payload.decode(errors='replace')}" for key, payload in replies]
     errors = list(dict.fromkeys(e.decode(errors="replace") for e in getattr(replies, "errors", [])))
     if not replies and not errors:
         return 1, [f"{dotted}: no running node answered (is the system up?)"]

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from daemon import config
+
 ROOT = Path(__file__).resolve().parent.parent
 LOG = ROOT / "data" / "carmen" / "aces-corrected.log.gz"
 
@@ -43,22 +45,30 @@ def test_ttc_scenario_with_a_scan_and_the_conventional_method(tmp_path):
     inc = math.radians(270) / (n - 1)
     a0 = -math.radians(135)
     ranges = [(1.0 / math.cos(a0 + k * inc)) if math.cos(a0 + k * inc) > 0.2 else None for k in range(n)]
-    data = {"v": 0.4, "omega": 0.0, "method": "conventional",
-            "scan": {"angle_min": a0, "angle_increment": inc, "ranges": ranges, "mount": [0.0, 0.0, 0.0]}}
+    data = {
+        "v": 0.4,
+        "omega": 0.0,
+        "method": "conventional",
+        "scan": {"angle_min": a0, "angle_increment": inc, "ranges": ranges, "mount": [0.0, 0.0, 0.0]},
+    }
     out = json.loads(cli("ttc", "--scenario", write(tmp_path, data)).stdout)
     assert out["method"] == "conventional" and out["case"] == 2
-    assert out["f_v"] == pytest.approx(-5.0 * 0.7 * (0.7 - 0.3), rel=1e-3)
+    c = config.load().conventional  # eq. 11: the wall 0.3 m inside the detection distance D_p
+    assert out["f_v"] == pytest.approx(-c.K_p * c.L_p * (c.D_p - 0.3), rel=1e-3)
 
 
-@pytest.mark.parametrize("data, field", [
-    ({"v": "fast", "omega": 0.0, "points": []}, "v"),
-    ({"v": 0.4, "points": []}, "omega"),
-    ({"v": 0.4, "omega": 0.0}, "points"),
-    ({"v": 0.4, "omega": 0.0, "points": [[1.0, "x"]]}, "points"),
-    ({"v": 0.4, "omega": 0.0, "points": [], "colour": 1}, "colour"),
-    ({"v": 0.4, "omega": 0.0, "points": [], "method": "magic"}, "method"),
-    ("{not json", "JSON"),
-])
+@pytest.mark.parametrize(
+    "data, field",
+    [
+        ({"v": "fast", "omega": 0.0, "points": []}, "v"),
+        ({"v": 0.4, "points": []}, "omega"),
+        ({"v": 0.4, "omega": 0.0}, "points"),
+        ({"v": 0.4, "omega": 0.0, "points": [[1.0, "x"]]}, "points"),
+        ({"v": 0.4, "omega": 0.0, "points": [], "colour": 1}, "colour"),
+        ({"v": 0.4, "omega": 0.0, "points": [], "method": "magic"}, "method"),
+        ("{not json", "JSON"),
+    ],
+)
 def test_bad_scenario_is_one_line_naming_the_field(tmp_path, data, field):
     proc = cli("ttc", "--scenario", write(tmp_path, data))
     assert proc.returncode == 2

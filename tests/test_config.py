@@ -20,7 +20,15 @@ def test_shipped_config_toml_is_the_schema_defaults():
 
 def test_every_table_parameter_appears_under_its_paper_name():
     d = config.load().to_dict()
-    table1 = {"V_max": 0.45, "V_min": 0.0, "Omega_max": 1.5, "Omega_min": -1.5, "dV_max": 1.0, "dOmega_max": 2.0, "D": 0.19}
+    table1 = {
+        "V_max": 0.45,
+        "V_min": 0.0,
+        "Omega_max": 1.5,
+        "Omega_min": -1.5,
+        "dV_max": 1.0,
+        "dOmega_max": 2.0,
+        "D": 0.19,
+    }
     assert {k: d["robot"][k] for k in table1} == table1
     table2 = {"Omega_th": 0.01, "R_th": 0.7, "N": 21, "T_th": 10.0, "G_LPF": 1.0}
     assert {k: d["proposed"][k] for k in table2} == table2
@@ -65,7 +73,7 @@ def test_toml_syntax_error_names_the_file(tmp_path):
 
 
 def test_set_overrides_any_key_and_is_validated():
-    cfg = config.load(None, ["robot.V_max=0.3", "assist.method=conventional", 'latency.robot/scan.delay_ms=80'])
+    cfg = config.load(None, ["robot.V_max=0.3", "assist.method=conventional", "latency.robot/scan.delay_ms=80"])
     assert cfg.robot.V_max == 0.3 and cfg.assist.method == "conventional"
     assert cfg.latency.of("robot/scan").delay_ms == 80.0
     with pytest.raises(config.ConfigError) as err:
@@ -76,15 +84,22 @@ def test_set_overrides_any_key_and_is_validated():
 def test_cli_reports_bad_config_in_one_line_with_exit_2(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text("[device]\nL_max = -0.1\n")
-    proc = subprocess.run([sys.executable, "-m", "daemon", "config", "--config", str(path)],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "daemon", "config", "--config", str(path)], capture_output=True, text=True, cwd=ROOT
+    )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "device.L_max" in proc.stderr and str(path) in proc.stderr
     assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.parametrize("value, words", [("[" * 3000, "nested deeper than 8"), ("{a=" * 1000, "nested deeper than 8"),
-                                          ("1" * 5000, "value too long (5000 characters")])
+@pytest.mark.parametrize(
+    "value, words",
+    [
+        ("[" * 3000, "nested deeper than 8"),
+        ("{a=" * 1000, "nested deeper than 8"),
+        ("1" * 5000, "value too long (5000 characters"),
+    ],
+)
 def test_a_value_too_long_or_too_deep_is_refused_before_the_toml_parser(monkeypatch, value, words):
     monkeypatch.setattr(config.tomllib, "loads", lambda *a: pytest.fail("the value reached the TOML parser"))
     with pytest.raises(config.ConfigError) as err:

@@ -14,9 +14,25 @@ from daemon.runtime.loop import LoopRunner
 MS = 1_000_000
 
 STATS_KEYS = {
-    "name", "period_s", "target_hz", "rate_hz", "latency_p50_us", "latency_p99_us",
-    "latency_p999_us", "latency_max_us", "step_p50_us", "step_p99_us", "step_max_us", "missed", "window_ticks",
-    "ticks_total", "missed_total", "heartbeat_ns", "running", "sched", "wakes_total",
+    "name",
+    "period_s",
+    "target_hz",
+    "rate_hz",
+    "latency_p50_us",
+    "latency_p99_us",
+    "latency_p999_us",
+    "latency_max_us",
+    "step_p50_us",
+    "step_p99_us",
+    "step_max_us",
+    "missed",
+    "window_ticks",
+    "ticks_total",
+    "missed_total",
+    "heartbeat_ns",
+    "running",
+    "sched",
+    "wakes_total",
 }
 
 
@@ -303,8 +319,10 @@ def test_node_runner_wake_runs_the_waking_tasks_with_their_own_dt():
 
     class Node:
         def all_tasks(self):
-            return [Task("periodic", 0.01, lambda t, dt: calls.append(("periodic", t, dt))),
-                    Task("woken", 0.005, lambda t, dt: calls.append(("woken", t, dt)), wake=box)]
+            return [
+                Task("periodic", 0.01, lambda t, dt: calls.append(("periodic", t, dt))),
+                Task("woken", 0.005, lambda t, dt: calls.append(("woken", t, dt)), wake=box),
+            ]
 
     runner = NodeRunner(Node())
     assert runner.base_period_s == 0.005 and runner.wake_boxes() == [box]

@@ -41,16 +41,20 @@ def same_nodes_healthy(sut) -> None:
     assert {n: s["nodes"][n]["status"]["pid"] for n in NODES} == sut.pids, "a node was restarted or replaced"
 
 
-@pytest.mark.parametrize("key, value, words", [
-    ("proposed.T_th", "-1", "proposed.T_th: refused: must be > 0.0 s; got -1.0"),
-    ("nosuch.key", "1", "nosuch.key: unknown parameter"),
-    ("robot.V_max", "1", "robot.V_max: not settable at run time"),
-    ("assist.poll_hz", "100", "assist.poll_hz: not settable at run time"),
-    ("timeouts.cmd_vel", "1e9", "timeouts.cmd_vel: refused: must be <= 0.5 s"),
-    ("timeouts.force", "inf", "timeouts.force: refused: must be finite"),
-    ("timeouts.cmd_vel", "[" * 3000, "timeouts.cmd_vel: refused: value nested deeper than 8 levels"),
-    ("timeouts.scan", "1" * 100_000, "timeouts.scan: refused: value too long"),
-], ids=["bad-value", "unknown-key", "not-runtime", "startup-only", "unsafe-timeout", "inf", "nested", "huge"])
+@pytest.mark.parametrize(
+    "key, value, words",
+    [
+        ("proposed.T_th", "-1", "proposed.T_th: refused: must be > 0.0 s; got -1.0"),
+        ("nosuch.key", "1", "nosuch.key: unknown parameter"),
+        ("robot.V_max", "1", "robot.V_max: not settable at run time"),
+        ("assist.poll_hz", "100", "assist.poll_hz: not settable at run time"),
+        ("timeouts.cmd_vel", "1e9", "timeouts.cmd_vel: refused: must be <= 0.5 s"),
+        ("timeouts.force", "inf", "timeouts.force: refused: must be finite"),
+        ("timeouts.cmd_vel", "[" * 3000, "timeouts.cmd_vel: refused: value nested deeper than 8 levels"),
+        ("timeouts.scan", "1" * 100_000, "timeouts.scan: refused: value too long"),
+    ],
+    ids=["bad-value", "unknown-key", "not-runtime", "startup-only", "unsafe-timeout", "inf", "nested", "huge"],
+)
 def test_a_refused_set_is_one_line_naming_the_key_with_exit_2(sut, key, value, words):
     line = one_line_error(sut.cli("set", key, value))
     assert words in line and line.count("refused") <= 1, line
@@ -107,8 +111,10 @@ def test_the_assist_is_woken_by_each_scan(sut):
     """The assist runs on a scan's arrival, not on its next poll: its loop counts a wake-up for
     (nearly) every scan it received."""
     a0 = sut.node("assist")
-    wait_for(lambda: sut.node("assist")["links"]["robot/scan"]["received"] > a0["links"]["robot/scan"]["received"] + 40,
-             what="40 more scans")
+    wait_for(
+        lambda: sut.node("assist")["links"]["robot/scan"]["received"] > a0["links"]["robot/scan"]["received"] + 40,
+        what="40 more scans",
+    )
     a1 = sut.node("assist")
     scans = a1["links"]["robot/scan"]["received"] - a0["links"]["robot/scan"]["received"]
     wakes = a1["loop"]["wakes_total"] - a0["loop"]["wakes_total"]

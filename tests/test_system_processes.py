@@ -41,8 +41,10 @@ def test_obstacle_ahead_gives_a_force_and_switching_method_changes_it(make_syste
     # the operator holds the handle straight ahead; the cabinet in the top corridor is ahead
     sut = make_system("operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0")
     sut.run_nodes()
-    dev = wait_for(lambda: (d := sut.node("device")) and abs(d.get("force_cmd_N", [0, 0])[1]) > 0.05 and d,
-                   what="proposed assist: angular force at the device")
+    dev = wait_for(
+        lambda: (d := sut.node("device")) and abs(d.get("force_cmd_N", [0, 0])[1]) > 0.05 and d,
+        what="proposed assist: angular force at the device",
+    )
     assert sut.node("assist")["case"] in (1, 2)
     assert dev["force_cmd_N"][0] == pytest.approx(0.0, abs=1e-9) or sut.node("assist")["case"] == 2
     # an invalid value is refused with a reason and changes nothing
@@ -52,8 +54,10 @@ def test_obstacle_ahead_gives_a_force_and_switching_method_changes_it(make_syste
     # switching to the conventional method at run time: translational force only
     replies = sut.set_param("assist.method", "conventional")
     assert list(replies) and not replies.errors
-    wait_for(lambda: (d := sut.node("device"))["force_cmd_N"][0] < -0.05 and abs(d["force_cmd_N"][1]) < 1e-9,
-             what="conventional: f_v < 0 and f_omega = 0 at the device")
+    wait_for(
+        lambda: (d := sut.node("device"))["force_cmd_N"][0] < -0.05 and abs(d["force_cmd_N"][1]) < 1e-9,
+        what="conventional: f_v < 0 and f_omega = 0 at the device",
+    )
     assert sut.node("assist")["method"] == "conventional"
     # and a gain read back through get
     proc = sut.cli("set", "proposed.K_omega", "2.5")
@@ -116,8 +120,10 @@ def test_up_restarts_a_killed_node(make_system):
     before = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy"))
     for name in ("robot", "assist", "device"):
         os.kill(before[name], signal.SIGKILL)
-        s = wait_for(lambda: (st := sut.status())["healthy"] and node_pids(st).get(name) != before[name] and st,
-                     what=f"{name} restarted and system healthy")
+        s = wait_for(
+            lambda: (st := sut.status())["healthy"] and node_pids(st).get(name) != before[name] and st,
+            what=f"{name} restarted and system healthy",
+        )
         assert node_pids(s)[name] != before[name]
 
 

@@ -318,7 +318,8 @@ def measure_end_to_end(system: BenchSystem, say) -> Section:
 
     s = Section("end to end: scan published -> force applied at the device")
     ref = scan_link["latency_ms_p50"] + force_link["latency_ms_p50"]
-    s.add("p50, nothing injected", e0["p50"], "ms", "scan link + force link p50", ref)
+    f = s.add("p50, nothing injected", e0["p50"], "ms", "scan link + force link p50", ref, "<= 1.3x reference")
+    f.met = f.ratio is not None and f.ratio <= 1.3  # the assist runs on the scan's arrival: little beyond the links
     s.add("p99, nothing injected", e0["p99"], "ms", "scan link + force link p99",
           scan_link["latency_ms_p99"] + force_link["latency_ms_p99"])
     s.add(f"p50, {INJECTED_MS:.0f} ms on robot/scan", e1["p50"], "ms", "p50, nothing injected", e0["p50"])

@@ -62,7 +62,7 @@ def key_refusal(section: str, name: str, setting: bool) -> str | None:
 
 def query_path(node, key: str) -> list[str]:
     """What follows ``/config/`` in the query's key (it may name this node or a wildcard)."""
-    rest = key[len(node.ns) + 1:].split("/config", 1)
+    rest = key[len(node.ns) + 1 :].split("/config", 1)
     return rest[1].strip("/").split("/") if len(rest) == 2 else []
 
 
@@ -120,8 +120,10 @@ def answer_latency(node, q, prefix: str, path: list[str]) -> None:
     link, name = "/".join(path[:-1]), (path[-1] if path else "")
     if link not in node.shapers:
         if (not path or path == ["**"]) and node.shapers and not q.payload:
-            q.reply(json.dumps({k: dataclasses.asdict(sh.params) for k, sh in node.shapers.items()}).encode(),
-                    key=f"{prefix}/latency")
+            q.reply(
+                json.dumps({k: dataclasses.asdict(sh.params) for k, sh in node.shapers.items()}).encode(),
+                key=f"{prefix}/latency",
+            )
         elif link not in LINKS and path not in ([], ["**"]):
             q.reply_err(f"latency.{link}.{name}: unknown link (known: {', '.join(LINKS)})")
         return

@@ -29,6 +29,7 @@ from daemon.runtime.scheduler import NodeRunner
 from daemon.runtime.bus import ZenohBus, mesh_config, mesh_ports
 from daemon.runtime.clock import RealClock
 from daemon.runtime.loop import LoopRunner
+from daemon.runtime import simstate
 from daemon.runtime.sdnotify import Notifier, WatchdogPetter
 
 NODE_NAMES = ("device", "robot", "assist")
@@ -63,8 +64,7 @@ def zenoh_settings(config, node: str | None) -> dict:
 
 
 def setup_logging(config, name: str) -> None:
-    logging.basicConfig(level=config.system.log_level.upper(),
-                        format=f"ttc-assist[{name}] %(levelname)s %(message)s")
+    logging.basicConfig(level=config.system.log_level.upper(), format=f"ttc-assist[{name}] %(levelname)s %(message)s")
 
 
 class Hang:
@@ -78,6 +78,7 @@ class Hang:
             while self.on:
                 time.sleep(0.05)
             tick(t_ns, dt)
+
         return step
 
 
@@ -86,7 +87,9 @@ def run_node(name: str, config) -> int:
     clock = RealClock(spin_ns=config.system.loop_spin_us * 1000)
     bus = ZenohBus(zenoh_settings(config, name))
     node = node_class(name)(config, bus, clock)
+    keeper = simstate.attach(node, config.system.namespace)  # resume a crashed predecessor's simulated world
     from daemon.net.probe import start_probe  # {ns}/{name}/net: host and link round trips (status)
+
     probe = start_probe(bus, config, name)
     runner = NodeRunner(node)
     hang = Hang()
@@ -94,9 +97,16 @@ def run_node(name: str, config) -> int:
     wake = threading.Event() if runner.wakers else None  # set by the wake mailboxes' callbacks
     for box in runner.wake_boxes():
         box.waker = wake
-    loop = LoopRunner(clock, runner.base_period_s, hang.wrap(runner.tick), name=f"{name}-loop",
-                      window_s=config.system.loop_window_s, rt_priority=rt,
-                      wake=wake, on_wake=hang.wrap(runner.wake) if wake else None)
+    loop = LoopRunner(
+        clock,
+        runner.base_period_s,
+        hang.wrap(runner.tick),
+        name=f"{name}-loop",
+        window_s=config.system.loop_window_s,
+        rt_priority=rt,
+        wake=wake,
+        on_wake=hang.wrap(runner.wake) if wake else None,
+    )
     node.loop_stats = loop.stats
     notifier = Notifier()
     petter = WatchdogPetter(notifier)
@@ -133,6 +143,7 @@ def run_node(name: str, config) -> int:
         token.close()
     probe.close()
     bus.close()
+    simstate.detach(keeper, clean=not failed)  # a clean stop ends the simulated run
     notifier.close()
     if failed:
         log.error("%s loop ended unexpectedly", name)

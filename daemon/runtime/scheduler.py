@@ -40,8 +40,9 @@ def base_period(periods: list[float]) -> float:
     fractions = [Fraction(p).limit_denominator(1_000_000) for p in periods]
     base = fractions[0]
     for p in fractions[1:]:
-        base = Fraction(math.gcd(base.numerator * p.denominator, p.numerator * base.denominator),
-                        base.denominator * p.denominator)
+        base = Fraction(
+            math.gcd(base.numerator * p.denominator, p.numerator * base.denominator), base.denominator * p.denominator
+        )
     return float(base)
 
 
