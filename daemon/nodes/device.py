@@ -5,6 +5,10 @@ display); runs the plant, DOB, RFOB, force controller and velocity command gener
 simulated operator's hand; publishes ``device/cmd_vel`` and ``device/state`` at 100 Hz.
 When no assist force has arrived for ``timeouts.force`` seconds the force is ramped to zero over
 ``timeouts.force_ramp`` (and ramped back in the same way when forces return).
+
+A device process restarted after a crash resumes the simulated operator's route where its
+predecessor was (progress along the course and laps): :meth:`sim_state` / :meth:`resume`, kept by
+:mod:`daemon.runtime.simstate`.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import math
 
 from daemon.messages import AssistForce, CmdVel, DeviceState, Odom
 from daemon.nodes.base import Node, SampleWindow, Task, json_float
+from daemon.runtime.simstate import count, finite
 from device_sim.device import HapticDevice
 from device_sim.operator import handle_targets
 from device_sim.subject import SimulatedOperator
@@ -118,6 +123,19 @@ class DeviceNode(Node):
         self.state_out.put(DeviceState(seq=self.seq, t=t_ns, x1=out.x1, x2=out.x2, f_cmd_v=out.f_cmd1,
                                        f_cmd_omega=out.f_cmd2, f_op_v=out.f_op_hat1, f_op_omega=out.f_op_hat2,
                                        v_cmd=v, omega_cmd=w).to_bytes())
+
+    # ---- the simulated world across a restart ---------------------------------------------------
+    def sim_state(self) -> dict:
+        f = self.follower
+        return {"route_m": f.total, "progress_m": f.progress, "laps": f.laps}
+
+    def resume(self, doc: dict) -> None:
+        """Continue the operator's route where a predecessor was (``ValueError`` naming a bad
+        field, or a route of another length: another course)."""
+        f = self.follower
+        if finite(doc, "route_m", 0.0, 1e6) != f.total:
+            raise ValueError(f"route_m: {doc['route_m']} m is not this course's {f.total} m")
+        f.progress, f.laps = finite(doc, "progress_m", 0.0, f.total), count(doc, "laps")
 
     # ---- runtime parameters and status -------------------------------------------------------
     def on_config(self, section: str) -> None:

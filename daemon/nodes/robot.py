@@ -5,12 +5,17 @@ on arrival, not on stamps) it commands (0, 0), i.e. stops at maximum deceleratio
 not move again until a fresh command arrives.  A motion step that would make the footprint touch
 an obstacle is not taken: the robot stays where it was with zero velocity, the contact is
 counted and a ``collision`` event is published once per contact.
+
+A robot process restarted after a crash resumes where its predecessor was (pose, collisions,
+distance, lines crossed; at rest): :meth:`sim_state` / :meth:`resume`, kept by
+:mod:`daemon.runtime.simstate`.
 """
 
 from __future__ import annotations
 
 from daemon.messages import CmdVel, Odom, RobotEvent, Scan
 from daemon.nodes.base import Node, Task
+from daemon.runtime.simstate import count, finite
 from robot_sim import kinematics
 from robot_sim.collision import clearance, collides
 from robot_sim.lrf import cast, make_rng
@@ -101,6 +106,23 @@ class RobotNode(Node):
     def event(self, t_ns: int, kind: str, x: float, y: float) -> None:
         self.seq["event"] += 1
         self.event_out.put(RobotEvent(seq=self.seq["event"], t=t_ns, kind=kind, x=x, y=y).to_bytes())
+
+    # ---- the simulated world across a restart ---------------------------------------------------
+    def sim_state(self) -> dict:
+        s = self.state_xy
+        return {"world": self.world.name, "x": s.x, "y": s.y, "theta": s.theta, "collisions": self.collisions,
+                "distance_m": self.distance_m, **{f"crossed_{k}": n for k, n in self.crossed.items()}}
+
+    def resume(self, doc: dict) -> None:
+        """Continue where a predecessor was, at rest (``ValueError`` naming a bad field)."""
+        if doc.get("world") != self.world.name:
+            raise ValueError(f"world: {doc.get('world')!r} is not this robot's {self.world.name!r}")
+        x, y = (finite(doc, k, -1e4, 1e4) for k in ("x", "y"))
+        theta = finite(doc, "theta", -1e3, 1e3)
+        collisions, distance = count(doc, "collisions"), finite(doc, "distance_m", 0.0, 1e9)
+        crossed = {k: count(doc, f"crossed_{k}") for k in self.crossed}
+        self.state_xy = kinematics.RobotState(x, y, theta, 0.0, 0.0)
+        self.collisions, self.distance_m, self.crossed = collisions, distance, crossed
 
     # ---- status ------------------------------------------------------------------------------
     def node_status(self, now_ns: int) -> dict:
