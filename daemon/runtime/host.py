@@ -29,6 +29,7 @@ from daemon.runtime.scheduler import NodeRunner
 from daemon.runtime.bus import ZenohBus, mesh_config, mesh_ports
 from daemon.runtime.clock import RealClock
 from daemon.runtime.loop import LoopRunner
+from daemon.runtime import simstate
 from daemon.runtime.sdnotify import Notifier, WatchdogPetter
 
 NODE_NAMES = ("device", "robot", "assist")
@@ -86,6 +87,7 @@ def run_node(name: str, config) -> int:
     clock = RealClock(spin_ns=config.system.loop_spin_us * 1000)
     bus = ZenohBus(zenoh_settings(config, name))
     node = node_class(name)(config, bus, clock)
+    keeper = simstate.attach(node, config.system.namespace)  # resume a crashed predecessor's simulated world
     from daemon.net.probe import start_probe  # {ns}/{name}/net: host and link round trips (status)
 
     probe = start_probe(bus, config, name)
@@ -141,6 +143,7 @@ def run_node(name: str, config) -> int:
         token.close()
     probe.close()
     bus.close()
+    simstate.detach(keeper, clean=not failed)  # a clean stop ends the simulated run
     notifier.close()
     if failed:
         log.error("%s loop ended unexpectedly", name)
