@@ -19,7 +19,7 @@ from typing import Any
 
 from daemon.assist import ConventionalParams, ProposedParams
 from daemon.params import ParamError, build, describe, param
-from daemon.runtime.bus import ZenohSettings as ZenohParams
+from daemon.config_zenoh import ZenohSettings as ZenohParams
 from daemon.runtime.shaping import LinkLatency
 from device_sim.params import DeviceParams, OperatorParams
 from robot_sim.params import LrfParams, RobotParams

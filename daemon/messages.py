@@ -7,21 +7,40 @@ generic decoder serve every message.
 * ``to_bytes()`` packs a msgpack map ``{short_key: value}``.  Arrays travel as little-endian
   float32 bytes (msgpack ``bin``), never as lists.
 * ``from_bytes(data)`` validates strictly and raises :class:`DecodeError` (a ``ValueError``)
-  naming the field on: not msgpack, not a map, missing key, unknown key, wrong type (``bool``
-  is not a number; ``int`` is accepted for ``float``), NaN/Inf where a finite number is
-  required, arrays of the wrong length or with bad values.  It never raises anything else.
-  Decoded arrays are read-only ``float32`` views of the payload (zero copy).
+  naming the field on: not bytes, longer than the message's bound, not msgpack, not a map, a
+  nested container (message maps are flat), missing key, unknown key, wrong type (``bool`` is
+  not a number; ``int`` is accepted for ``float``), an integer outside its range, NaN/Inf where
+  a finite number is required, arrays of the wrong length or with bad values.  It never raises
+  anything else.  Decoded arrays are read-only ``float32`` views of the payload (zero copy).
 
-Every message carries ``seq`` (int >= 0) and ``t`` (int >= 0, stamp in ns on the sender's
-clock).  Equality compares wire encodings (arrays compare by their float32 values).
+Limits, checked before and while parsing (a decode bomb costs at most the bound): a payload
+longer than ``max_bytes`` of its message (the largest valid encoding, from the field kinds) is
+refused before ``msgpack`` sees it; the unpacker itself refuses arrays, ext types, strings
+longer than 64 bytes, binaries longer than :data:`MAX_ARRAY_LEN` float32 and maps with more
+entries than the message has fields (+8, so that a stray key is still named); the first nested
+map aborts the parse.
+
+Every message carries
+
+* ``seq`` and ``t``: integers in [0, 2**63) (sequence number; stamp in ns on the sender's clock),
+  so that nothing downstream (int64 statistics) can overflow on a decoded value;
+* ``incarnation``: a random 63-bit id the sending process draws once at start
+  (:data:`INCARNATION`); receivers order messages per incarnation (``daemon.nodes.base``);
+* ``clock``: the id of the clock ``t`` was read from (:data:`CLOCK_DOMAIN`: the host's boot id
+  and the process's time namespace).  A receiver compares a stamp with its own clock only when
+  the ids are equal.
+
+``incarnation`` and ``clock`` are keyword-only with the process's values as defaults, so a
+sender never passes them.  Equality compares wire encodings (arrays by their float32 values).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
-import threading
-from typing import Any, ClassVar
+import os
+from typing import Any, ClassVar, dataclass_transform
 
 import msgpack
 import numpy as np
@@ -38,13 +57,38 @@ __all__ = [
     "RobotEvent",
     "MESSAGE_TYPES",
     "MAX_ARRAY_LEN",
+    "MAX_STAMP",
+    "INCARNATION",
+    "CLOCK_DOMAIN",
 ]
 
-MAX_ARRAY_LEN = 65536
+MAX_ARRAY_LEN = 65536  # float32 values per array field
+MAX_STAMP = 2**63  # seq, t and the ids lie in [0, MAX_STAMP): they fit an int64
+MAX_STR_LEN = 64  # bytes of a string field (they are short enumerations)
+EXTRA_KEYS = 8  # map entries allowed beyond the fields, so that a stray key is named, not counted
+_F4 = np.dtype("<f4")  # arrays travel as little-endian float32
 _INF32 = np.float32(np.inf)
-_F4 = np.dtype("<f4")  # arrays travel as little-endian float32 (a dtype object: no string to parse per call)
-_min_reduce = np.minimum.reduce
-_max_reduce = np.maximum.reduce
+
+
+def _random_id() -> int:
+    return int.from_bytes(os.urandom(8), "little") >> 1
+
+
+def _clock_domain() -> int:
+    """Id of this process's monotonic clock: equal for two processes exactly when they read the
+    same CLOCK_MONOTONIC (same boot of the same host, same time namespace).  Without /proc the
+    id is random: no other process is assumed to share the clock."""
+    try:
+        with open("/proc/sys/kernel/random/boot_id", "rb") as f:
+            boot = f.read().strip()
+        ns = os.stat("/proc/self/ns/time").st_ino
+    except OSError:
+        return _random_id()
+    return int.from_bytes(hashlib.blake2b(boot + b"/%d" % ns, digest_size=8).digest(), "little") >> 1
+
+
+INCARNATION: int = _random_id()  # this process's sender incarnation
+CLOCK_DOMAIN: int = _clock_domain()  # this process's clock
 
 
 class DecodeError(ValueError):
@@ -62,52 +106,55 @@ class _Bad(Exception):
     """Internal: a value failed its kind check (turned into DecodeError with the field)."""
 
 
+class _Nested(Exception):
+    """Internal: a map inside the message map."""
+
+
+def _flat(d: dict) -> dict:
+    # object_hook of the unpacker: called for every map, innermost first, so the first map
+    # holding a map stops the parse before the rest of a nested payload is built
+    for v in d.values():
+        if type(v) is dict:
+            raise _Nested
+    return d
+
+
 # --------------------------------------------------------------------------- field kinds
+@dataclasses.dataclass(frozen=True)
 class _Kind:
-    """How a field is checked on decode and converted on encode.
+    """How a field is checked on decode (``check``: value -> value, raises ``_Bad``) and
+    converted on encode (``enc``); ``max_packed``: bytes of its largest msgpack encoding."""
 
-    ``fast`` (optional): a Python expression over ``{v}`` that is True exactly when ``check``
-    would accept the value unchanged; the generated decoders use it inline and fall back to
-    ``check`` (and its precise error) otherwise.
-    """
-
-    __slots__ = ("name", "check", "enc", "fast")
-
-    def __init__(self, name, check, enc, fast=None):
-        self.name, self.check, self.enc, self.fast = name, check, enc, fast
+    name: str
+    check: Any
+    enc: Any
+    max_packed: int
 
 
 def _type_name(v: Any) -> str:
     return type(v).__name__
 
 
-def _int_kind(lo: int | None = None, choices: tuple | None = None) -> _Kind:
+def _int_kind(lo: int = 0, hi: int = MAX_STAMP - 1, choices: tuple | None = None) -> _Kind:
     def check(v):
         if type(v) is not int:  # bool is a subclass of int: excluded by the exact check
             raise _Bad(f"expected an integer, got {_type_name(v)}")
-        if lo is not None and v < lo:
+        if v < lo:
             raise _Bad(f"must be >= {lo}, got {v}")
+        if v > hi:
+            raise _Bad(f"must be <= {hi}, got {v}")
         if choices is not None and v not in choices:
             raise _Bad(f"must be one of {choices}, got {v}")
         return v
 
-    fast = "type({v}) is int"
-    if lo is not None:
-        fast += f" and {{v}} >= {int(lo)!r}"
-    if choices is not None and all(type(c) is int for c in choices):
-        fast += f" and {{v}} in {tuple(choices)!r}"
-    elif choices is not None:
-        fast = None
-    return _Kind("int", check, int, fast)
+    return _Kind("int", check, int, 9)
 
 
 def _float_kind(allow_inf: bool = False, nonneg: bool = False) -> _Kind:
     def check(v):
-        if type(v) is float:
-            pass
-        elif type(v) is int:
-            v = float(v)
-        else:
+        if type(v) is int:
+            v = float(v)  # msgpack ints are < 2**64: always representable
+        elif type(v) is not float:
             raise _Bad(f"expected a number, got {_type_name(v)}")
         if math.isnan(v):
             raise _Bad("must not be NaN")
@@ -117,11 +164,7 @@ def _float_kind(allow_inf: bool = False, nonneg: bool = False) -> _Kind:
             raise _Bad(f"must be >= 0, got {v}")
         return v
 
-    # v - v == 0.0 is False for NaN and +-inf
-    fast = "type({v}) is float and ({v} - {v} == 0.0" + (" or {v} == _INF)" if allow_inf else ")")
-    if nonneg:
-        fast += " and {v} >= 0.0"
-    return _Kind("float", check, float, fast)
+    return _Kind("float", check, float, 9)
 
 
 def _bool_check(v):
@@ -138,14 +181,11 @@ def _str_kind(choices: tuple[str, ...]) -> _Kind:
             raise _Bad(f"must be one of {choices}, got {v!r}")
         return v
 
-    fast = "type({v}) is str and {v} in " + repr(tuple(choices)) if all(type(c) is str for c in choices) else None
-    return _Kind("str", check, str, fast)
+    return _Kind("str", check, str, 2 + max(len(c.encode()) for c in choices))
 
 
 def _array_kind(values: str = "finite") -> _Kind:
     """float32 array: ``finite``, ``positive`` (finite and > 0) or ``ttc`` (>= 0, +inf ok)."""
-
-    accepted = [b""]  # the last bytes accepted by the fast test below (validity is a function of them)
 
     def check(v):
         if type(v) is not bytes:
@@ -155,112 +195,82 @@ def _array_kind(values: str = "finite") -> _Kind:
         if len(v) > 4 * MAX_ARRAY_LEN:
             raise _Bad(f"length {len(v) // 4} exceeds {MAX_ARRAY_LEN}")
         a = np.frombuffer(v, _F4)
-        if a.shape[0]:
-            if v == accepted[0]:  # the same values as the last accepted array (a scan's angles)
-                return a
-            # fast acceptance: min/max propagate NaN, so one or two reductions decide validity;
-            # anything they do not accept goes through the checks below (same errors).  The
-            # ufunc reductions are a.min() / a.max() without their Python-level wrappers.
-            lo = _min_reduce(a)
-            if values == "ttc":
-                if lo >= 0.0:
-                    accepted[0] = v
-                    return a
-            elif values == "positive":
-                if lo > 0.0 and _max_reduce(a) < _INF32:
-                    accepted[0] = v
-                    return a
-            elif lo > -_INF32 and _max_reduce(a) < _INF32:
-                accepted[0] = v
-                return a
+        if not a.size:
+            return a
+        lo, hi = a.min(), a.max()  # NaN propagates through both: every comparison below fails
         if values == "ttc":
-            if np.isnan(a).any() or (a < 0).any():
+            if not lo >= 0:
                 raise _Bad("must hold values >= 0 or +inf (no NaN, no negatives)")
-        elif not np.isfinite(a).all():
+        elif not (-_INF32 < lo and hi < _INF32):
             raise _Bad("must hold finite values only")
-        elif values == "positive" and not (a > 0).all():
+        elif values == "positive" and not lo > 0:
             raise _Bad("must hold values > 0 only")
         return a
 
     def enc(a):
-        b = np.asarray(a, _F4)
-        if b.ndim != 1:
-            b = b.reshape(-1)
-        return b.tobytes()
+        return np.asarray(a, _F4).reshape(-1).tobytes()
 
-    return _Kind("array", check, enc)
+    return _Kind("array", check, enc, 5 + 4 * MAX_ARRAY_LEN)
 
 
-U64 = _int_kind(lo=0)
+U63 = _int_kind()
 FINITE = _float_kind()
-BOOL = _Kind("bool", _bool_check, bool, "type({v}) is bool")
+BOOL = _Kind("bool", _bool_check, bool, 1)
 ARRAY = _array_kind("finite")
 
 
-def wire(key: str, kind: _Kind) -> Any:
+def wire(key: str, kind: _Kind, **field_kw) -> Any:
     """Declare a message field: its short msgpack ``key`` and its ``kind``."""
-    return dataclasses.field(metadata={"key": key, "kind": kind})
+    return dataclasses.field(metadata={"key": key, "kind": kind}, **field_kw)
 
 
 # --------------------------------------------------------------------------- base class
 @dataclasses.dataclass(frozen=True, eq=False)
 class Message:
-    """Base of every message: ``seq`` and ``t`` plus one generic codec."""
+    """Base of every message: ``seq``, ``t``, ``incarnation``, ``clock`` and one generic codec."""
 
-    seq: int = wire("n", U64)
-    t: int = wire("t", U64)
+    seq: int = wire("n", U63)
+    t: int = wire("t", U63)
+    incarnation: int = wire("i", U63, default=INCARNATION, kw_only=True)
+    clock: int = wire("ck", U63, default=CLOCK_DOMAIN, kw_only=True)
 
-    # filled in by @_message: ((field, key, kind), ...), key -> field, equal-length groups
+    # filled in by @_message: ((field, key, kind), ...), key -> field, the payload bound
     _table: ClassVar[tuple] = ()
     _by_key: ClassVar[dict] = {}
     _equal_len: ClassVar[tuple] = ()
+    max_bytes: ClassVar[int] = 0
 
     def to_bytes(self) -> bytes:
-        # the generic form; every @_message class gets a generated equivalent (_codegen)
-        return msgpack.packb(
-            {key: kind.enc(getattr(self, name)) for name, key, kind in self._table},
-            use_bin_type=True,
-        )
+        """The msgpack map ``{short_key: value}`` of this message."""
+        return msgpack.packb({key: kind.enc(getattr(self, name)) for name, key, kind in self._table},
+                             use_bin_type=True)
 
     @classmethod
     def from_bytes(cls, data: bytes | bytearray | memoryview):
+        """The message in ``data``, checked field by field; :class:`DecodeError` otherwise."""
         tname = cls.__name__
         if not isinstance(data, (bytes, bytearray, memoryview)):
             raise DecodeError("<payload>", f"expected bytes, got {_type_name(data)}", tname)
+        size = memoryview(data).nbytes
+        if size > cls.max_bytes:
+            raise DecodeError("<payload>", f"{size} bytes exceeds the bound of {cls.max_bytes}", tname)
         try:
-            obj = msgpack.unpackb(data, raw=False, use_list=False, strict_map_key=True)
+            obj = msgpack.unpackb(data, raw=False, use_list=False, strict_map_key=True, object_hook=_flat,
+                                  max_str_len=MAX_STR_LEN, max_bin_len=4 * MAX_ARRAY_LEN, max_array_len=0,
+                                  max_map_len=len(cls._table) + EXTRA_KEYS, max_ext_len=0)
+        except _Nested:
+            raise DecodeError("<payload>", "nested map (message maps are flat)", tname) from None
         except Exception as e:  # msgpack raises a zoo of types: normalise them all
-            raise DecodeError("<payload>", f"not msgpack ({type(e).__name__}: {e})", tname) from None
+            raise DecodeError("<payload>", f"not msgpack within limits ({type(e).__name__}: {e})", tname) from None
         if type(obj) is not dict:
             raise DecodeError("<payload>", f"expected a map, got {_type_name(obj)}", tname)
         return cls._from_map(obj)
 
     @classmethod
     def _from_map(cls, obj: dict):
-        fast = cls.__dict__.get("_fast_fields")
-        vals = fast(obj) if fast is not None else None
-        if vals is None:
-            return cls._from_map_checked(obj)
         tname = cls.__name__
-        for group in cls._equal_len:
-            n = {len(vals[f]) for f in group}
-            if len(n) > 1:
-                raise DecodeError(group[-1], f"length differs from {group[0]} ({' vs '.join(str(len(vals[f])) for f in group)})", tname)
-        try:
-            cls._check_extra(vals)
-        except _Bad as e:
-            raise DecodeError(e.args[0], e.args[1], tname) from None
-        msg = object.__new__(cls)
-        msg.__dict__.update(vals)
-        return msg
-
-    @classmethod
-    def _from_map_checked(cls, obj: dict):
-        """The generic decoder: every check, the precise error."""
-        tname = cls.__name__
-        by_key = cls._by_key
         for k in obj:
-            if k not in by_key:
+            if k not in cls._by_key:
                 raise DecodeError(str(k), f"unknown key {k!r}", tname)
         vals = {}
         for name, key, kind in cls._table:
@@ -271,14 +281,14 @@ class Message:
             except _Bad as e:
                 raise DecodeError(name, str(e), tname) from None
         for group in cls._equal_len:
-            n = {len(vals[f]) for f in group}
-            if len(n) > 1:
-                raise DecodeError(group[-1], f"length differs from {group[0]} ({' vs '.join(str(len(vals[f])) for f in group)})", tname)
+            lengths = [len(vals[f]) for f in group]
+            if len(set(lengths)) > 1:
+                raise DecodeError(group[-1], f"length differs from {group[0]} ({' vs '.join(map(str, lengths))})", tname)
         try:
             cls._check_extra(vals)
         except _Bad as e:
             raise DecodeError(e.args[0], e.args[1], tname) from None
-        msg = object.__new__(cls)  # fields are already checked: skip the frozen __init__
+        msg = object.__new__(cls)  # every field is checked: skip the frozen __init__
         msg.__dict__.update(vals)
         return msg
 
@@ -298,6 +308,7 @@ class Message:
     __hash__ = None  # arrays are not hashable
 
 
+@dataclass_transform(frozen_default=True, eq_default=False, field_specifiers=(wire, dataclasses.field))
 def _message(cls):
     cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
     table = tuple((f.name, f.metadata["key"], f.metadata["kind"]) for f in dataclasses.fields(cls))
@@ -305,108 +316,9 @@ def _message(cls):
     assert len(set(keys)) == len(keys), f"duplicate wire key in {cls.__name__}"
     cls._table = table
     cls._by_key = {k: n for n, k, _ in table}
-    _codegen(cls)
+    # the largest valid encoding: a map32 header, then per field its key (fixstr) and value
+    cls.max_bytes = 5 + sum(1 + len(k) + kind.max_packed for _, k, kind in table)
     return cls
-
-
-# Generated codec per message class (speed only; same bytes, same values, same errors):
-# * to_bytes: the field map built by straight-line code, packed by a reused (per-thread) Packer,
-#   which gives the same bytes as msgpack.packb;
-# * _fast_fields(obj): the decoded field values when the map has exactly the expected keys and
-#   every value passes its kind's inline ``fast`` test (or its check), else None, and then the
-#   generic _from_map_checked runs and raises its precise DecodeError;
-# * __init__: the frozen dataclass __init__ (same signature) storing the fields straight into
-#   the instance __dict__ instead of one object.__setattr__ call per field;
-# * from_bytes remembers its last successful decode: the same bytes object (one payload
-#   delivered to several subscribers of a process) gives the same immutable message again.
-_tls = threading.local()
-
-
-def _packer() -> msgpack.Packer:
-    p = getattr(_tls, "packer", None)
-    if p is None:
-        p = _tls.packer = msgpack.Packer(use_bin_type=True)
-    return p
-
-
-def _codegen(cls) -> None:
-    table = cls._table
-    env: dict[str, Any] = {"_packer": _packer, "_Bad": _Bad, "_INF": math.inf}
-    items = []
-    for i, (name, key, kind) in enumerate(table):
-        env[f"e{i}"] = kind.enc
-        env[f"c{i}"] = kind.check
-        items.append(f"{key!r}: e{i}(self.{name})")
-    enc_src = "def to_bytes(self):\n    return _packer().pack({" + ", ".join(items) + "})\n"
-    lines = ["def fast(obj):", f"    if len(obj) != {len(table)}:", "        return None", "    try:"]
-    lines += [f"        v{i} = obj[{key!r}]" for i, (_, key, _) in enumerate(table)]
-    lines += ["    except (KeyError, TypeError):", "        return None"]
-    for i, (_, _, kind) in enumerate(table):
-        if kind.fast:
-            lines.append(f"    if not ({kind.fast.format(v=f'v{i}')}):")
-            lines.append("        return None")
-        else:
-            lines += ["    try:", f"        v{i} = c{i}(v{i})", "    except _Bad:", "        return None"]
-    lines.append("    return {" + ", ".join(f"{name!r}: v{i}" for i, (name, _, _) in enumerate(table)) + "}")
-    fields = dataclasses.fields(cls)
-    plain_init = any(f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
-                     or not f.init or f.kw_only for f in fields) or hasattr(cls, "__post_init__")
-    names = [f.name for f in fields]
-    init_src = "" if plain_init else (
-        f"def __init__(self, {', '.join(names)}):\n    d = self.__dict__\n"
-        + "".join(f"    d[{n!r}] = {n}\n" for n in names))
-    exec(compile(enc_src + "\n".join(lines) + "\n" + init_src, f"<codec {cls.__name__}>", "exec"), env)
-    if init_src:
-        init = env["__init__"]
-        init.__qualname__ = f"{cls.__name__}.__init__"
-        init.__doc__ = cls.__init__.__doc__
-        init.__annotations__ = dict(cls.__init__.__annotations__)
-        cls.__init__ = init
-    to_bytes = env["to_bytes"]
-    to_bytes.__doc__ = Message.to_bytes.__doc__
-    to_bytes.__qualname__ = f"{cls.__name__}.to_bytes"
-    cls.to_bytes = to_bytes
-    fast = env["fast"]
-    cls._fast_fields = staticmethod(fast)
-    generic = Message.from_bytes.__func__
-    equal_len = tuple(cls._equal_len)
-    has_extra = cls._check_extra.__func__ is not Message._check_extra.__func__
-    check_extra = cls._check_extra
-    unpackb = msgpack.unpackb
-    new = object.__new__
-    last = [(None, None)]  # (payload, message) of the last successful fast decode
-
-    def from_bytes(cls_, data):
-        if type(data) is bytes and cls_ is cls:
-            seen = last[0]
-            if seen[0] is data:  # the same (immutable) payload object: the same message
-                return seen[1]
-            try:
-                obj = unpackb(data, raw=False, use_list=False, strict_map_key=True)
-            except Exception:
-                obj = None
-            if type(obj) is dict:
-                vals = fast(obj)
-                if vals is not None:
-                    ok = True
-                    for group in equal_len:
-                        if len({len(vals[f]) for f in group}) > 1:
-                            ok = False
-                    if ok and has_extra:
-                        try:
-                            check_extra(vals)
-                        except _Bad:
-                            ok = False
-                    if ok:
-                        msg = new(cls)
-                        msg.__dict__.update(vals)
-                        last[0] = (data, msg)
-                        return msg
-        return generic(cls_, data)  # the generic decoder: precise errors, other input types
-
-    from_bytes.__doc__ = Message.from_bytes.__doc__
-    from_bytes.__qualname__ = f"{cls.__name__}.from_bytes"
-    cls.from_bytes = classmethod(from_bytes)
 
 
 # --------------------------------------------------------------------------- messages
@@ -467,7 +379,7 @@ class AssistForce(Message):
     ttc: float = wire("ttc", _float_kind(allow_inf=True, nonneg=True))
     state: str = wire("st", _str_kind(("ok", "stale", "off")))
     method: str = wire("m", _str_kind(("proposed", "conventional", "none")))
-    scan_t: int = wire("sct", U64)
+    scan_t: int = wire("sct", U63)
 
 
 @_message

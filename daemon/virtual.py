@@ -73,7 +73,6 @@ import itertools
 import math
 import os
 import statistics
-import threading
 import time
 import zlib
 from typing import Any, Callable, Iterable
@@ -89,9 +88,6 @@ from daemon.runtime.bus import (
     InMemoryNetwork,
     Latest,
     Replies,
-    _has_wildcard,
-    _MemQuery,
-    keyexpr_intersects,
 )
 from daemon.runtime.shaping import LinkLatency, LinkShaper
 
@@ -215,10 +211,10 @@ class VirtualBus(InMemoryBus):
         super()._subscribe(key, deliver)
         self.network.version += 1
 
-    def latest(self, key: str) -> Latest:
-        box = Latest(key)
+    def latest(self, key: str, admit=None) -> Latest:
+        box = Latest(key, admit)
         clock = self._system.clock
-        store = box._deliver
+        store = box.deliver
 
         def deliver(k, p):
             store(p, clock._t)
@@ -229,7 +225,7 @@ class VirtualBus(InMemoryBus):
     def inbox(self, key: str, size: int = 16) -> Inbox:
         box = Inbox(key, size)
         clock = self._system.clock
-        store = box._deliver
+        store = box.deliver
 
         def deliver(k, p):
             store(k, p, clock._t)
@@ -533,8 +529,7 @@ class VirtualSystem:
             self._routes_version = net.version
         r = self._routes.get(key)
         if r is None:
-            with net.lock:
-                r = tuple(d for k, _, d in net.subs if keyexpr_intersects(k, key))
+            r = net.subscribers(key)
             self._routes[key] = r
         return r
 
@@ -703,22 +698,9 @@ class VirtualSystem:
         then run the system until all of them answered (or ``timeout_s`` of virtual time)."""
         if self._in_event:
             raise BusError("a query cannot wait inside an event (a tick or a sampler)")
-        key = selector.split("?", 1)[0]
-        net = self.network
-        replies = Replies()
-        with net.lock:
-            boxes = [(k, b) for k, _, b in net.queryables if keyexpr_intersects(k, key)]
-        pending = []
-        now = self.clock._t
-        for qkey, box in boxes:
-            done = threading.Event()
-            q = _MemQuery(key, None if payload is None else bytes(payload), now,
-                          None if _has_wildcard(qkey) else qkey, replies, done)
-            if box._deliver(q, now):
-                pending.append(done)
-        self.run(self.t_s + float(timeout_s), stop=lambda s: all(d.is_set() for d in pending),
-                 stop_period_s=0.001)
-        return Replies(list(replies), list(replies.errors))
+        pending = self.network.post_query(selector, payload, self.clock.now_ns())
+        self.run(self.t_s + float(timeout_s), stop=lambda s: pending.done(), stop_period_s=0.001)
+        return pending.result()
 
     def close(self) -> None:
         """Safe stop, as the real host does it: the nodes' loops stop (no more ticks), every

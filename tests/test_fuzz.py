@@ -7,17 +7,16 @@ and we check: nothing raised, the rejection was counted, and no bad value reache
 """
 
 import math
-import threading
 
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
 from daemon import config
-from daemon.messages import AssistForce, CmdVel, DecodeError, Odom, Scan
+from daemon.messages import CLOCK_DOMAIN, INCARNATION, AssistForce, CmdVel, DecodeError, Odom, Scan
 from daemon.runtime.scheduler import NodeRunner
-from daemon.runtime.bus import InMemoryNetwork, Replies, _MemQuery
+from daemon.runtime.bus import BusError, InMemoryNetwork
 from daemon.runtime.clock import ManualClock
 from daemon.runtime.host import node_class
 
@@ -48,6 +47,7 @@ def scan_maps():
     n = st.integers(min_value=0, max_value=2000)
     return n.flatmap(lambda k: st.fixed_dictionaries({
         "n": st.integers(min_value=-5, max_value=2**40), "t": st.integers(min_value=-5, max_value=2**63),
+        "i": st.integers(min_value=0, max_value=2**64 - 1), "ck": st.sampled_from([CLOCK_DOMAIN, 0, 2**63]),
         "a": st.one_of(st.just(f32(np.linspace(-2, 2, k))), st.binary(max_size=64)),
         "r": st.one_of(st.just(f32(np.full(k, 1.0))), st.just(f32(np.full(k, np.nan))), st.just(f32(np.zeros(k))),
                        st.just(f32(-np.ones(k))), st.just(f32(np.ones(k + 1))), st.binary(max_size=64)),
@@ -147,9 +147,41 @@ def test_replayed_and_out_of_order_messages_are_not_acted_on():
     pub.put(CmdVel(seq=10, t=t, v=0.0, omega=1.0).to_bytes())  # same seq again
     h.tick(2)
     assert sub.out_of_order == 2 and h.node.cmd == (0.3, 0.0)
-    pub.put(CmdVel(seq=1, t=t + 10**9, v=0.1, omega=0.0).to_bytes())  # the sender restarted: newer stamp
+    # the sender restarted (a new incarnation) with a lower seq and a lower clock: accepted at once
+    pub.put(CmdVel(seq=1, t=t - 10**9, v=0.1, omega=0.0, incarnation=INCARNATION ^ 1).to_bytes())
     h.tick(2)
-    assert h.node.cmd == (0.1, 0.0)
+    assert h.node.cmd == (0.1, 0.0) and sub.out_of_order == 2
+
+
+def test_a_forged_incarnation_with_maximal_stamps_does_not_lock_the_sender_out():
+    h = Harness("robot")
+    pub = h.sender.publisher(h.node.key("device/cmd_vel"))
+    sub = h.node.links["device/cmd_vel"]
+    top = 2**63 - 1
+    for k in range(20):  # a burst from a forged incarnation
+        pub.put(CmdVel(seq=top, t=top, v=0.0, omega=0.0, incarnation=12345).to_bytes())
+    h.tick(2)
+    for k in range(1, 4):  # the real sender goes on: every message accepted
+        pub.put(CmdVel(seq=k, t=h.clock.now_ns(), v=0.1 * k, omega=0.0).to_bytes())
+        h.tick(2)
+        assert h.node.cmd == pytest.approx((0.1 * k, 0.0))
+    assert sub.out_of_order == 19 and sub.status(h.clock.now_ns())["incarnations"] == 2
+
+
+def test_an_exception_while_admitting_one_payload_is_counted_not_raised(monkeypatch):
+    h = Harness("robot")
+    pub = h.sender.publisher(h.node.key("device/cmd_vel"))
+    sub = h.node.links["device/cmd_vel"]
+
+    def broken(data):
+        raise RuntimeError("codec bug")
+
+    monkeypatch.setattr(CmdVel, "from_bytes", staticmethod(broken))
+    pub.put(b"anything")
+    h.tick(2)
+    st_ = sub.status(h.clock.now_ns())
+    assert st_["errors"] == 1 and st_["rejected"] == 1 and "codec bug" in st_["last_error"]
+    assert h.node.state == "active"
 
 
 @pytest.mark.parametrize("node_name", ["device", "robot", "assist"])
@@ -170,10 +202,10 @@ def test_fuzz_every_queryable(node_name):
               suppress_health_check=list(HealthCheck))
     @given(keys, bodies)
     def one(key, body):
-        replies = Replies()
-        q = _MemQuery(key, body, h.clock.now_ns(), None, replies, threading.Event())
-        box = h.node._status_q if key.endswith("/status") else h.node._config_q
-        box._deliver(q, q.arrival_ns)
+        try:
+            h.net.post_query(key, body, h.clock.now_ns())
+        except BusError:  # not a key expression: Zenoh never delivers it either
+            assume(False)
         h.node.service(h.clock.now_ns(), 0.05)
         h.tick()
         check_plant_and_motion(h)
@@ -201,11 +233,12 @@ def test_a_scan_with_invalid_ranges_is_dropped_whole_not_a_phantom_obstacle(bad)
     odom.put(Odom(seq=1, t=h.clock.now_ns(), x=0.0, y=0.0, theta=0.0, v=0.4, omega=0.0, collided=False).to_bytes())
     ranges = np.full(n, 20.0)
     ranges[n // 2] = bad  # one bad beam straight ahead
-    raw = msgpack.packb({"n": 1, "t": h.clock.now_ns(), "a": f32(angles), "r": f32(ranges),
-                         "mx": 0.0, "my": 0.0, "mth": 0.0}, use_bin_type=True)
+    raw = msgpack.packb({"n": 1, "t": h.clock.now_ns(), "i": INCARNATION, "ck": CLOCK_DOMAIN, "a": f32(angles),
+                         "r": f32(ranges), "mx": 0.0, "my": 0.0, "mth": 0.0}, use_bin_type=True)
     pub.put(raw)
     h.tick()
     assert h.node.links["robot/scan"].rejected == 1 and h.node.out is None
+    assert "Scan.ranges" in h.node.links["robot/scan"].last_error
     good = Scan(seq=2, t=h.clock.now_ns(), angles=angles, ranges=np.full(n, 20.0), mount_x=0.0, mount_y=0.0,
                 mount_yaw=0.0)
     pub.put(good.to_bytes())

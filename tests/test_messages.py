@@ -12,6 +12,8 @@ import pytest
 from daemon.messages import (
     MAX_ARRAY_LEN,
     MESSAGE_TYPES,
+    CLOCK_DOMAIN,
+    INCARNATION,
     AssistDebug,
     AssistForce,
     CmdVel,
@@ -135,7 +137,7 @@ REJECT = [
     ("truncated", Scan, SCAN.to_bytes()[:-3], "<payload>", "not msgpack"),
     ("trailing", CmdVel, CMD.to_bytes() + b"\x00", "<payload>", "not msgpack"),
     ("not-bytes", CmdVel, "hello", "<payload>", "expected bytes"),
-    ("list", CmdVel, pack([1, 2, 3]), "<payload>", "expected a map"),
+    ("list", CmdVel, pack([1, 2, 3]), "<payload>", "max_array_len"),
     ("scalar", CmdVel, pack(3.0), "<payload>", "expected a map"),
     ("int-map-key", CmdVel, pack({1: 2}), "<payload>", "not msgpack"),
     ("missing", CmdVel, with_(CMD, w=...), "omega", "missing"),
@@ -153,10 +155,20 @@ REJECT = [
     ("inf", CmdVel, with_(CMD, w=INF), "omega", "finite"),
     ("neg-inf", DeviceState, with_(DEV, x1=-INF), "x1", "finite"),
     ("int-for-bool", Odom, with_(ODOM, c=1), "collided", "bool"),
-    ("list-for-array", Scan, with_(SCAN, a=[0.0] * 7), "angles", "float32 bytes"),
+    ("list-for-array", Scan, with_(SCAN, a=[0.0] * 7), "<payload>", "max_array_len"),
     ("str-for-array", Scan, with_(SCAN, a="abcd" * 7), "angles", "float32 bytes"),
     ("array-odd-bytes", Scan, with_(SCAN, a=f32(*range(7)) + b"\x00"), "angles", "multiple of 4"),
-    ("array-too-long", Scan, with_(SCAN, a=f32(*[0.0] * (MAX_ARRAY_LEN + 1)), r=f32(*[1.0] * (MAX_ARRAY_LEN + 1))), "angles", "exceeds"),
+    ("array-too-long", Scan, with_(SCAN, a=f32(*[0.0] * (MAX_ARRAY_LEN + 1)), r=f32(*[1.0] * (MAX_ARRAY_LEN + 1))), "<payload>", "exceeds"),
+    ("seq-2^63", CmdVel, with_(CMD, n=2**63), "seq", "<= 9223372036854775807"),
+    ("stamp-2^64-1", CmdVel, with_(CMD, t=2**64 - 1), "t", "<= 9223372036854775807"),
+    ("scan-stamp-2^63", AssistForce, with_(FORCE, sct=2**63), "scan_t", "<="),
+    ("incarnation-missing", CmdVel, with_(CMD, i=...), "incarnation", "missing"),
+    ("clock-2^63", Odom, with_(ODOM, ck=2**63), "clock", "<="),
+    ("nested-map", CmdVel, with_(CMD, v={"a": {}}), "<payload>", "nested map"),
+    ("oversized", CmdVel, with_(CMD, v=b"x" * 200), "<payload>", "exceeds the bound"),
+    ("ext", CmdVel, with_(CMD, v=msgpack.ExtType(1, b"ab")), "<payload>", "max_ext_len"),
+    ("long-string", AssistForce, with_(FORCE, st="o" * 65), "<payload>", "exceeds the bound"),
+    ("string-in-a-scan", Scan, with_(SCAN, zz="o" * 65), "<payload>", "max_str_len"),
     ("array-nan", Scan, with_(SCAN, a=f32(0, 0, 0, NAN, 0, 0, 0)), "angles", "finite"),
     ("array-inf", Scan, with_(SCAN, a=f32(0, 0, 0, INF, 0, 0, 0)), "angles", "finite"),
     ("range-zero", Scan, with_(SCAN, r=f32(1, 1, 1, 0, 1, 1, 1)), "ranges", "> 0"),
@@ -200,6 +212,46 @@ def test_inf_allowed_where_documented():
     n = MAX_ARRAY_LEN
     big = Scan.from_bytes(with_(SCAN, a=f32(*[0.0] * n), r=f32(*[1.0] * n)))
     assert len(big.angles) == n
+
+
+def test_stamps_up_to_2_63_minus_1_are_accepted():
+    top = 2**63 - 1
+    m = CmdVel.from_bytes(with_(CMD, n=top, t=top, i=top, ck=top))
+    assert (m.seq, m.t, m.incarnation, m.clock) == (top, top, top, top)
+
+
+def test_every_message_carries_this_process_incarnation_and_clock():
+    for msg in SAMPLES:
+        d = raw(msg)
+        assert d["i"] == INCARNATION and d["ck"] == CLOCK_DOMAIN
+        assert type(msg).from_bytes(msg.to_bytes()).incarnation == INCARNATION
+    other = CmdVel(seq=0, t=0, v=0.0, omega=0.0, incarnation=5, clock=7)
+    assert (CmdVel.from_bytes(other.to_bytes()).incarnation, CmdVel.from_bytes(other.to_bytes()).clock) == (5, 7)
+
+
+def test_the_largest_valid_message_fits_its_bound():
+    """``max_bytes`` is checked before parsing: it must not refuse a valid message."""
+    n = MAX_ARRAY_LEN
+    top = 2**63 - 1
+    big = Scan(seq=top, t=top, angles=np.zeros(n), ranges=np.full(n, 1e30), mount_x=-1e300,
+               mount_y=1e300, mount_yaw=0.1, incarnation=top, clock=top)
+    assert len(big.to_bytes()) <= Scan.max_bytes
+    assert len(Scan.from_bytes(big.to_bytes()).ranges) == n
+    for msg in SAMPLES:
+        assert len(msg.to_bytes()) <= type(msg).max_bytes <= 6 * 4 * MAX_ARRAY_LEN
+
+
+def test_a_nested_decode_bomb_is_refused_without_building_it():
+    """10 MB of nested maps: refused by the size bound; a bomb within the bound of a Scan is
+    refused at the first nested map (the parse stops there)."""
+    bomb = b"\x81\xa1a" * 3_000_000 + b"\x80"
+    with pytest.raises(DecodeError, match="exceeds the bound"):
+        AssistForce.from_bytes(bomb)
+    inner = b"\x81\xa1a" * 1000 + b"\x80"  # 1000 levels
+    wide = b"\x87" + b"".join(bytes([0xA1, ord(k)]) + inner for k in "abcdefg")
+    assert len(wide) < Scan.max_bytes
+    with pytest.raises(DecodeError, match="nested map"):
+        Scan.from_bytes(wide)
 
 
 # ------------------------------------------------------------------ fuzzing

@@ -73,9 +73,9 @@ class RecordingBus(InMemoryBus):
         self.declared["put"].append(key)
         return super().publisher(key)
 
-    def latest(self, key):
+    def latest(self, key, admit=None):
         self.declared["subscribe"].append(key)
-        return super().latest(key)
+        return super().latest(key, admit)
 
     def inbox(self, key, size=16):
         self.declared["subscribe"].append(key)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import random
 import subprocess
 import sys
 import threading
@@ -16,11 +15,11 @@ from daemon.runtime.bus import (
     InMemoryNetwork,
     ZenohSettings,
     mesh_ports,
-    _params_from,
     keyexpr_intersects,
     loopback_endpoints,
     mesh_config,
 )
+from daemon.config_zenoh import settings_from as _params_from
 from daemon.runtime.clock import ManualClock
 
 
@@ -243,18 +242,38 @@ def test_keyexpr_intersects(a, b, expect):
     assert keyexpr_intersects(b, a) is expect
 
 
-def test_keyexpr_matches_zenoh_on_random_keys():
-    import zenoh  # a required dependency: a missing zenoh must fail, not skip
-    rng = random.Random(5)
-    chunks = ["a", "b", "*", "**"]
-    for _ in range(2000):
-        ka = "/".join(rng.choice(chunks) for _ in range(rng.randint(1, 4)))
-        kb = "/".join(rng.choice(chunks) for _ in range(rng.randint(1, 4)))
-        try:
-            za, zb = zenoh.KeyExpr(ka), zenoh.KeyExpr(kb)  # non-canonical forms (**/**) are refused
-        except Exception:
-            continue
-        assert keyexpr_intersects(ka, kb) == za.intersects(zb), (ka, kb)
+def test_invalid_key_expressions_are_refused_as_zenoh_refuses_them():
+    for bad in ("a//b", "a/", "/a", "a/**/**"):
+        with pytest.raises(BusError, match="invalid key expression"):
+            keyexpr_intersects(bad, "a")
+    with pytest.raises(BusError):
+        InMemoryBus().latest("ns//odom")
+
+
+def test_a_public_query_post_serves_bus_and_virtual_time(net):
+    """InMemoryNetwork.post_query: what InMemoryBus.get and VirtualSystem.query both use."""
+    clock, make = net
+    server = make()
+    box = server.queryable("ns/robot/status", size=1)
+    pending = server.network.post_query("ns/*/status?x=1", b"body", 7)
+    assert not pending.done() and len(box) == 1
+    refused = server.network.post_query("ns/robot/status", None, 8)  # the inbox is full: refused
+    assert refused.done() and box.dropped == 1
+    q = box.try_recv()
+    assert (q.key, q.payload, q.arrival_ns) == ("ns/*/status", b"body", 7)
+    q.reply(b"ok")
+    assert pending.done() and pending.result() == [("ns/robot/status", b"ok")]
+
+
+def test_latest_with_admit_stores_only_admitted_items(net):
+    clock, make = net
+    a, b = make(), make()
+    box = b.latest("k", admit=lambda p: None if p.startswith(b"bad") else p.upper())
+    a.put("k", b"good")
+    for _ in range(100):
+        a.put("k", b"bad")
+    assert box.take() == (b"GOOD", clock.now_ns()) and box.received == 101
+    assert box.take() is None
 
 
 # ------------------------------------------------------------------ configuration
@@ -279,14 +298,14 @@ def test_zenoh_params_parsing():
     assert p == ZenohSettings() and p.mode == "peer" and p.multicast_scouting is False
     p = _params_from({"mode": "client", "connect": ("tcp/10.0.0.1:7447",)})
     assert p.mode == "client" and p.connect == ["tcp/10.0.0.1:7447"]
-    with pytest.raises(BusError, match="bogus"):
+    with pytest.raises(ValueError, match="bogus"):
         _params_from({"bogus": 1})
-    with pytest.raises(BusError, match="connect"):
+    with pytest.raises(ValueError, match="connect"):
         _params_from({"connect": "tcp/127.0.0.1:1"})
     assert _params_from(ZenohSettings(mode="router")).mode == "router"
-    with pytest.raises(BusError, match="zenoh.mode"):
+    with pytest.raises(ValueError, match="zenoh.mode"):
         _params_from({"mode": "mesh"})
-    with pytest.raises(BusError, match="zenoh.gossip"):
+    with pytest.raises(ValueError, match="zenoh.gossip"):
         _params_from({"gossip": "yes"})
 
 

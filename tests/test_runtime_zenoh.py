@@ -302,3 +302,199 @@ def test_inbox_on_a_concrete_key_names_it_and_counts_what_it_drops(pair, ns):
     assert wait_for(lambda: inbox.dropped - dropped0 >= 3 and len(inbox) == 2)
     items = [inbox.try_recv(), inbox.try_recv()]
     assert [(k, p) for k, p, _ in items] == [(f"{ns}/robot/event", b"4"), (f"{ns}/robot/event", b"5")]
+
+
+# ==================================================================== hostile peer vs. running nodes
+# Real node processes (``python -m daemon run <node>``) on real Zenoh; the test's own session is
+# the hostile peer.  Each property is asserted on counters and liveness, never on a duration.
+import math  # noqa: E402
+import os  # noqa: E402
+
+import msgpack  # noqa: E402
+import numpy as np  # noqa: E402
+
+from daemon.messages import CLOCK_DOMAIN, CmdVel, Scan  # noqa: E402
+from system import System, pid_alive  # noqa: E402
+from system import wait_for as wait_until  # noqa: E402  (fails the test at its deadline)
+
+TOP = 2**63 - 1
+
+
+def _raw(**fields) -> bytes:
+    return msgpack.packb(fields, use_bin_type=True)
+
+
+def _link(sut, node, link):
+    return sut.node(node).get("links", {}).get(link, {})
+
+
+def _rss_kb(pid: int) -> int:
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+@pytest.fixture(scope="module")
+def running():
+    """The three nodes as OS processes, driving (the simulated operator pushes the robot)."""
+    sut = System()
+    try:
+        procs = sut.run_nodes()
+        wait_until(lambda: _link(sut, "assist", "robot/scan").get("received", 0) > 5, what="scans reach the assist")
+        yield sut, procs
+    finally:
+        sut.close()
+
+
+def test_stamps_and_seq_beyond_int64_on_every_key_are_refused_and_no_node_dies(running):
+    """Issue: one put of t = 2**64-1 raised OverflowError in the latency window and ended the
+    loop.  Now the decoder bounds t and seq to [0, 2**63) and names the field."""
+    sut, procs = running
+    hostile = {"device/cmd_vel": dict(v=0.0, w=0.0), "assist/force": dict(fv=5.0, fw=5.0, k=1, ttc=0.0, st="ok",
+               m="proposed", sct=0), "robot/odom": dict(x=0.0, y=0.0, th=0.0, v=0.0, w=0.0, c=False)}
+    pubs = {k: sut.bus.publisher(sut.key(k)) for k in hostile}
+    for k, body in hostile.items():
+        for stamp in (dict(n=1, t=2**64 - 1), dict(n=2**64 - 1, t=1), dict(n=2**63, t=2**63)):
+            pubs[k].put(_raw(**stamp, i=7, ck=CLOCK_DOMAIN, **body))
+    receivers = {"device/cmd_vel": ("robot", "assist"), "assist/force": ("device",), "robot/odom": ("device", "assist")}
+    for k, nodes in receivers.items():
+        for n in nodes:
+            got = wait_until(lambda: (lk := _link(sut, n, k)).get("rejected", 0) >= 3 and lk, what=f"{n} rejects on {k}")
+            assert "must be <= 9223372036854775807" in got["last_error"] and got["errors"] == 0
+    assert all(p.poll() is None for p in procs.values()), "a node exited"
+    before = _link(sut, "robot", "device/cmd_vel")["received"]
+    wait_until(lambda: _link(sut, "robot", "device/cmd_vel")["received"] > before + 20, what="commands still flow")
+
+
+def test_a_decode_bomb_is_refused_before_parsing_and_memory_stays_flat(running):
+    """Issue: 10 MB of nested empty maps on assist/force took the device from 64 MB to 1.2 GB."""
+    sut, procs = running
+    pid = procs["device"].pid
+    rss0 = _rss_kb(pid)
+    pub = sut.bus.publisher(sut.key("assist/force"))
+    bomb = b"\x81\xa1a" * 3_500_000 + b"\x80"  # ~10 MB, 3.5 M nested maps
+    for _ in range(5):
+        pub.put(bomb)
+    got = wait_until(lambda: "exceeds the bound" in (lk := _link(sut, "device", "assist/force")).get("last_error", "")
+                     and lk, what="the device refuses the bomb")
+    assert got["errors"] == 0 and procs["device"].poll() is None
+    assert _rss_kb(pid) - rss0 < 100_000, "device RSS grew by more than 100 MB"
+
+
+def test_a_forged_incarnation_with_maximal_seq_and_stamp_does_not_lock_the_real_sender_out(running):
+    """Issue: one burst of seq = t = 2**63-1 silenced the real sender until the receiver restarted."""
+    sut, procs = running
+    pub = sut.bus.publisher(sut.key("device/cmd_vel"))
+    for _ in range(50):
+        pub.put(CmdVel(seq=TOP, t=TOP, v=0.0, omega=0.0, incarnation=0xBAD).to_bytes())
+    lk = wait_until(lambda: (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2 and x,
+                    what="the forged incarnation is seen")
+    received = lk["received"]
+    # the real device keeps being accepted: its commands keep arriving and stay fresh
+    wait_until(lambda: _link(sut, "robot", "device/cmd_vel")["received"] > received + 20, what="the real sender accepted")
+    assert sut.node("robot")["cmd_fresh"] is True
+
+
+def test_an_invalid_flood_does_not_starve_valid_scans(running):
+    """Issue: a flood of invalid payloads overwrote the latest-value mailbox; the assist took 122 of
+    ~600 real scans.  Now a refused payload is never stored: the assist takes about every valid
+    scan the robot publishes meanwhile (counted by this session, at the same time)."""
+    sut, procs = running
+    key = sut.key("robot/scan")
+    valid = {"n": 0}
+
+    def count(payload):
+        try:
+            Scan.from_bytes(payload)
+        except ValueError:
+            return None
+        valid["n"] += 1
+        return payload
+
+    sut.bus.latest(key, admit=count)
+    wait_until(lambda: valid["n"] > 0, what="this session sees the robot's scans")
+    n = 181
+    junk = [b"\xc1" * 40, _raw(n=1, t=1, i=9, ck=CLOCK_DOMAIN, a=np.zeros(n, "<f4").tobytes(),
+                                 r=np.full(n, np.nan, "<f4").tobytes(), mx=0.0, my=0.0, mth=0.0),
+            Scan(seq=TOP, t=TOP, angles=np.zeros(n), ranges=np.ones(n), mount_x=math.nan, mount_y=0.0,
+                 mount_yaw=0.0).to_bytes()]  # a NaN mount pose
+    pub = sut.bus.publisher(key)
+    rejected0 = _link(sut, "assist", "robot/scan")["rejected"]
+    taken0, valid0 = _link(sut, "assist", "robot/scan")["received"], valid["n"]
+    stop = threading.Event()
+    sent = {"n": 0}
+
+    def flood():
+        while not stop.is_set():
+            for _ in range(50):
+                pub.put(junk[sent["n"] % len(junk)])
+                sent["n"] += 1
+            stop.wait(0.005)
+
+    th = threading.Thread(target=flood, daemon=True)
+    th.start()
+    try:
+        wait_until(lambda: valid["n"] - valid0 >= 120, what="120 valid scans during the flood")
+    finally:
+        stop.set()
+        th.join()
+    lk = _link(sut, "assist", "robot/scan")
+    taken, published = lk["received"] - taken0, valid["n"] - valid0
+    assert sent["n"] > 20 * published, "the flood was not a flood"
+    assert lk["rejected"] - rejected0 > 10 * published
+    assert taken >= 0.8 * published, f"assist took {taken} of {published} valid scans during the flood"
+    assert procs["assist"].poll() is None
+
+
+@pytest.mark.skipif(os.system("unshare -U -T --monotonic=1 true 2>/dev/null") != 0, reason="time namespaces unavailable")
+def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensation():
+    """Issue: with the assist's clock 1000 s off and compensation on, compensation_s became 1000 s
+    and latencies +-10**6 ms.  The assist runs in a time namespace 1000 s ahead: stamps of the
+    robot and the device are on another clock, never compared with its own.
+
+    lrf.beams=181 keeps a scan at 1.5 kB: Zenoh 1.10.2 delivers no 10 kB sample (3 kB ones pass)
+    to a session whose monotonic clock runs 1000 s ahead of the sender's (found here; a sender
+    ahead, or behind, is not affected)."""
+    sut = System("assist.latency_compensation=true", "assist.force_delay_ms=20", "lrf.beams=181")
+    try:
+        for name in ("device", "robot"):
+            sut.start("run", name)
+        sut.start("run", "assist", prefix=("unshare", "-U", "-T", "--monotonic=1000"))
+        lk = wait_until(lambda: (x := _link(sut, "assist", "robot/scan")).get("received", 0) > 20 and x,
+                        what="scans reach the assist")
+        st = sut.node("assist")
+        assert st["latency_compensation"] is True
+        assert st["compensation_s"] == pytest.approx(0.020)  # force_delay only: the scan age is unknown
+        for link in ("robot/scan", "robot/odom", "device/cmd_vel"):
+            x = _link(sut, "assist", link)
+            assert x["latency_ms_p50"] is None and x["latency_ms_p99"] is None and x["foreign_clock"] > 0, link
+        # the device shares the robot's clock: its latency on robot/odom is measured and small
+        dev = _link(sut, "device", "robot/odom")
+        assert dev["foreign_clock"] == 0 and dev["latency_ms_p50"] is not None and abs(dev["latency_ms_p50"]) < 1e3
+        assert lk["errors"] == 0
+    finally:
+        sut.close()
+
+
+@pytest.mark.skipif(os.system("unshare -U -T --monotonic=-1 true 2>/dev/null") != 0, reason="time namespaces unavailable")
+def test_a_restarted_sender_with_a_lower_clock_and_seq_is_accepted_at_once():
+    """Issue: a device restarted with a lower monotonic clock (a rebooted host) was rejected for as
+    long as its predecessor had run.  Its new incarnation is accepted from its first message."""
+    sut = System()
+    try:
+        procs = sut.run_nodes(("device", "robot"))
+        wait_until(lambda: _link(sut, "robot", "device/cmd_vel").get("received", 0) > 50, what="commands flow")
+        procs["device"].terminate()
+        procs["device"].wait(timeout=30)
+        before = _link(sut, "robot", "device/cmd_vel")
+        behind = int(min(600.0, time.monotonic() - 5.0))
+        sut.start("run", "device", prefix=("unshare", "-U", "-T", f"--monotonic=-{behind}"))
+        lk = wait_until(lambda: (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2
+                        and x["received"] > before["received"] + 20 and x,
+                        what="the restarted device's commands accepted")
+        ooo = before["out_of_order"]
+        assert lk["out_of_order"] == ooo  # not one of its messages was taken for a replay
+        assert sut.node("robot")["cmd_fresh"] is True
+    finally:
+        sut.close()

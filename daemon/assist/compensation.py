@@ -36,3 +36,16 @@ def propagate_points(points, v: float, omega: float, tau: float) -> np.ndarray:
     rel = pts - (dx, dy)
     # rotate by -dtheta: p' = R(-dth) (p - d)
     return np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]])
+
+
+def compensation_horizon(scan_latency_s: float | None, force_delay_s: float, max_scan_age_s: float) -> float:
+    """The prediction horizon tau (s): the scan's age plus the expected force-link delay.
+
+    ``scan_latency_s`` is the scan's measured transport latency (arrival - stamp), or None when
+    the scan was stamped on another clock than the receiver's (another host or time namespace):
+    stamps of two clocks are never compared, so an unknown age counts as 0 and only the
+    configured ``force_delay_s`` is compensated.  The age is clamped to ``[0, max_scan_age_s]``:
+    a scan older than that is stale and not used anyway, so no stamp can push tau beyond it.
+    """
+    age = 0.0 if scan_latency_s is None else min(max(0.0, scan_latency_s), max_scan_age_s)
+    return age + max(0.0, force_delay_s)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from daemon.assist.compensation import propagate_points
+from daemon.assist.compensation import compensation_horizon, propagate_points
 from daemon.laws import make_assist
 from daemon.messages import AssistDebug, AssistForce, CmdVel, Odom, Scan
 from daemon.nodes.base import Node, Task, json_float
@@ -79,8 +79,10 @@ class AssistNode(Node):
         v, omega = self.velocities()
         a = self.config.assist
         if a.latency_compensation:
-            # scan age measured on arrival (arrival - stamp) + the expected force-link delay
-            self.compensation_s = max(0.0, (self.scan_in.last_arrival_ns - scan.t) * 1e-9) + a.force_delay_ms * 1e-3
+            # scan age (arrival - stamp, same clock only) + the expected force-link delay
+            lat = self.scan_in.last_latency_ns
+            self.compensation_s = compensation_horizon(None if lat is None else lat * 1e-9, a.force_delay_ms * 1e-3,
+                                                       self.config.timeouts.scan)
             pts = propagate_points(pts, v, omega, self.compensation_s)
         out = self.law.step(pts, v, omega, dt)
         self.out = out
@@ -103,7 +105,7 @@ class AssistNode(Node):
         if section == "assist" and self.config.assist.method != self.method:
             self.method = self.config.assist.method
             self.law = make_assist(self.config)  # a new law starts from zero force
-        elif section == self.method and hasattr(self.law, "update_params"):
+        elif section == self.method:
             self.law.update_params(getattr(self.config, section))  # bumpless: filters kept
 
     def node_status(self, now_ns: int) -> dict:

@@ -15,10 +15,8 @@ rebuilt at most every STATUS_REFRESH_S, and no exception from one query leaves t
 
 from __future__ import annotations
 
-import array
 import json
 import logging
-import math
 import os
 import socket
 from typing import Any, Callable
@@ -31,132 +29,15 @@ from daemon.config import LINKS
 from daemon.nodes.config_query import answer_config
 from daemon.runtime.scheduler import Task
 from daemon.runtime.shaping import LinkShaper
-from daemon.messages import DecodeError
+from daemon.nodes.subscription import LATENCY_WINDOW, SampleWindow, Subscription, json_float  # noqa: F401 (re-exported)
 
 log = logging.getLogger("ttc_assist")
 
-LATENCY_WINDOW = 256  # samples kept per key for latency percentiles
 SERVICE_PERIOD_S = 0.05  # status queries, config changes, watchdog: 20 Hz
 QUERIES_PER_SERVICE = 8  # status (and, separately, config) queries answered per service tick: <= 160/s
 QUERY_INBOX = 16  # pending queries of each kind; more are refused (unanswered) and counted
 STATUS_REFRESH_S = 0.1  # the status snapshot is rebuilt at most this often (10 Hz)
 REJECT_LOG_INTERVAL_NS = 1_000_000_000  # log a rejected payload at most once a second per key
-
-
-class SampleWindow:
-    """The last ``size`` integer samples (e.g. latencies in ns) for percentiles.  ``add`` is one
-    store into a preallocated ring, no allocation (it runs in the 1 kHz path); ``count`` is the
-    number of samples ever added."""
-
-    __slots__ = ("_buf", "_size", "count")
-
-    def __init__(self, size: int = LATENCY_WINDOW):
-        self._buf = array.array("q", bytes(8 * size))
-        self._size = size
-        self.count = 0
-
-    def add(self, x: int) -> None:
-        self._buf[self.count % self._size] = x
-        self.count += 1
-
-    def percentiles_ms(self, qs=(50, 99)) -> list:
-        """Percentiles of the samples in the window, ns -> ms; None each when empty."""
-        vals = np.frombuffer(self._buf, dtype=np.int64)[: min(self.count, self._size)] * 1e-6
-        return [json_float(float(v)) for v in np.percentile(vals, qs)] if vals.size else [None] * len(qs)
-
-
-class Subscription:
-    """A latest-value subscription with strict decoding and per-key bookkeeping.
-
-    :meth:`poll` runs in the node's loop: it takes the newest payload (if any), decodes it and
-    records arrival time and latency (arrival - stamp).  A rejected payload is counted, logged at
-    most once a second, and never raises.
-    """
-
-    __slots__ = ("key", "msg_type", "_mailbox", "received", "rejected", "last_error", "last_arrival_ns",
-                 "last", "latency", "_last_log_ns", "out_of_order", "_first_seq", "_delivered0")
-
-    def __init__(self, bus, key: str, msg_type):
-        self.key, self.msg_type = key, msg_type
-        self._mailbox = bus.latest(key)
-        self.received = self.rejected = 0
-        self.last_error = ""
-        self.last_arrival_ns: int | None = None
-        self.last = None
-        self.latency = SampleWindow()  # arrival - stamp, ns
-        self._last_log_ns = -REJECT_LOG_INTERVAL_NS
-        self.out_of_order = 0  # replayed or older than the last accepted message: dropped
-        self._first_seq: int | None = None
-        self._delivered0 = 0
-
-    @property
-    def mailbox(self):
-        """The bus mailbox this subscription reads (an executor may set its ``waker``)."""
-        return self._mailbox
-
-    def poll(self):
-        """The newest valid message that arrived since the last poll, else None."""
-        got = self._mailbox.take()
-        if got is None:
-            return None
-        payload, arrival = got
-        try:
-            msg = self.msg_type.from_bytes(payload)
-        except DecodeError as err:
-            self._reject(arrival, str(err))
-            return None
-        last = self.last
-        if last is not None and msg.seq <= last.seq and msg.t <= last.t:
-            # a replay or an overtaken message (a restarted sender has a newer stamp): never acted on
-            self.out_of_order += 1
-            self._reject(arrival, f"seq {msg.seq} not newer than {last.seq}")
-            return None
-        if last is None or msg.seq < last.seq:  # first message, or the sender restarted
-            self._first_seq, self._delivered0 = msg.seq, self._mailbox.received - 1
-        self.received += 1
-        self.last_arrival_ns = arrival
-        self.last = msg
-        self.latency.add(arrival - msg.t)
-        return msg
-
-    def _reject(self, arrival: int, reason: str) -> None:
-        self.rejected += 1
-        self.last_error = reason
-        if arrival - self._last_log_ns >= REJECT_LOG_INTERVAL_NS:
-            self._last_log_ns = arrival
-            log.warning("rejected payload on %s: %s (%d rejected so far)", self.key, reason, self.rejected)
-
-    def loss(self) -> float | None:
-        """Share of the sender's messages (by seq) since the first one seen that never arrived."""
-        if self.last is None or self._first_seq is None:
-            return None
-        expected = self.last.seq - self._first_seq + 1
-        delivered = self._mailbox.received - self._delivered0 - self.rejected
-        return min(1.0, max(0.0, 1.0 - delivered / expected)) if expected > 0 else None
-
-    def age_s(self, now_ns: int) -> float:
-        """Seconds since the last valid message arrived (inf if none ever did)."""
-        return math.inf if self.last_arrival_ns is None else (now_ns - self.last_arrival_ns) * 1e-9
-
-    def status(self, now_ns: int) -> dict:
-        p50, p99 = self.latency.percentiles_ms()
-        return {
-            "age_s": json_float(self.age_s(now_ns)),
-            "latency_ms_p50": p50,
-            "latency_ms_p99": p99,
-            "received": self.received,
-            "rejected": self.rejected,
-            "out_of_order": self.out_of_order,
-            "loss": json_float(self.loss()) if self.loss() is not None else None,
-            "last_error": self.last_error,
-        }
-
-
-def json_float(x: float):
-    """JSON-safe number: inf/-inf become the strings "inf"/"-inf", nan becomes null."""
-    if x is None or math.isnan(x):
-        return None
-    return x if math.isfinite(x) else ("inf" if x > 0 else "-inf")
 
 
 class Node:
