@@ -9,7 +9,7 @@ from typing import Callable
 try:
     import numba
 except ImportError:  # optional: the readable functions run instead
-    numba = None
+    numba = None  # type: ignore[assignment]
 
 __all__ = ["available", "njit"]
 

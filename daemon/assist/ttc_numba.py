@@ -21,7 +21,7 @@ __all__ = ["available", "arcs_time_to_collision", "time_to_collision"]
 try:
     import numba
 except ImportError:  # optional: the numpy module is the fallback
-    numba = None
+    numba = None  # type: ignore[assignment]
 
 
 def available() -> bool:
