@@ -177,6 +177,10 @@ def test_bench_quick_json_has_every_section_and_finite_figures():
     loop = next(s for s in doc["sections"] if s["name"].startswith("device loop"))
     fig = {f["name"]: f for f in loop["figures"]}
     assert fig["achieved rate"]["value"] > 0 and fig["wake-up latency p99"]["goal"]
+    # virtual time: readable and compiled measured in the same run, both against their goal
+    virt = {f["name"]: f for f in next(s for s in doc["sections"] if s["name"].startswith("virtual time"))["figures"]}
+    assert virt["readable speed per CPU second"]["goal"] and virt["compiled speed per CPU second"]["goal"]
+    assert next(s for s in doc["sections"] if s["name"].startswith("virtual time"))["details"]["same_pose"]
     # the injected 50 ms shows in the scan link the assist measures
     e2e = next(s for s in doc["sections"] if s["name"].startswith("end to end"))
     link = {f["name"]: f for f in e2e["figures"]}["scan link p50 with injection (assist's view)"]

@@ -71,6 +71,10 @@ def test_section_has_the_expected_figures(quick):
         assert math.isfinite(f.value) and f.value > 0, f.name
         assert f.ref_value is not None and f.ref_value > 0, f.name
         assert (f.goal is None) == (f.met is None), f.name
+        if f.name.endswith(" bus p50"):  # back-to-back latency is queueing: reported without a goal
+            assert (f.goal is None) == (" b2b " in f.name), f.name
+        if f.name.endswith(" bus cpu/msg"):  # CPU per message keeps its goal at every pacing
+            assert f.goal is not None, f.name
     assert quick.notes
     assert quick.to_dict()["details"]["payload_bytes"] == transport.payload_sizes()
 

@@ -88,7 +88,7 @@ def test_nodes_tick_at_their_own_rates():
 
     runner.tasks = [Task(task.name, task.period_s, probe_fn), *runner.tasks[1:]]
     vs.run(1.0)
-    ticks = {n: r._k for n, r in vs.runners.items()}
+    ticks = {n: r.ticks for n, r in vs.runners.items()}
     assert ticks == {"device": 1001, "robot": 201, "assist": 201}  # t = 0 ... 1 s inclusive
     assert [t for t, _ in seen] == [k * 5_000_000 for k in range(201)]
     assert all(dt == 0.005 for _, dt in seen)
@@ -259,8 +259,11 @@ def test_close_stops_safely():
 
 
 def test_benchmark_reports_speed(capsys):
-    from daemon.virtual import benchmark_virtual
+    from daemon.bench.virtual import benchmark_virtual, compare_kernels
 
     out = benchmark_virtual(sim_s=0.5, repeats=2)
     assert len(out["speeds"]) == 2 and out["median_speed"] > 0 and math.isfinite(out["median_cpu_speed"])
     assert "real time" in capsys.readouterr().out
+    both = compare_kernels(sim_s=0.5, repeats=1, echo=None)
+    assert both["same_pose"]  # the compiled kernels drive the same run
+    assert both["ratio"] > 0 and len(both["readable"]["speeds"]) == len(both["compiled"]["speeds"]) == 1

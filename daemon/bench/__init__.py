@@ -9,5 +9,5 @@ Benchmarks are not tests: nothing here asserts a time.  Sections (one module eac
 * :mod:`daemon.bench.assist`    -- one assist step against a plain per-point Python
   implementation and a compiled (numba) one, and the N x M scaling curve;
 * :mod:`daemon.bench.transport` -- one-way latency and CPU of the bus against raw Zenoh and UDP;
-* virtual time                   -- :func:`daemon.virtual.benchmark_virtual`.
+* virtual time                   -- :func:`daemon.bench.virtual.compare_kernels` (readable vs compiled).
 """

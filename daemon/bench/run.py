@@ -9,22 +9,29 @@ import time
 from daemon.bench.result import Section
 
 PARTS = ("system", "assist", "transport", "virtual")  # system = device loop, end to end, memory
-VIRTUAL_GOAL = 20.0  # simulated seconds per wall second (issue 6)
+VIRTUAL_GOALS = {"readable": 20.0, "compiled": 50.0}  # simulated seconds per CPU second
 
 
 def virtual_section(quick: bool, overrides=(), echo=None) -> Section:
-    """Simulated seconds per wall second of the full closed loop (1 kHz device physics included)."""
-    from daemon.virtual import benchmark_virtual
+    """Simulated seconds per CPU second of the full closed loop (1 kHz device physics included),
+    readable numpy code alone and with the compiled kernels, interleaved in one run."""
+    from daemon.bench.virtual import COMPILED, compare_kernels, compare_parts
 
-    sim_s, repeats = (5.0, 1) if quick else (30.0, 5)
-    r = benchmark_virtual(sim_s, repeats, overrides, echo=echo)
+    sim_s, repeats = (3.0, 1) if quick else (30.0, 5)
+    r = compare_kernels(sim_s, repeats, overrides, echo=echo)
     s = Section("virtual time: full closed loop, 1 kHz device physics included")
-    f = s.add("speed (median of runs)", r["median_speed"], "x", "real time", 1.0, f">= {VIRTUAL_GOAL:.0f}x")
-    f.met = r["median_speed"] >= VIRTUAL_GOAL
-    s.add("speed per CPU second", r["median_cpu_speed"], "x", "real time", 1.0)
+    for kind, goal in VIRTUAL_GOALS.items():
+        f = s.add(f"{kind} speed per CPU second", r[kind]["median_cpu_speed"], "x", "real time", 1.0,
+                  f">= {goal:.0f}x")
+        f.met = r[kind]["median_cpu_speed"] >= goal
+        s.add(f"{kind} speed per wall second", r[kind]["median_speed"], "x", "real time", 1.0)
+    s.add("compiled / readable (CPU)", r["ratio"], "x", "readable", 1.0)
+    for part, t in compare_parts().items():
+        s.add(f"{part}, compiled", t["compiled_us"], "us", "readable", t["readable_us"])
     s.details = r
-    s.notes.append(f"{repeats} fresh systems x {sim_s:.0f} simulated s, default config; load average "
-                   f"{r['loadavg_before'][0]:.2f} before, {r['loadavg_after'][0]:.2f} after")
+    s.notes.append(f"{repeats} rounds of one readable and one compiled fresh system x {sim_s:.0f} simulated s, "
+                   f"default config; compiled = {', '.join(COMPILED)}; same final pose: {r['same_pose']}; "
+                   f"load average {r['loadavg_before'][0]:.2f} before, {r['loadavg_after'][0]:.2f} after")
     return s
 
 

@@ -598,8 +598,11 @@ def _figures(section: Section, rows: dict, sizes: dict) -> None:
             bus, zen, udp = (rows[(t, payload, pacing)] for t in TRANSPORTS)
             tag = f"{payload} {pacing}"
             r50 = bus["p50_us"] / zen["p50_us"] if zen["p50_us"] > 0 else float("inf")
-            section.add(f"{tag} bus p50", bus["p50_us"], "us", "raw zenoh p50", zen["p50_us"], goal,
-                        bool(r50 <= GOAL_RATIO))
+            if pacing == "b2b":  # queueing, not latency (see the notes): reported without a goal
+                section.add(f"{tag} bus p50", bus["p50_us"], "us", "raw zenoh p50", zen["p50_us"])
+            else:
+                section.add(f"{tag} bus p50", bus["p50_us"], "us", "raw zenoh p50", zen["p50_us"], goal,
+                            bool(r50 <= GOAL_RATIO))
             section.add(f"{tag} bus p99", bus["p99_us"], "us", "raw zenoh p99", zen["p99_us"])
             section.add(f"{tag} raw zenoh p50", zen["p50_us"], "us", "udp p50 (floor)", udp["p50_us"])
             bus_cpu = bus["sender_cpu_us_per_msg"] + bus["receiver_cpu_us_per_msg"]

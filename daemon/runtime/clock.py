@@ -1,8 +1,10 @@
 """Clocks: time is always an argument.
 
 Every node and loop takes a :class:`Clock`.  :class:`RealClock` is the monotonic clock of the
-host; :class:`ManualClock` is advanced by hand (tests) — its ``sleep_until`` just jumps to the
-deadline, so a loop driven by it runs as fast as the CPU allows and is fully deterministic.
+host; :class:`ManualClock` only moves when told to: by hand in tests (its ``sleep_until`` just
+jumps to the deadline, so a loop driven by it runs as fast as the CPU allows and is fully
+deterministic) and by the event queue of virtual time (:mod:`daemon.virtual`), where the
+nodes read it and never sleep.
 """
 
 from __future__ import annotations
@@ -137,7 +139,13 @@ class RealClock:
 
 
 class ManualClock:
-    """A clock that only moves when told to (``advance``) or when slept on."""
+    """A clock that only moves when told to (:meth:`advance`, :meth:`set`) or when slept on.
+
+    Parameters
+    ----------
+    t0_ns : int, optional
+        Time at the start, ns.
+    """
 
     __slots__ = ("_t",)
 
@@ -159,6 +167,7 @@ class ManualClock:
         return self._t
 
     def set(self, t_ns: int) -> None:
+        """Move time to ``t_ns`` (never backwards: ValueError)."""
         if t_ns < self._t:
             raise ValueError("time never goes backwards")
         self._t = int(t_ns)

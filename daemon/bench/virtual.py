@@ -1,0 +1,212 @@
+"""Virtual-time speed: simulated seconds per wall (and CPU) second of the full closed loop.
+
+The same default configuration runs with the readable numpy code alone and with every compiled
+(numba) kernel switched on (``[lrf] compiled``, ``[robot] compiled``, ``[proposed] compiled``),
+the two interleaved run by run in this process, so both see the same machine load; the ratio
+compiled / readable is the figure that means something on a shared VM.  The compiled kernels
+are warmed up (compiled or loaded from numba's cache) by a short run before the measured ones.
+
+``python -m daemon.bench.virtual [--sim-s S] [--repeats N] [--set k=v] [--profile]``.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+from typing import Callable, Iterable
+
+__all__ = ["COMPILED", "benchmark_virtual", "compare_kernels", "compare_parts"]
+
+COMPILED = ("lrf.compiled=true", "robot.compiled=true", "proposed.compiled=true")
+
+
+def _one_run(cfg, sim_s: float, seed: int):
+    from daemon.virtual import VirtualSystem
+
+    system = VirtualSystem(cfg, seed=seed)
+    return system, system.run(sim_s)
+
+
+def benchmark_virtual(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable[str] = (),
+                      seed: int = 0, echo: Callable[[str], None] | None = print) -> dict:
+    """Simulated seconds per wall second of ``repeats`` fresh systems of ``sim_s`` virtual
+    seconds each (one configuration).
+
+    Parameters
+    ----------
+    sim_s : float, optional
+        Virtual seconds per run.
+    repeats : int, optional
+        Fresh systems to run.
+    overrides : iterable of str, optional
+        Config overrides ``section.key=value``.
+    seed : int, optional
+        Latency-injection seed.
+    echo : callable, optional
+        Prints one line per run (None: silent).
+
+    Returns
+    -------
+    dict
+        ``speeds``/``cpu_speeds`` per run, their medians, the load average before and after.
+    """
+    from daemon import config as cfgmod
+
+    cfg = cfgmod.load(None, list(overrides))
+    load0 = os.getloadavg()
+    speeds, cpu_speeds = [], []
+    for i in range(repeats):
+        system, r = _one_run(cfg, sim_s, seed)
+        speeds.append(r.speed)
+        cpu_speeds.append(r.cpu_speed)
+        if echo:
+            echo(f"run {i + 1}/{repeats}: {r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s wall "
+                 f"= {r.speed:.1f}x real time ({r.cpu_speed:.1f}x per CPU second; {r.events} events; robot travelled "
+                 f"{system.robot.distance_m:.1f} m)")
+    out = {"sim_s": sim_s, "speeds": speeds, "median_speed": statistics.median(speeds),
+           "cpu_speeds": cpu_speeds, "median_cpu_speed": statistics.median(cpu_speeds),
+           "loadavg_before": load0, "loadavg_after": os.getloadavg(), "cpus": os.cpu_count()}
+    if echo:
+        echo(f"median {out['median_speed']:.1f}x real time ({out['median_cpu_speed']:.1f}x per CPU second) over "
+             f"{repeats} runs; load average {load0[0]:.2f} before, {out['loadavg_after'][0]:.2f} after")
+    return out
+
+
+def compare_kernels(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable[str] = (), seed: int = 0,
+                    echo: Callable[[str], None] | None = print) -> dict:
+    """Readable vs compiled, interleaved: ``repeats`` rounds of one readable and one compiled
+    run of ``sim_s`` virtual seconds each.
+
+    Parameters
+    ----------
+    sim_s, repeats, overrides, seed, echo
+        As for :func:`benchmark_virtual`.
+
+    Returns
+    -------
+    dict
+        ``readable`` and ``compiled``: the :func:`benchmark_virtual` dict of each (speeds per
+        run in round order); ``ratio``: median compiled / median readable CPU speed;
+        ``same_pose``: whether both ended at the same robot pose (same seed, same config).
+    """
+    from daemon import config as cfgmod
+
+    cfgs = {"readable": cfgmod.load(None, list(overrides)),
+            "compiled": cfgmod.load(None, [*COMPILED, *overrides])}
+    _one_run(cfgs["compiled"], min(1.0, sim_s), seed)  # warm-up: numba compiles or loads its cache
+    runs: dict[str, list] = {k: [] for k in cfgs}
+    poses: dict[str, tuple] = {}
+    load0 = os.getloadavg()
+    for i in range(repeats):
+        for kind, cfg in cfgs.items():
+            system, r = _one_run(cfg, sim_s, seed)
+            runs[kind].append(r)
+            poses[kind] = tuple(system.robot.state_xy)
+            if echo:
+                echo(f"round {i + 1}/{repeats} {kind:8s}: {r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s wall = "
+                     f"{r.speed:.1f}x real time ({r.cpu_speed:.1f}x per CPU second)")
+    out = {"sim_s": sim_s, "repeats": repeats, "loadavg_before": load0, "loadavg_after": os.getloadavg(),
+           "cpus": os.cpu_count()}
+    for kind, rs in runs.items():
+        out[kind] = {"speeds": [r.speed for r in rs], "cpu_speeds": [r.cpu_speed for r in rs],
+                     "median_speed": statistics.median(r.speed for r in rs),
+                     "median_cpu_speed": statistics.median(r.cpu_speed for r in rs)}
+    out["ratio"] = out["compiled"]["median_cpu_speed"] / out["readable"]["median_cpu_speed"]
+    out["same_pose"] = poses["readable"] == poses["compiled"]
+    if echo:
+        echo(f"median per CPU second: readable {out['readable']['median_cpu_speed']:.1f}x, compiled "
+             f"{out['compiled']['median_cpu_speed']:.1f}x real time (ratio {out['ratio']:.2f}); same final pose: "
+             f"{out['same_pose']}; load average {load0[0]:.2f} before, {out['loadavg_after'][0]:.2f} after")
+    return out
+
+
+def compare_parts(calls: int = 400, seed: int = 0) -> dict:
+    """CPU time per call of each compiled part against its readable twin, interleaved call by
+    call on the same inputs (robot poses drawn over the shipped course, default parameters).
+
+    Parameters
+    ----------
+    calls : int, optional
+        Calls of each implementation per part.
+    seed : int, optional
+        Seed of the poses.
+
+    Returns
+    -------
+    dict
+        ``{part: {"readable_us", "compiled_us", "ratio", "calls"}}`` (medians per call, CPU µs;
+        ratio = readable / compiled).
+    """
+    import time
+
+    import numpy as np
+
+    from daemon import config as cfgmod
+    from robot_sim import collision, collision_numba, lrf, lrf_numba
+    from robot_sim.world import load_world
+
+    cfg = cfgmod.load(None, [])
+    world, r, p = load_world(cfg.robot.world), cfg.robot, cfg.lrf
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = world.bounds()
+    poses = [(rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(-np.pi, np.pi)) for _ in range(calls)]
+    angles = lrf.beam_angles(p)
+
+    def rays(impl, pose):
+        sx, sy, sth = lrf.sensor_pose(pose, p)
+        impl((sx, sy), sth + angles, world.segments, world.circles)
+
+    parts = {
+        f"LRF ray caster ({p.beams} beams, {world.segments.shape[0]} segments, {world.circles.shape[0]} circles)":
+            (lambda pose: rays(lrf.ray_ranges, pose), lambda pose: rays(lrf_numba.ray_ranges, pose)),
+        "footprint clearance": (lambda pose: collision.clearance(world, pose, r.D, r.length),
+                                lambda pose: collision_numba.clearance(world, pose, r.D, r.length)),
+    }
+    out = {}
+    for name, (readable, compiled) in parts.items():
+        compiled(poses[0])  # numba compiles or loads its cache
+        times: dict[str, list[float]] = {"readable": [], "compiled": []}
+        for pose in poses:
+            for kind, fn in (("readable", readable), ("compiled", compiled)):
+                c0 = time.thread_time_ns()
+                fn(pose)
+                times[kind].append((time.thread_time_ns() - c0) * 1e-3)
+        med = {k: statistics.median(v) for k, v in times.items()}
+        out[name] = {"readable_us": med["readable"], "compiled_us": med["compiled"],
+                     "ratio": med["readable"] / med["compiled"] if med["compiled"] > 0 else float("inf"),
+                     "calls": calls}
+    return out
+
+
+def _main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m daemon.bench.virtual",
+                                 description="Virtual-time speed of the closed loop: readable vs compiled kernels.")
+    ap.add_argument("--sim-s", type=float, default=30.0, help="virtual seconds per run")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--set", dest="overrides", action="append", default=[], help="config override a.b=value")
+    ap.add_argument("--profile", action="store_true", help="cProfile one run, top 30 by own time")
+    args = ap.parse_args(argv)
+    if args.profile:
+        import cProfile
+        import pstats
+
+        from daemon import config as cfgmod
+        from daemon.virtual import VirtualSystem
+
+        system = VirtualSystem(cfgmod.load(None, args.overrides))
+        prof = cProfile.Profile()
+        prof.enable()
+        system.run(args.sim_s)
+        prof.disable()
+        pstats.Stats(prof).sort_stats("tottime").print_stats(30)
+        return 0
+    for name, r in compare_parts().items():
+        print(f"{name}: readable {r['readable_us']:.1f} us, compiled {r['compiled_us']:.1f} us, ratio {r['ratio']:.1f}")
+    compare_kernels(args.sim_s, args.repeats, args.overrides)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
