@@ -9,13 +9,15 @@ the flood test checks the device's own stamps (what it sent), not when the test 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 
 import pytest
 
 from daemon.messages import CmdVel
 from daemon.nodes.base import QUERIES_PER_SERVICE, SERVICE_PERIOD_S
-from system import System, dumps, wait_for
+from system import ROOT, System, dumps, wait_for
 
 NODES = ("device", "robot", "assist")
 
@@ -74,27 +76,41 @@ def test_a_valid_set_is_answered_by_every_owner_and_read_back(sut):
 
 def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keeps_flowing(sut):
     """~500 status queries a second for 3 s: each node answers at most QUERIES_PER_SERVICE per
-    service tick (the rest are refused and counted), and the device's velocity commands keep
-    coming: no gap in its own stamps reaches the robot's cmd_vel timeout."""
+    service tick (the rest are refused and counted); the device keeps its 1 kHz ticks within 10 %
+    of a reference loop run at the same time in its own process (daemon.bench.refloop); its
+    velocity commands keep coming (no gap in its own stamps reaches the cmd_vel timeout) and the
+    robot never saw its commands go stale."""
     cmds = sut.bus.inbox(sut.key("device/cmd_vel"), size=100_000)
     wait_for(lambda: len(cmds) > 10, what="cmd_vel seen by the monitor")
     s0 = sut.status()
+    spin = str(sut.config.system.loop_spin_us)
+    ref = subprocess.Popen(
+        [sys.executable, "-m", "daemon.bench.refloop", "--duration", "3", "--spin-us", spin],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     sess = sut.bus.session
     sent = 0
-    end = time.monotonic() + 3.0
-    while time.monotonic() < end:
+    while ref.poll() is None:
         for _ in range(5):
             sess.get(sut.key("*/status"), lambda reply: None, timeout=1.0)
             sent += 1
         time.sleep(0.01)  # pacing: 5 queries per 10 ms (not a wait)
+    r = json.loads(ref.communicate(timeout=30)[0])
     s1 = wait_for(lambda: (st := sut.status())["healthy"] and st, what="healthy after the flood")
     stamps = []
     while (item := cmds.try_recv()) is not None:
-        msg = CmdVel.from_bytes(item[1])
-        stamps.append(msg.t)
+        stamps.append(CmdVel.from_bytes(item[1]).t)
     gaps = [(b - a) * 1e-9 for a, b in zip(stamps, stamps[1:])]
     assert sent > 1000 and len(stamps) > 100
     assert max(gaps) < sut.config.timeouts.cmd_vel, f"device/cmd_vel gap {max(gaps):.3f} s in its own stamps"
+    robot0, robot1 = (s["nodes"]["robot"]["status"] for s in (s0, s1))
+    assert robot1["cmd_timeouts"] == robot0["cmd_timeouts"], "the robot's commands went stale during the flood"
+    d0, d1 = s0["nodes"]["device"]["status"]["loop"], s1["nodes"]["device"]["status"]["loop"]
+    ticks, missed = d1["ticks_total"] - d0["ticks_total"], d1["missed_total"] - d0["missed_total"]
+    kept, ref_kept = ticks / (ticks + missed), r["window_ticks"] / (r["window_ticks"] + r["missed"])
+    assert kept >= 0.9 * ref_kept, (kept, ref_kept, ticks, missed)
     for name in NODES:
         q0, q1 = (s["nodes"][name]["status"] for s in (s0, s1))
         answered = q1["queries"]["answered"] - q0["queries"]["answered"]

@@ -39,6 +39,7 @@ class RobotNode(Node):
         self.rng = make_rng(config.lrf)
         self.state_xy = kinematics.RobotState(*map(float, self.world.start_pose), 0.0, 0.0)
         self.cmd = (0.0, 0.0)
+        self.cmd_timeouts, self.cmd_was_stale = 0, True  # times the commands went stale (status)
         self.collisions = 0
         self.in_contact = False
         self.contact_s = 0.0
@@ -65,8 +66,11 @@ class RobotNode(Node):
         msg = self.cmd_in.poll()
         if msg is not None:
             self.cmd = (msg.v, msg.omega)
-        if self.cmd_in.age_s(t_ns) > self.config.timeouts.cmd_vel:
+        stale = self.cmd_in.age_s(t_ns) > self.config.timeouts.cmd_vel
+        if stale:
             self.cmd = (0.0, 0.0)  # stale: stop at max deceleration, stay stopped until fresh
+            self.cmd_timeouts += not self.cmd_was_stale  # a fresh command stream went stale
+        self.cmd_was_stale = stale
         r = self.config.robot
         before = self.state_xy
         after = kinematics.step(before, *self.cmd, dt, r)
@@ -131,6 +135,7 @@ class RobotNode(Node):
         return {
             "pose": [s.x, s.y, s.theta], "v": s.v, "omega": s.omega,
             "cmd": list(self.cmd), "cmd_fresh": self.cmd_in.age_s(now_ns) <= self.config.timeouts.cmd_vel,
+            "cmd_timeouts": self.cmd_timeouts,
             "collisions": self.collisions, "in_contact": self.in_contact, "contact_s": self.contact_s,
             "clearance_m": clearance(self.world, s.pose, r.D, r.length),
             "distance_m": self.distance_m, "lines_crossed": dict(self.crossed), "world": self.world.name,
