@@ -41,12 +41,15 @@ def test_obstacle_ahead_gives_a_force_and_switching_method_changes_it(make_syste
     # the operator holds the handle straight ahead; the cabinet in the top corridor is ahead
     sut = make_system("operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0")
     sut.run_nodes()
-    dev = wait_for(
-        lambda: (d := sut.node("device")) and abs(d.get("force_cmd_N", [0, 0])[1]) > 0.05 and d,
+    a = wait_for(
+        lambda: (d := sut.node("assist")).get("case") in (1, 2) and d, what="proposed assist engaged (case 1 or 2)"
+    )
+    # one document of the assist: Case 1 turns only (eq. 29), Case 2 also slows down (eq. 31-33)
+    assert a["f_v"] == pytest.approx(0.0, abs=1e-9) or a["case"] == 2
+    wait_for(
+        lambda: abs(sut.node("device").get("force_cmd_N", [0, 0])[1]) > 0.05,
         what="proposed assist: angular force at the device",
     )
-    assert sut.node("assist")["case"] in (1, 2)
-    assert dev["force_cmd_N"][0] == pytest.approx(0.0, abs=1e-9) or sut.node("assist")["case"] == 2
     # an invalid value is refused with a reason and changes nothing
     replies = sut.set_param("assist.method", "magic")
     assert not list(replies) and any(b"must be one of" in e for e in replies.errors)
@@ -128,9 +131,8 @@ def test_up_restarts_a_killed_node(make_system):
 
 
 @pytest.mark.parametrize("key", ["robot/scan", "robot/odom", "device/cmd_vel", "assist/force"])
-def test_garbage_on_a_subscribed_key_is_rejected_and_counted(make_system, key):
-    sut = make_system()
-    sut.run_nodes()
+def test_garbage_on_a_subscribed_key_is_rejected_and_counted(running_system, key):
+    sut = running_system
     wait_for(lambda: sut.status()["healthy"], what="healthy")
     pub = sut.bus.publisher(sut.key(key))
     owners = [n for n, d in sut.status()["nodes"].items() if key in d["status"]["links"]]
