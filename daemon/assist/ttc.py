@@ -127,7 +127,9 @@ def arc_path_lengths(points: np.ndarray, radii, half_width: float) -> np.ndarray
     inner = np.maximum(np.abs(r) - half_width, 0.0)
     outer = np.abs(r) + half_width
     swept = (dist2 > inner * inner) & (dist2 < outer * outer)  # eq. 18, eq. 19
-    arc, point = np.nonzero(swept)  # the angle only for the swept (arc, point) pairs: 5x less work
+    # the angle only for the swept (arc, point) pairs (~5x less work than on all pairs); the flat
+    # index and divmod give what np.nonzero(swept) gives, several times faster on (N, M)
+    arc, point = np.divmod(np.flatnonzero(swept), swept.shape[1])
     r_arc = r[arc, 0]
     theta = np.mod(np.sign(r_arc) * np.arctan2(y[point] - r_arc, x[point]) + 0.5 * math.pi, 2.0 * math.pi)
     theta_min = np.full(r.shape[0], math.inf)
