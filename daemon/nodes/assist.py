@@ -81,25 +81,51 @@ class AssistNode(Node):
         if a.latency_compensation:
             # scan age (arrival - stamp, same clock only) + the expected force-link delay
             lat = self.scan_in.last_latency_ns
-            self.compensation_s = compensation_horizon(None if lat is None else lat * 1e-9, a.force_delay_ms * 1e-3,
-                                                       self.config.timeouts.scan)
+            self.compensation_s = compensation_horizon(
+                None if lat is None else lat * 1e-9, a.force_delay_ms * 1e-3, self.config.timeouts.scan
+            )
             pts = propagate_points(pts, v, omega, self.compensation_s)
         out = self.law.step(pts, v, omega, dt)
         self.out = out
         self.assist_state = "ok"
         self.case_time_s[out.case] += dt
         self.seq += 1
-        self.force_out.put(AssistForce(seq=self.seq, t=t_ns, f_v=out.f_v, f_omega=out.f_omega, case=out.case,
-                                       ttc=out.ttc, state="ok", method=self.method, scan_t=scan.t).to_bytes())
+        self.force_out.put(
+            AssistForce(
+                seq=self.seq,
+                t=t_ns,
+                f_v=out.f_v,
+                f_omega=out.f_omega,
+                case=out.case,
+                ttc=out.ttc,
+                state="ok",
+                method=self.method,
+                scan_t=scan.t,
+            ).to_bytes()
+        )
         if out.arc_omega.size:
-            self.debug_out.put(AssistDebug(seq=self.seq, t=t_ns, arc_omega=out.arc_omega, arc_ttc=out.arc_ttc,
-                                           chosen=out.chosen).to_bytes())
+            self.debug_out.put(
+                AssistDebug(
+                    seq=self.seq, t=t_ns, arc_omega=out.arc_omega, arc_ttc=out.arc_ttc, chosen=out.chosen
+                ).to_bytes()
+            )
 
     def publish_zero(self, t_ns: int, state: str) -> None:
         self.last_stale_pub_ns = t_ns
         self.seq += 1
-        self.force_out.put(AssistForce(seq=self.seq, t=t_ns, f_v=0.0, f_omega=0.0, case=0, ttc=math.inf,
-                                       state=state, method=self.method, scan_t=0).to_bytes())
+        self.force_out.put(
+            AssistForce(
+                seq=self.seq,
+                t=t_ns,
+                f_v=0.0,
+                f_omega=0.0,
+                case=0,
+                ttc=math.inf,
+                state=state,
+                method=self.method,
+                scan_t=0,
+            ).to_bytes()
+        )
 
     def on_config(self, section: str) -> None:
         if section == "assist" and self.config.assist.method != self.method:
@@ -110,12 +136,25 @@ class AssistNode(Node):
 
     def node_status(self, now_ns: int) -> dict:
         out = self.out
-        d = {"method": self.method, "assist_state": self.assist_state, "case_time_s": dict(self.case_time_s),
-             "latency_compensation": self.config.assist.latency_compensation, "compensation_s": self.compensation_s}
+        d = {
+            "method": self.method,
+            "assist_state": self.assist_state,
+            "case_time_s": dict(self.case_time_s),
+            "latency_compensation": self.config.assist.latency_compensation,
+            "compensation_s": self.compensation_s,
+        }
         if out is not None:
-            d.update({"case": out.case, "ttc_s": json_float(out.ttc), "f_v": out.f_v, "f_omega": out.f_omega,
-                      "v_avo": json_float(out.v_avo), "chosen_arc": out.chosen,
-                      "velocities": list(self.velocities())})
+            d.update(
+                {
+                    "case": out.case,
+                    "ttc_s": json_float(out.ttc),
+                    "f_v": out.f_v,
+                    "f_omega": out.f_omega,
+                    "v_avo": json_float(out.v_avo),
+                    "chosen_arc": out.chosen,
+                    "velocities": list(self.velocities()),
+                }
+            )
         return d
 
     def summary(self) -> str:

@@ -130,9 +130,15 @@ class Node:
                 self.queries["last_error"] = f"{type(err).__name__}: {err}"[:200]
                 if t_ns - self._query_log_ns >= REJECT_LOG_INTERVAL_NS:
                     self._query_log_ns = t_ns
-                    log.warning("query %s failed: %s (%d so far)", q.key[:120], self.queries["last_error"],
-                                self.queries["failed"])
-                q.reply_err(f"{self.name}: internal error answering the query ({type(err).__name__}); counted in status")
+                    log.warning(
+                        "query %s failed: %s (%d so far)",
+                        q.key[:120],
+                        self.queries["last_error"],
+                        self.queries["failed"],
+                    )
+                q.reply_err(
+                    f"{self.name}: internal error answering the query ({type(err).__name__}); counted in status"
+                )
             finally:
                 q.close()  # finished now, answered or not (a node that stays silent too)
 
