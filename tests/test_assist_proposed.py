@@ -35,8 +35,9 @@ def test_candidate_arcs_follow_eq_24_to_27():
     assert candidate_ranges(21, 0.7)[20] == pytest.approx(0.7 * math.pi / 2)
 
 
-def test_open_space_is_case_0_with_zero_force():
-    out = run(ProposedAssist(), scenes.open_space(), 0.45, 0.2, 40)
+@pytest.mark.parametrize("v, omega", [(0.4, 0.0), (0.45, 0.2)])
+def test_open_space_is_case_0_with_zero_force(v, omega):
+    out = run(ProposedAssist(), scenes.open_space(), v, omega, 40)
     assert (out.case, out.f_v, out.f_omega, out.ttc) == (0, 0.0, 0.0, math.inf)
 
 
