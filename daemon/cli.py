@@ -131,14 +131,14 @@ def cmd_experiment(args, cfg) -> int:
     from pathlib import Path
 
     from daemon.experiment import run_experiment
-    from device_sim.subjects import parse_subjects
+    from device_sim.subjects import parse_subjects, population
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in ("proposed", "conventional", "none")]
     if bad or not methods:
         raise UsageError(f"--methods: expected a comma list of proposed, conventional, none; got {args.methods!r}")
     try:
-        subjects = parse_subjects(args.subjects)
+        subjects = population(args.population) if args.population else parse_subjects(args.subjects)
         sweep = [float(x) for x in args.latency_sweep.split(",")] if args.latency_sweep else None
     except ValueError as err:
         raise UsageError(f"{err}") from None
@@ -146,6 +146,12 @@ def cmd_experiment(args, cfg) -> int:
         raise UsageError("--latency-sweep: delays must be numbers of ms in [0, 10000]")
     overrides = list(args.overrides)
     if args.world:
+        from robot_sim.course import CourseError, load_course
+
+        try:
+            load_course(args.world, cfg.robot.D, cfg.robot.length)
+        except CourseError as err:
+            raise UsageError(f"--world: {err}") from None
         overrides.append(f"robot.world={args.world}")
         cfg = config_mod.load(args.config, overrides)
     out = Path(args.out)
@@ -262,7 +268,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help=cmd_experiment.__doc__)
     p.add_argument("--methods", default="conventional,proposed", help="comma list (default conventional,proposed)")
     p.add_argument("--subjects", default="A-J", help="A-J, a range or a comma list (default A-J)")
-    p.add_argument("--world", metavar="FILE", help="world file or shipped world name (default robot.world)")
+    p.add_argument("--population", type=int, metavar="N", help="the first N subjects of the seeded population (A-J are the first ten)")
+    p.add_argument("--world", metavar="FILE", help="course file or shipped course name (default robot.world)")
     p.add_argument("--out", default="out/experiment", metavar="DIR", help="output folder (default out/experiment)")
     p.add_argument("--seed", type=int, default=0, help="added to every subject's seeds (default 0)")
     p.add_argument("--latency-sweep", metavar="MS,MS,...", help="one-way delays on the scan and force links")

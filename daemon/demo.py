@@ -26,7 +26,7 @@ READY_TIMEOUT_S = 30.0
 
 
 def demo_overrides(method: str) -> list[str]:
-    return [f"assist.method={method}", "operator.intent=route", "operator.loop=false"]
+    return [f"assist.method={method}", "operator.intent=course", "operator.loop=false"]
 
 
 def run_demo(config, node_args: list[str], out_dir: Path, *, duration_s: float, out) -> int:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from daemon import config as config_mod
-from device_sim.subjects import SUBJECTS, subject_overrides
+from device_sim.subjects import subject, subject_overrides
 
 RECORD_PERIOD_S = 0.01
 CLEARANCE_PERIOD_S = 0.1  # clearance is a full footprint-vs-world distance: sampled at 10 Hz
@@ -41,9 +41,9 @@ class RunSpec:
     time_limit_s: float = TIME_LIMIT_S
 
     def overrides(self) -> list[str]:
-        preset = SUBJECTS[self.subject]
+        seed = (subject(self.subject)["seed"] + self.seed) % (2**31 - 1)
         out = [*subject_overrides(self.subject), f"assist.method={self.method}",
-               f"operator.seed={preset['seed'] + self.seed}", f"lrf.seed={preset['seed'] + self.seed}"]
+               f"operator.seed={seed}", f"lrf.seed={seed}"]
         if self.latency_ms:
             out += [f"latency.{link}.delay_ms={self.latency_ms}" for link in SWEEP_LINKS]
         if self.compensation is not None:

@@ -209,6 +209,7 @@ class HapticDevice:
         self.force = ForceController(p)
         self.vcmd = VelocityCommandGenerator(V_max, Omega_max, p.L_max)
         self.hand = Hand(o)
+        self._carry_hand_mass()
         self.ramp_s = p.ramp_s
         self.configure()
 
@@ -274,6 +275,12 @@ class HapticDevice:
         _check_coupled(self.params, operator)
         self.operator = operator
         self.hand = Hand(operator)
+        self._carry_hand_mass()
+
+    def _carry_hand_mass(self) -> None:
+        """The hand's mass moves with the handle: each plant carries M + M_h."""
+        for axis in self.axes:
+            axis.plant.M = self.params.M + self.operator.M_h
 
     def deactivate(self) -> None:
         """Zero force at once: force command 0 and motor current 0 from now on."""

@@ -152,32 +152,48 @@ class DeviceParams:
 
 @dataclass(frozen=True)
 class OperatorParams:
-    """The simulated operator's hand on each handle axis, ``[operator]``.
+    """The simulated subject, ``[operator]`` (device_sim.subject; ranges and sources in
+    docs/subjects.md).
 
-    ``f_h = K_h·(x_des − x) − B_h·ẋ``: the intent sets ``x_des``; a force assist ``f`` then
-    moves the handle by about ``f/K_h``.
+    Hand: a mass-damper-spring admittance ``M_h·ẍ = K_h·(x_des − x) − B_h·ẋ + f`` between the
+    intent ``x_des`` and the handle (the hand's mass moves with the handle), so a force ``f``
+    moves the handle by ``f/K_h`` at rest.  Eyes: the robot's forward camera on a monitor.
     """
 
+    M_h: float = param(0.0, unit="kg", lo=0.0, hi=5.0,
+                       doc="hand/arm mass moving with the handle (van Beek et al. 2015: 0.554 kg; the "
+                       "simulated subjects draw 0.45-0.65; 0 = a massless grip)")
     K_h: float = param(
-        300.0, unit="N/m", lo=0.0, hi=1.0e5,
-        doc="hand/arm grip stiffness; a relaxed grip is a few hundred N/m, so the 5 N assist "
-        "moves the handle ~17 mm (a third of the stroke)")
-    B_h: float = param(
-        5.0, unit="N*s/m", lo=0.0, hi=100.0,
-        doc="hand/arm damping; a few N*s/m for a relaxed human grip")
+        250.0, unit="N/m", lo=0.0, hi=1.0e5,
+        doc="hand/arm stiffness: relaxed ~100-150, stiff grip ~400 N/m, so the 5 N assist moves "
+        "the handle 12-50 mm at rest")
+    B_h: float = param(8.0, unit="N*s/m", lo=0.0, hi=100.0, doc="hand/arm damping, 5-15 N*s/m")
     intent: str = param(
-        "route", choices=("route", "hold"),
-        doc="what the simulated operator wants: follow the world's route by looking at the robot, "
-        "or hold the handles at hold_v / hold_omega")
-    speed: float = param(0.3, unit="m/s", lo=0.0, hi=10.0, doc="preferred translational speed when following the route")
-    lookahead: float = param(0.6, unit="m", lo=0.05, hi=10.0, doc="how far ahead along the route the operator aims (pure pursuit)")
-    loop: bool = param(True, doc="after the last waypoint, start the route again (false: stop at the end)")
+        "course", choices=("course", "hold"),
+        doc="what the simulated subject wants: drive the course by what the camera shows, or hold "
+        "the handles at hold_v / hold_omega")
+    speed: float = param(0.3, unit="m/s", lo=0.0, hi=10.0, doc="preferred translational speed where the way looks clear")
+    loop: bool = param(True, doc="after the finish, drive the course again (false: stop at the finish)")
     hold_v: float = param(0.0, unit="m/s", lo=-10.0, hi=10.0, doc="intent = hold: the velocity the hand asks for")
     hold_omega: float = param(0.0, unit="rad/s", lo=-10.0, hi=10.0, doc="intent = hold: the angular velocity the hand asks for")
-    reaction_delay: float = param(0.2, unit="s", lo=0.0, hi=2.0, doc="visual reaction delay: the operator acts on where the robot was this long ago")
-    sloppiness: float = param(0.0, unit="m", lo=0.0, hi=1.0, doc="amplitude of the operator's smooth lateral wander around the route")
-    panic_gap: float = param(0.0, unit="m", lo=0.0, hi=2.0, doc="gap ahead (bumper to obstacle) below which the operator backs away; 0 = never")
-    back_speed: float = param(0.1, unit="m/s", lo=0.0, hi=1.0, doc="speed the operator asks for when backing away")
-    back_time: float = param(0.8, unit="s", lo=0.0, hi=10.0, doc="how long the operator keeps pulling back once scared")
-    seed: int = param(0, unit="-", lo=0, hi=2**31 - 1, doc="seed of the operator's wander (route sloppiness)")
-    trust: float = param(0.0, unit="-", lo=0.0, hi=1.0, doc="how much the operator yields to the handle's displacement by the assist (0 = passive hand, 1 = follows the guidance fully), adopted over the reaction delay")
+    fov_deg: float = param(75.0, unit="deg", lo=10.0, hi=180.0, doc="horizontal field of view of the robot's camera")
+    view_range: float = param(4.0, unit="m", lo=0.5, hi=30.0, doc="farthest distance the subject can judge on the monitor")
+    video_latency: float = param(0.15, unit="s", lo=0.0, hi=2.0, doc="camera to monitor delay")
+    dist_bias: float = param(0.0, unit="-", lo=-0.5, hi=0.5, doc="distance judgement bias, a fraction of the distance (< 0: things look nearer)")
+    dist_noise: float = param(0.15, unit="-", lo=0.0, hi=0.5, doc="distance judgement noise (standard deviation), a fraction of the distance")
+    reaction_delay: float = param(0.3, unit="s", lo=0.0, hi=2.0, doc="from seeing a frame to acting on it")
+    surprise_delay: float = param(1.0, unit="s", lo=0.0, hi=3.0, doc="reaction delay when something appears close and unexpected")
+    correction_period: float = param(0.4, unit="s", lo=0.05, hi=2.0, doc="intermittent control: the subject revises its intent this often")
+    preview: float = param(1.5, unit="m", lo=0.2, hi=5.0, doc="how far along the course's centreline the subject thinks ahead")
+    margin: float = param(0.1, unit="m", lo=0.0, hi=1.0, doc="room the subject wants beside the robot when picking a gap")
+    narrow_width: float = param(1.2, unit="m", lo=0.4, hi=5.0, doc="a passage narrower than this looks narrow: the subject slows down")
+    steer_gain: float = param(1.5, unit="1/s", lo=0.1, hi=10.0, doc="turn rate asked per radian of heading error toward the chosen gap")
+    panic_dist: float = param(0.3, unit="m", lo=0.0, hi=2.0, doc="judged free distance ahead below which the subject pulls back; 0 = never")
+    back_speed: float = param(0.1, unit="m/s", lo=0.0, hi=1.0, doc="speed the subject asks for when pulling back")
+    back_time: float = param(0.8, unit="s", lo=0.0, hi=10.0, doc="how long the subject keeps pulling back once scared")
+    force_threshold: float = param(0.5, unit="N", lo=0.0, hi=20.0, doc="assist force the subject notices")
+    yield_gain: float = param(
+        0.0, unit="-", lo=-1.0, hi=2.0,
+        doc="voluntary response to a noticed assist force: the hand's target moves by yield_gain·f/K_h "
+        "(> 0 goes with the force, < 0 resists it; 0 = passive hand)")
+    seed: int = param(0, unit="-", lo=0, hi=2**31 - 1, doc="seed of the subject's perception noise")

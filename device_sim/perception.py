@@ -30,7 +30,7 @@ import numpy as np
 
 from robot_sim.lrf import ray_ranges
 
-FRAME_SHARE = 0.5  # share of the judgement variance common to all lines of sight of a frame
+FRAME_SHARE = 0.8  # share of the judgement variance common to all lines of sight of a frame
 
 
 @dataclass(frozen=True)
@@ -44,11 +44,10 @@ class View:
     def free_along(self, heading: float, half_width: float) -> float:
         """Judged free distance (m) of a corridor ``2·half_width`` wide in direction ``heading``
         (relative to the robot's heading): the nearest seen point inside the corridor."""
-        d = self.distances
-        rel = self.angles - heading
+        seen = np.isfinite(self.distances)
+        d, rel = self.distances[seen], self.angles[seen] - heading
         along = d * np.cos(rel)
-        side = np.abs(d * np.sin(rel))
-        inside = np.isfinite(d) & (along > 0.0) & (side < half_width)
+        inside = (along > 0.0) & (np.abs(d * np.sin(rel)) < half_width)
         return float(along[inside].min()) if inside.any() else math.inf
 
 

@@ -1,13 +1,29 @@
-"""A simulated subject: what stands in for a person at the haptic device.
+"""A simulated subject: what stands in for a person at the monitor and the haptic device.
 
-Hand: ``f_h = K_h (x_des - x) - B_h x'`` (device_sim.hand).  Intent (this module): the operator
-looks at the robot on the display with a visual reaction delay, follows the course route with a
-smooth, seeded lateral wander (route sloppiness) at a preferred speed (pure pursuit), and pulls
-the handle back for a moment when the gap ahead of the robot looks too small.  Optionally
-(``trust`` > 0) the operator also yields to the assist: a fraction of the handle displacement
-the force produces is adopted into the hand's target over the reaction delay.  These are models
-standing in for people, not people: they are as consistent as their parameters, they do not
-learn, tire or adapt to the assist.  Pure math; time is an argument.
+Eyes: the robot's forward camera on a monitor (device_sim.perception: field of view, line of
+sight, range, video latency, distance judgement with bias and noise).  Knowledge: which way the
+course goes (its centreline, device_sim.operator.CourseTracker): from the place the monitor
+shows, the subject knows the direction of the centreline ``preview`` m further on, relative to
+the robot's heading, with an error of ``COURSE_DIR_NOISE_RAD``.  That direction is all the
+decision logic gets besides the judged view: no pose, no exact rays, no route.
+
+Decision (every ``correction_period``: intermittent corrections, acted on ``reaction_delay``
+later, or ``surprise_delay`` later when something appears close that the previous look did not
+show):
+
+* pick a gap: among the directions in view whose judged free corridor (robot width plus
+  ``margin`` on each side) reaches ``NEED_M``, the one closest to the course direction; if none
+  does, the most open direction;
+* steer toward it (``steer_gain`` per radian), slow down in proportion to the heading change,
+  where the judged free distance along the gap is short, and where the passage ahead looks
+  narrower than ``narrow_width``;
+* pull back (ask for ``-back_speed`` for ``back_time``, turning toward the side that looks more
+  open) when the judged free distance straight ahead is below ``panic_dist``; not again within
+  another ``back_time``.
+
+Hand: device_sim.hand (admittance + voluntary response to the assist force).  These are models
+standing in for people, not people: they do not learn, tire or adapt to the assist.  Pure math;
+time is an argument.
 """
 
 from __future__ import annotations
@@ -17,119 +33,213 @@ import math
 
 import numpy as np
 
-from .operator import RouteFollower
+from .hand import ForceResponse
+from .operator import CourseTracker
 from .params import OperatorParams
+from .perception import Camera, View
 
-WANDER_WAVELENGTHS_M = (3.1, 7.3)  # two incommensurate wavelengths: a smooth, non-repeating wander
-WANDER_WEIGHTS = (0.6, 0.4)
-SIDE_LOOK_RAD = math.pi / 4  # a scared operator glances 45 degrees to each side ...
-TURN_AWAY_RAD_S = 0.5  # ... and turns toward the side with more room while pulling back
+CAMERA_RAYS = 61  # lines of sight across the field of view
+FRAME_PERIOD_S = 0.05  # 20 frames per second reach the monitor
+CANDIDATE_STEP = 2  # gaps are judged every 2nd line of sight
+OPEN_M = 2.5  # a gap counts as fully open when its judged free corridor reaches this far
+PASS_M = 0.8  # a gap whose judged free corridor is shorter than this is not taken (if any other is)
+GAP_COURSE_WEIGHT = 1.0  # per radian away from the course direction, against openness (0..1)
+BACK_OPEN_M = 0.8  # a pull-back ends when the way ahead looks this free
+BACK_FLIP_S = 6.0  # turning one way this long without success: try the other way
+STRAIGHT_RAD = math.radians(10.0)  # the course counts as straight ahead within this angle
+STUCK_S = 2.0  # asking to move this long without getting on along the course: stuck
+STUCK_PROGRESS_M = 0.05
+STUCK_SPEED = 0.05  # m/s asked: "asking to move"
+SLOW_DIST_M = 1.0  # below this judged free distance (beyond panic_dist) the subject slows down
+NEAR_AHEAD_M = 1.0  # the passage width is judged from what is seen this far ahead
+MIN_SPEED_FRACTION = 0.3  # a narrow passage is crept through, not stopped in
+SURPRISE_DROP_M = 0.6  # the free distance ahead fell by this much more than the motion explains
+SURPRISE_NEAR_M = 1.2  # ... and is now this close: a surprise
+TURN_AWAY_RAD_S = 0.6  # turn rate while pulling back
+COURSE_DIR_NOISE_RAD = math.radians(8.0)  # error of the subject's sense of where the course goes
+SEED_STREAM = 1  # the camera's RNG stream (the course-direction error draws from stream 2)
 
 
-class DelayedView:
-    """What the operator sees: the robot pose as it was ``delay_s`` ago."""
+def wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+class DelayedPlace:
+    """The robot's place as the monitor shows it: ``delay_s`` old."""
 
     def __init__(self, delay_s: float):
-        self.delay_ns = int(delay_s * 1e9)
+        self.delay_ns = int(round(delay_s * 1e9))
         self._buf: collections.deque = collections.deque()
 
-    def push(self, t_ns: int, pose: tuple[float, float, float]) -> None:
+    def push(self, t_ns: int, pose) -> None:
         self._buf.append((t_ns, pose))
 
     def seen(self, t_ns: int):
-        """The newest pose stamped at or before t - delay (None before anything is visible)."""
-        cutoff = t_ns - self.delay_ns
-        buf = self._buf
+        cutoff, buf = t_ns - self.delay_ns, self._buf
         while len(buf) > 1 and buf[1][0] <= cutoff:
             buf.popleft()
         return buf[0][1] if buf and buf[0][0] <= cutoff else None
 
 
-class Wander:
-    """Lateral offset (m) as a smooth function of route progress s, seeded."""
-
-    def __init__(self, amplitude: float, seed: int):
-        rng = np.random.default_rng(seed)
-        self.amplitude = float(amplitude)
-        self.phases = rng.uniform(0.0, 2.0 * math.pi, len(WANDER_WAVELENGTHS_M)).tolist()
-
-    def offset(self, s: float) -> float:
-        if self.amplitude == 0.0:
-            return 0.0
-        return self.amplitude * sum(w * math.sin(2.0 * math.pi * s / lam + ph)
-                                    for w, lam, ph in zip(WANDER_WEIGHTS, WANDER_WAVELENGTHS_M, self.phases))
-
-
-def gap_ahead(world, pose, half_width: float, front: float, reach: float = 3.0) -> float:
-    """Distance from the bumper to the nearest obstacle straight ahead (3 rays across the width)."""
-    from robot_sim.lrf import ray_ranges
-
-    x, y, th = pose
-    c, s = math.cos(th), math.sin(th)
-    best = math.inf
-    for lateral in (-half_width, 0.0, half_width):
-        ox, oy = x + c * front - s * lateral, y + s * front + c * lateral
-        best = min(best, float(ray_ranges((ox, oy), np.array([th]), world.segments, world.circles)[0]))
-    return min(best, reach) if math.isfinite(best) else reach
+def passage_width(view: View) -> float:
+    """Judged width of the passage just ahead: nearest seen point on the left plus on the right
+    among those less than ``NEAR_AHEAD_M`` ahead (inf when one side shows nothing)."""
+    d, a = view.distances, view.angles
+    ok = np.isfinite(d)
+    along, side = d[ok] * np.cos(a[ok]), d[ok] * np.sin(a[ok])
+    near = (along > 0.0) & (along < NEAR_AHEAD_M)
+    left, right = side[near & (side > 0)], -side[near & (side < 0)]
+    return float(left.min() + right.min()) if left.size and right.size else math.inf
 
 
 class SimulatedOperator:
-    """``intend(t_ns, pose)`` -> (v_des, omega_des), from the delayed view of the robot."""
+    """``see(t_ns, pose)`` feeds the camera; ``intend(t_ns)`` -> (v_des, omega_des);
+    ``hand_targets(t_ns, intended, felt)`` -> where the hand holds the handles."""
 
     def __init__(self, world, params: OperatorParams, *, omega_max: float, half_width: float, length: float):
-        self.world = world
-        self.params = params
-        self.half_width, self.front = half_width, 0.5 * length
-        self.follower = RouteFollower(world.route, params, omega_max)
-        self.view = DelayedView(params.reaction_delay)
-        self.wander = Wander(params.sloppiness, params.seed)
-        self.backing_until_ns: int | None = None
-        self.calm_until_ns: int | None = None
-        self.turn_away = 0.0
+        p = params
+        self.world, self.params = world, p
+        self.omega_max, self.half_width = float(omega_max), float(half_width)
+        self.follower = CourseTracker(world.route)
+        self.camera = Camera(fov_deg=p.fov_deg, view_range=p.view_range, latency_s=p.video_latency,
+                             bias=p.dist_bias, noise=p.dist_noise, rays=CAMERA_RAYS, mount_x=0.5 * length,
+                             frame_period_s=FRAME_PERIOD_S, rng=np.random.default_rng([p.seed, SEED_STREAM]))
+        self.place = DelayedPlace(p.video_latency)
+        self.course_rng = np.random.default_rng([p.seed, SEED_STREAM + 1])
+        self.force = ForceResponse(p)
+        self.pending: collections.deque = collections.deque()  # (t_apply_ns, (v, omega))
+        self.current = (0.0, 0.0)
+        self.applied: collections.deque = collections.deque([(0, 0.0)])  # (t_ns, omega) asked from then on
+        self.next_look_ns: int | None = None
+        self.progress_mark = (0.0, 0.0)  # course progress and when it was last seen to grow
+        self.back: list | None = None  # pull-back episode: [start s, turn start s, turn rad/s]
+        self.last_ahead = (math.inf, 0)  # judged free distance ahead at the last look, its time
         self.backoffs = 0
-        self.yielded = [0.0, 0.0]  # handle offset the operator has accepted from the assist (m)
+        self.surprises = 0
+        self.done = False
 
     def see(self, t_ns: int, pose) -> None:
-        self.view.push(t_ns, pose)
+        self.camera.capture(t_ns, self.world, pose)
+        self.place.push(t_ns, pose)
+
+    # ---- decisions -----------------------------------------------------------------------
+    def course_direction(self, t_ns: int) -> float | None:
+        """Where the course goes, relative to the heading the monitor shows (rad), or None."""
+        pose = self.place.seen(t_ns)
+        if pose is None:
+            return None
+        x, y, th = pose
+        trk = self.follower
+        trk.update(x, y)
+        if trk.at_end():
+            if not self.params.loop:
+                self.done = True
+                return None
+            trk.restart()
+        tx, ty = trk.point_at(trk.progress + self.params.preview)
+        return wrap(math.atan2(ty - y, tx - x) - th + COURSE_DIR_NOISE_RAD * self.course_rng.standard_normal())
+
+    def turn_to_come(self, t0_ns: int, t1_ns: int) -> float:
+        """Efference copy: how far (rad) the subject's own asked turn rates, applied and pending,
+        turn the robot between ``t0_ns`` (the frame it looks at) and ``t1_ns`` (when its new
+        decision takes effect)."""
+        steps = [*self.applied, *((t, cmd[1]) for t, cmd in self.pending), (t1_ns, 0.0)]
+        total = 0.0
+        for (ta, w), (tb, _) in zip(steps[:-1], steps[1:]):
+            lo, hi = max(ta, t0_ns), min(tb, t1_ns)
+            if hi > lo:
+                total += w * (hi - lo) * 1e-9
+        return total
+
+    def choose(self, t_ns: int, view: View, course_dir: float, t_apply_ns: int) -> tuple[tuple[float, float], bool]:
+        """(v, omega) from one look, and whether the look was a surprise."""
+        p, hw = self.params, self.half_width
+        ahead = view.free_along(0.0, hw)
+        last, t_last = self.last_ahead
+        moved = max(self.current[0], 0.0) * (t_ns - t_last) * 1e-9
+        surprise = ahead < SURPRISE_NEAR_M and ahead < last - moved - SURPRISE_DROP_M
+        self.last_ahead = (ahead, t_ns)
+        cands = view.angles[::CANDIDATE_STEP]
+        free = np.array([view.free_along(float(a), hw + p.margin) for a in cands])
+        back = self.pull_back(t_ns, ahead, cands, free, course_dir)
+        if back is not None:
+            return back, surprise
+        # the gap: open (judged free up to OPEN_M) and close to where the course goes
+        score = np.minimum(free, OPEN_M) / OPEN_M - GAP_COURSE_WEIGHT * np.abs(cands - course_dir)
+        passable = free >= PASS_M
+        a = float(cands[passable][np.argmax(score[passable])] if passable.any() else cands[np.argmax(free)])
+        # what is still to be turned once this decision acts: the view is from the frame's time
+        a_left = wrap(a - self.turn_to_come(view.t_capture_ns, t_apply_ns))
+        gain = min(p.steer_gain, 1.0 / p.correction_period)  # at most the whole turn in one period
+        omega = max(-self.omega_max, min(self.omega_max, gain * a_left))
+        along = view.free_along(a, hw)
+        room = min(1.0, max(0.0, (along - p.panic_dist) / SLOW_DIST_M))
+        width = passage_width(view)
+        narrow = min(1.0, max(MIN_SPEED_FRACTION, (width - 2 * hw) / max(p.narrow_width - 2 * hw, 1e-6)))
+        v = p.speed * room * narrow * max(0.0, math.cos(a_left))
+        return (v, omega), surprise
+
+    def stuck(self, t: float) -> bool:
+        """The robot does not get on although the subject asks it to (the monitor's picture
+        stands still): no progress along the course for ``STUCK_S`` while asking to move."""
+        prog, t_mark = self.progress_mark
+        if self.follower.progress > prog + STUCK_PROGRESS_M or self.current[0] < STUCK_SPEED:
+            self.progress_mark = (self.follower.progress, t)
+            return False
+        return t - t_mark > STUCK_S
+
+    def pull_back(self, t_ns: int, ahead: float, cands: np.ndarray, free: np.ndarray, course_dir: float):
+        """The pull-back episode: started when the judged free distance ahead is below
+        ``panic_dist`` or the robot is stuck; ``-back_speed`` for ``back_time``, turning toward
+        the course's direction (toward the side that looks more open when the course is
+        straight ahead; the other way after ``BACK_FLIP_S`` without success) until the way
+        ahead looks open again.  None when not pulling back."""
+        p = self.params
+        t = t_ns * 1e-9
+        if self.back is None:
+            if not ((p.panic_dist > 0.0 and ahead < p.panic_dist) or self.stuck(t)):
+                return None
+            left = float(np.mean(np.minimum(free[cands > 0], OPEN_M)))
+            right = float(np.mean(np.minimum(free[cands < 0], OPEN_M)))
+            side = course_dir if abs(course_dir) > STRAIGHT_RAD else left - right
+            self.back = [t, t, TURN_AWAY_RAD_S if side >= 0.0 else -TURN_AWAY_RAD_S]
+            self.progress_mark = (self.follower.progress, t)
+            self.backoffs += 1
+        start, turn_start, turn = self.back
+        if t - start >= p.back_time and ahead >= BACK_OPEN_M:
+            self.back = None
+            return None
+        if t - turn_start > BACK_FLIP_S:
+            self.back = [start, t, -turn]
+        return (-p.back_speed if t - start < p.back_time else 0.0), self.back[2]
 
     def intend(self, t_ns: int) -> tuple[float, float]:
         p = self.params
-        pose = self.view.seen(t_ns)
-        if pose is None:
-            return 0.0, 0.0  # nothing on the display yet: hands at rest
-        x, y, th = pose
-        # aim at the route shifted sideways by the wander (perpendicular to the heading)
-        off = self.wander.offset(self.follower.progress)
-        v, omega = self.follower.intent(x + off * math.sin(th), y - off * math.cos(th), th)
-        if self.backing_until_ns is not None and t_ns < self.backing_until_ns:
-            return -p.back_speed, self.turn_away
-        if self.backing_until_ns is not None:
-            # scared once: not again before a second back_time has passed (no endless backing
-            # when the robot cannot reverse, V_min = 0), pushing on with the route's steering
-            self.calm_until_ns, self.backing_until_ns = t_ns + int(p.back_time * 1e9), None
-        calm = self.calm_until_ns is not None and t_ns < self.calm_until_ns
-        if (p.panic_gap > 0.0 and v > 0.0 and not calm
-                and gap_ahead(self.world, pose, self.half_width, self.front) < p.panic_gap):
-            self.backing_until_ns = t_ns + int(p.back_time * 1e9)
-            self.backoffs += 1
-            # pull back and turn toward the side with more room
-            left = gap_ahead(self.world, (x, y, th + SIDE_LOOK_RAD), self.half_width, self.front)
-            right = gap_ahead(self.world, (x, y, th - SIDE_LOOK_RAD), self.half_width, self.front)
-            self.turn_away = TURN_AWAY_RAD_S if left >= right else -TURN_AWAY_RAD_S
-            return -p.back_speed, self.turn_away
-        return v, omega
+        while self.pending and self.pending[0][0] <= t_ns:
+            t_apply, self.current = self.pending.popleft()
+            self.applied.append((t_apply, self.current[1]))
+        while len(self.applied) > 1 and self.applied[1][0] < t_ns - 3_000_000_000:
+            self.applied.popleft()  # older than any frame the subject can still be looking at
+        if self.next_look_ns is None or t_ns >= self.next_look_ns:
+            self.next_look_ns = t_ns + int(round(p.correction_period * 1e9))
+            course_dir = self.course_direction(t_ns)
+            view = self.camera.view(t_ns)
+            if self.done:
+                self.pending.clear()
+                self.current = (0.0, 0.0)
+            elif view is not None and course_dir is not None:
+                t_apply = t_ns + int(round(p.reaction_delay * 1e9))
+                if self.pending:
+                    t_apply = max(t_apply, self.pending[-1][0])
+                cmd, surprise = self.choose(t_ns, view, course_dir, t_apply)
+                if surprise:  # frozen for longer: the decision acts later
+                    self.surprises += 1
+                    t_apply = max(t_apply, t_ns + int(round(p.surprise_delay * 1e9)))
+                self.pending.append((t_apply, cmd))
+        return self.current
 
-    def hand_targets(self, dt: float, intended: tuple[float, float], handle: tuple[float, float]) -> tuple[float, float]:
-        """Where the hand holds the handles: the intended positions, shifted by the part of the
-        assist's displacement the operator accepts (``trust``), adopted with a first-order lag
-        of time constant ``reaction_delay`` (haptic guidance followed, not just resisted)."""
-        p = self.params
-        if p.trust == 0.0:
-            return intended
-        a = 1.0 - math.exp(-dt / max(p.reaction_delay, 0.05))
-        out = []
-        for i in range(2):
-            target = p.trust * (handle[i] - intended[i])
-            self.yielded[i] += a * (target - self.yielded[i])
-            out.append(intended[i] + self.yielded[i])
-        return out[0], out[1]
+    # ---- hand ------------------------------------------------------------------------------
+    def hand_targets(self, t_ns: int, intended: tuple[float, float], felt: tuple[float, float]) -> tuple[float, float]:
+        """The intended handle positions plus the voluntary answer to the felt assist force."""
+        d1, d2 = self.force.offsets(t_ns, felt)
+        return intended[0] + d1, intended[1] + d2

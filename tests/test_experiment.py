@@ -31,30 +31,37 @@ def test_same_seed_gives_identical_metrics_and_another_seed_does_not():
     assert not same({k: v for k, v in m1.items() if k != "seed"}, {k: v for k, v in m3.items() if k != "seed"})
 
 
-def drive_at_the_dead_end(method: str, trust: float, seconds: float = 25.0):
+def drive_at_the_dead_end(method: str, yield_gain: float, seconds: float = 25.0):
     cfg = config.load(None, [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3",
-                             f"operator.trust={trust}", f"assist.method={method}", "lrf.noise_sigma=0.0"])
+                             f"operator.yield_gain={yield_gain}", "operator.force_threshold=0.2",
+                             f"assist.method={method}", "lrf.noise_sigma=0.0"])
     system = VirtualSystem(cfg, seed=0)
     rec = system.recorder(0.01)
     system.run(seconds)
     return system, rec.data()
 
 
-def test_driving_at_a_dead_end_collides_without_assist_and_not_with_the_proposed_one():
-    # a subject who holds the handle forward but yields to the guidance (trust = 1)
-    none, _ = drive_at_the_dead_end("none", 1.0)
-    assert none.robot.collisions == 1
-    proposed, data = drive_at_the_dead_end("proposed", 1.0)
-    assert proposed.robot.collisions == 0
-    assert proposed.robot.state_xy.v < 0.02  # creeping to a stop in front of the wall
+def impact(system, data):
+    """(time, speed) of the first contact."""
+    i = int(np.flatnonzero(data["in_contact"] > 0.5)[0])
+    return float(data["t"][i]), float(data["v"][i - 5])
+
+
+def test_at_a_dead_end_the_proposed_assist_slows_a_yielding_hand_but_cannot_stop_a_held_intent():
+    """A subject who holds 0.3 m/s toward a wall and never changes its mind: without assist it
+    hits the wall at 0.3 m/s; the proposed assist's Case 2 force pushes the handle back through
+    the hand's admittance (impact later and slower), more so when the subject goes with the
+    force (yield_gain 2) — but the force is proportional to v and vanishes as the robot slows,
+    so it cannot stop a hand whose intent stays "forward": that is what the assist cannot do."""
+    none = impact(*drive_at_the_dead_end("none", 0.0))
+    passive = impact(*drive_at_the_dead_end("proposed", 0.0))
+    yielding_sys, data = drive_at_the_dead_end("proposed", 2.0)
+    yielding = impact(yielding_sys, data)
+    assert none[1] == pytest.approx(0.3, abs=0.01)
+    assert none[0] < passive[0] < yielding[0]
+    assert none[1] > passive[1] + 0.03 > yielding[1] + 0.06
+    assert yielding_sys.robot.collisions == 1
     assert 2 in set(data["case"].astype(int))  # the dead end is Case 2: slow down
-
-
-def test_a_passive_hand_overrides_the_proposed_assist():
-    """What the assist cannot do: a hand that does not yield still drives into the wall (the
-    Case 2 force is proportional to v and vanishes as the robot stops)."""
-    passive, _ = drive_at_the_dead_end("proposed", 0.0)
-    assert passive.robot.collisions == 1
 
 
 def test_metrics_of_a_hand_checkable_run():
@@ -103,7 +110,7 @@ def test_the_experiment_command_writes_csv_table_and_figures(tmp_path):
 
 
 def test_bad_experiment_arguments_are_one_line():
-    for args in (["--subjects", "Z"], ["--methods", "magic"], ["--latency-sweep", "abc"]):
+    for args in (["--subjects", "a"], ["--methods", "magic"], ["--latency-sweep", "abc"]):
         proc = subprocess.run([sys.executable, "-m", "daemon", "experiment", *args], capture_output=True, text=True,
                               cwd=ROOT)
         assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
@@ -112,9 +119,9 @@ def test_bad_experiment_arguments_are_one_line():
 def test_virtual_and_real_time_agree_on_the_dead_end(make_system):
     from system import wait_for
 
-    overrides = [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3", "operator.trust=1.0",
-                 "assist.method=proposed", "lrf.noise_sigma=0.0"]
-    virtual, data = drive_at_the_dead_end("proposed", 1.0)
+    overrides = [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3", "operator.yield_gain=2.0",
+                 "operator.force_threshold=0.2", "assist.method=proposed", "lrf.noise_sigma=0.0"]
+    virtual, data = drive_at_the_dead_end("proposed", 2.0)
     virtual_cases = {int(c) for c in np.unique(data["case"])}
     sut = make_system(*overrides)
     sut.run_nodes()
@@ -124,22 +131,24 @@ def test_virtual_and_real_time_agree_on_the_dead_end(make_system):
     robot = sut.node("robot")
     assist = sut.node("assist")
     real_cases = {int(c) for c, t in assist["case_time_s"].items() if t > 0.0}
-    assert robot["collisions"] == 0 and virtual.robot.collisions == 0
+    assert robot["collisions"] == virtual.robot.collisions == 1
     assert robot["pose"][0] == pytest.approx(virtual.robot.state_xy.x, abs=0.1)
     assert real_cases == virtual_cases and 2 in real_cases, (real_cases, virtual_cases)
 
 
-def test_latency_compensation_keeps_the_dead_end_stop_at_400_ms():
-    """One-way 400 ms on the scan and the force links: the proposed assist (yielding hand) hits
-    the wall without compensation and stops short of it with compensation."""
+def test_latency_compensation_at_400_ms_makes_the_dead_end_contact_later_and_slower():
+    """One-way 400 ms on the scan and the force links, a yielding hand at the dead end: with
+    compensation the proposed assist's contact comes later and slower than without."""
     results = {}
     for comp in (False, True):
         cfg = config.load(None, [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3",
-                                 "operator.trust=1.0", "assist.method=proposed", "lrf.noise_sigma=0.0",
+                                 "operator.yield_gain=2.0", "operator.force_threshold=0.2",
+                                 "assist.method=proposed", "lrf.noise_sigma=0.0",
                                  "latency.robot/scan.delay_ms=400", "latency.assist/force.delay_ms=400",
                                  f"assist.latency_compensation={'true' if comp else 'false'}",
                                  "assist.force_delay_ms=400"])
         system = VirtualSystem(cfg, seed=0)
+        rec = system.recorder(0.01)
         system.run(30.0)
-        results[comp] = system.robot.collisions
-    assert results == {False: 1, True: 0}
+        results[comp] = impact(system, rec.data())
+    assert results[True][0] > results[False][0] and results[True][1] < results[False][1]

@@ -110,8 +110,8 @@ class DeviceNode(Node):
             v, w = self.operator.intend(t_ns)
         r = self.config.robot
         intended = handle_targets(v, w, r.V_max, r.Omega_max, self.config.device.L_max)
-        handle = (self.out.x1, self.out.x2) if self.out is not None else intended
-        self.x_des = self.operator.hand_targets(dt, intended, handle)
+        felt = (self.out.f_cmd1, self.out.f_cmd2) if self.out is not None else (0.0, 0.0)  # the motor's force
+        self.x_des = self.operator.hand_targets(t_ns, intended, felt)
 
     def publish(self, t_ns: int, dt: float) -> None:
         out = self.out
