@@ -63,6 +63,9 @@ def is_fresh(name: str, doc: dict, config) -> bool:
 
 
 def _fmt(x, spec=".2f") -> str:
+    """A number formatted, "-" for a missing one (never "None")."""
+    if x is None:
+        return "-"
     return format(x, spec) if isinstance(x, (int, float)) else str(x)
 
 
@@ -88,8 +91,7 @@ def format_status(s: dict) -> str:
                 lines.append(f"{'':<8} <- {link:<16} nothing received yet, rejected {ls.get('rejected')}")
                 continue
             lines.append(
-                f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, latency p50/p99 "
-                f"{_fmt(ls.get('latency_ms_p50'))}/{_fmt(ls.get('latency_ms_p99'))} ms, "
+                f"{'':<8} <- {link:<16} age {_fmt(ls.get('age_s'), '.3f')} s, {latency_text(ls)}, "
                 f"loss {_fmt(ls.get('loss'), '.1%') if ls.get('loss') is not None else '-'}, "
                 f"received {ls.get('received')}, rejected {ls.get('rejected')}"
             )
@@ -107,6 +109,14 @@ def format_status(s: dict) -> str:
     return "\n".join(lines)
 
 
+def latency_text(ls: dict) -> str:
+    """A link's latency p50/p99, or why there is none (stamps of another host's clock)."""
+    if ls.get("latency_ms_p50") is None:
+        foreign = ls.get("foreign_clock")
+        return f"latency - (stamped on another clock: {foreign} messages)" if foreign else "latency -"
+    return f"latency p50/p99 {_fmt(ls['latency_ms_p50'])}/{_fmt(ls.get('latency_ms_p99'))} ms"
+
+
 def details(name: str, d: dict) -> str:
     if not d:
         return "no status: not running, or not answering its status query"
@@ -114,16 +124,16 @@ def details(name: str, d: dict) -> str:
         return (
             f"handle {_fmt(d.get('handle_m', ['-'])[0], '+.4f')}/{_fmt(d.get('handle_m', [0, '-'])[1], '+.4f')} m, "
             f"force {_fmt(d.get('force_cmd_N', ['-'])[0], '+.2f')}/{_fmt(d.get('force_cmd_N', [0, '-'])[1], '+.2f')} N, "
-            f"v_cmd {_fmt(d.get('v_cmd'), '+.2f')} w_cmd {_fmt(d.get('omega_cmd'), '+.2f')}, assist {d.get('assist')}"
+            f"v_cmd {_fmt(d.get('v_cmd'), '+.2f')} w_cmd {_fmt(d.get('omega_cmd'), '+.2f')}, assist {_fmt(d.get('assist'))}"
         )
     if name == "robot":
         p = d.get("pose", ["-"] * 3)
         return (
             f"pose ({_fmt(p[0])}, {_fmt(p[1])}, {_fmt(p[2], '+.2f')}), v {_fmt(d.get('v'), '+.2f')} "
-            f"w {_fmt(d.get('omega'), '+.2f')}, collisions {d.get('collisions')}, clearance {_fmt(d.get('clearance_m'))} m"
+            f"w {_fmt(d.get('omega'), '+.2f')}, collisions {_fmt(d.get('collisions'), 'd')}, clearance {_fmt(d.get('clearance_m'))} m"
         )
     return (
-        f"{d.get('method')} {d.get('assist_state')}, case {d.get('case', '-')}, TTC {_fmt(d.get('ttc_s', '-'))} s, "
+        f"{_fmt(d.get('method'))} {_fmt(d.get('assist_state'))}, case {_fmt(d.get('case'), 'd')}, TTC {_fmt(d.get('ttc_s', '-'))} s, "
         f"f_v {_fmt(d.get('f_v', '-'), '+.2f')} f_w {_fmt(d.get('f_omega', '-'), '+.2f')} N"
     )
 

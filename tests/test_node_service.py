@@ -137,3 +137,25 @@ def test_the_client_checks_the_key_against_the_schema_first():
         with pytest.raises(ValueError, match=words):
             check_key(dotted, setting=True)
     assert check_key("assist.poll_hz", setting=False) == ("assist", "poll_hz")  # reading is fine
+
+
+def test_status_text_never_shows_none_for_missing_numbers():
+    from daemon.remote import format_status
+
+    links = {
+        "device/cmd_vel": {"age_s": "inf", "received": 0, "rejected": 0},
+        "robot/odom": {"age_s": 0.1, "received": 5, "latency_ms_p50": None, "foreign_clock": 5, "rejected": 0},
+    }
+    doc = {"pid": 1, "uptime_s": 3.0, "loop": {}, "links": links, "pose": [None, None, None], "v": None}
+    s = {
+        "namespace": NS,
+        "healthy": False,
+        "nodes": {
+            "device": {"alive": False, "fresh": False, "status": None, "host": None},
+            "robot": {"alive": True, "fresh": False, "status": doc, "host": "vm"},
+        },
+    }
+    text = format_status(s)
+    assert "None" not in text, text
+    assert "no status: not running" in text and "nothing received yet" in text
+    assert "stamped on another clock: 5 messages" in text
