@@ -396,32 +396,45 @@ def test_a_forged_incarnation_with_maximal_seq_and_stamp_does_not_lock_the_real_
     assert sut.node("robot")["cmd_fresh"] is True
 
 
-def test_an_invalid_flood_does_not_starve_valid_scans(running):
-    """Issue: a flood of invalid payloads overwrote the latest-value mailbox; the assist took 122 of
-    ~600 real scans.  Now a refused payload is never stored: the assist takes about every valid
-    scan the robot publishes meanwhile (counted by this session, at the same time)."""
+def _junk(msg_type) -> list[bytes]:
+    """Invalid payloads of a plausible shape: garbage, a NaN field, an oversized payload."""
+    n = 181
+    if msg_type is Scan:
+        nan = _raw(n=1, t=1, i=9, ck=CLOCK_DOMAIN, a=np.zeros(n, "<f4").tobytes(), r=np.full(n, np.nan, "<f4").tobytes(),
+                   mx=0.0, my=0.0, mth=0.0)
+    else:
+        nan = _raw(n=1, t=1, i=9, ck=CLOCK_DOMAIN, v=math.nan, w=0.0)
+    return [b"\xc1" * 40, nan, b"\x00" * (msg_type.max_bytes + 1)]
+
+
+FLOODED = [("robot/scan", "assist", Scan), ("device/cmd_vel", "robot", CmdVel)]
+
+
+@pytest.mark.parametrize("link, receiver, msg_type", FLOODED, ids=[f[0] for f in FLOODED])
+def test_an_invalid_flood_does_not_starve_valid_data(running, link, receiver, msg_type):
+    """Issue: a flood of invalid payloads overwrote the latest-value mailboxes; the assist took 122
+    of ~600 real scans.  Now a refused payload is never stored: the receiver takes about every
+    valid message its sender publishes meanwhile (counted by this session at the same time).  The
+    robot polls cmd_vel at 100 Hz (not on arrival): before, the newest sample at a poll was nearly
+    always junk (measured: the robot took 99 of 438 valid commands during such a flood)."""
     sut, procs = running
-    key = sut.key("robot/scan")
+    key = sut.key(link)
     valid = {"n": 0}
 
     def count(payload):
         try:
-            Scan.from_bytes(payload)
+            msg_type.from_bytes(payload)
         except ValueError:
             return None
         valid["n"] += 1
         return payload
 
     sut.bus.latest(key, admit=count)
-    wait_until(lambda: valid["n"] > 0, what="this session sees the robot's scans")
-    n = 181
-    junk = [b"\xc1" * 40, _raw(n=1, t=1, i=9, ck=CLOCK_DOMAIN, a=np.zeros(n, "<f4").tobytes(),
-                                 r=np.full(n, np.nan, "<f4").tobytes(), mx=0.0, my=0.0, mth=0.0),
-            Scan(seq=TOP, t=TOP, angles=np.zeros(n), ranges=np.ones(n), mount_x=math.nan, mount_y=0.0,
-                 mount_yaw=0.0).to_bytes()]  # a NaN mount pose
+    wait_until(lambda: valid["n"] > 0, what=f"this session sees the {link} messages")
+    junk = _junk(msg_type)
     pub = sut.bus.publisher(key)
-    rejected0 = _link(sut, "assist", "robot/scan")["rejected"]
-    taken0, valid0 = _link(sut, "assist", "robot/scan")["received"], valid["n"]
+    before = _link(sut, receiver, link)
+    valid0 = valid["n"]
     stop = threading.Event()
     sent = {"n": 0}
 
@@ -435,16 +448,21 @@ def test_an_invalid_flood_does_not_starve_valid_scans(running):
     th = threading.Thread(target=flood, daemon=True)
     th.start()
     try:
-        wait_until(lambda: valid["n"] - valid0 >= 120, what="120 valid scans during the flood")
+        wait_until(lambda: valid["n"] - valid0 >= 300, what=f"300 valid {link} messages during the flood")
     finally:
         stop.set()
         th.join()
-    lk = _link(sut, "assist", "robot/scan")
-    taken, published = lk["received"] - taken0, valid["n"] - valid0
+    lk = _link(sut, receiver, link)
+    accepted, taken = lk["accepted"] - before["accepted"], lk["received"] - before["received"]
+    published = valid["n"] - valid0
     assert sent["n"] > 20 * published, "the flood was not a flood"
-    assert lk["rejected"] - rejected0 > 10 * published
-    assert taken >= 0.8 * published, f"assist took {taken} of {published} valid scans during the flood"
-    assert procs["assist"].poll() is None
+    assert lk["rejected"] - before["rejected"] > 10 * published
+    # every valid message is accepted into the mailbox (10 % for the edges of the window: the
+    # status snapshot may be 0.1 s old); the loop takes most of them (a 100 Hz poll of a 100 Hz
+    # sender misses some by phase, flood or not; before, 23 % of the commands got through)
+    assert accepted >= 0.9 * published, f"{receiver} accepted {accepted} of {published} valid {link} messages"
+    assert taken >= 0.5 * published, f"{receiver} took {taken} of {published} valid {link} messages"
+    assert procs[receiver].poll() is None
 
 
 @pytest.mark.skipif(os.system("unshare -U -T --monotonic=1 true 2>/dev/null") != 0, reason="time namespaces unavailable")

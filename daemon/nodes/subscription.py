@@ -97,7 +97,8 @@ class Subscription:
         self.key, self.msg_type = key, msg_type
         self._lock = threading.Lock()  # admission may run on several delivery threads
         self._senders: collections.OrderedDict[int, _Sender] = collections.OrderedDict()
-        self.received = 0  # messages taken by the loop
+        self.accepted = 0  # messages admitted into the mailbox (valid, in order)
+        self.received = 0  # messages taken by the loop (a newer admitted one may replace one first)
         self.rejected = 0  # payloads refused: invalid, out of order, or an error while admitting
         self.out_of_order = 0  # (of which) replayed or older than the last of their incarnation
         self.errors = 0  # (of which) unexpected exceptions while admitting or polling
@@ -139,6 +140,7 @@ class Subscription:
                 senders.move_to_end(msg.incarnation)
             s.last_seq = msg.seq
             s.admitted += 1
+            self.accepted += 1
         return msg
 
     def _refuse(self, reason: str, error: bool = False) -> None:
@@ -200,6 +202,7 @@ class Subscription:
             "age_s": json_float(self.age_s(now_ns)),
             "latency_ms_p50": p50,
             "latency_ms_p99": p99,
+            "accepted": self.accepted,
             "received": self.received,
             "rejected": self.rejected,
             "out_of_order": self.out_of_order,
