@@ -269,13 +269,14 @@ class Message:
     @classmethod
     def _from_map(cls, obj: dict):
         tname = cls.__name__
-        for k in obj:
-            if k not in cls._by_key:
-                raise DecodeError(str(k), f"unknown key {k!r}", tname)
+        if obj.keys() != cls._by_key.keys():  # name the first unknown, else the first missing key
+            for k in obj:
+                if k not in cls._by_key:
+                    raise DecodeError(str(k), f"unknown key {k!r}", tname)
+            name, key = next((n, k) for n, k, _ in cls._table if k not in obj)
+            raise DecodeError(name, f"missing key {key!r}", tname)
         vals = {}
         for name, key, kind in cls._table:
-            if key not in obj:
-                raise DecodeError(name, f"missing key {key!r}", tname)
             try:
                 vals[name] = kind.check(obj[key])
             except _Bad as e:
