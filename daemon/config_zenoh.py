@@ -57,6 +57,9 @@ class ZenohSettings:
     listen: list = param([], doc="endpoints to listen on, e.g. tcp/127.0.0.1:7461")
     port_base: int = param(7461, lo=1024, hi=65533, doc="mesh ports base..base+2 (device, robot, assist), used when "
                            "listen and connect are both empty and the bus is given a node name")
+    local: str = param("unix", choices=("unix", "tcp"), doc="the single-host mesh (listen and connect empty): unix = "
+                       "Unix sockets in this user's 0700 runtime dir, reachable by this user only; tcp = 127.0.0.1, "
+                       "reachable by every local user (daemon/net/local.py)")
     multicast_scouting: bool = param(False, doc="UDP multicast discovery; OFF so a LAN neighbour is never picked up")
     gossip: bool = param(True, doc="gossip discovery over already-established sessions only")
     config_file: str = param("", doc="optional Zenoh JSON5 file loaded first (TLS, auth, ...); the keys above override it")

@@ -44,9 +44,13 @@ EXIT_HELD = 2  # another system holds the endpoints: a usage problem, not a cras
 
 
 def endpoint_held(endpoint: str) -> bool:
-    """Whether a TCP listen endpoint (``tcp/host:port``) is taken by a listening socket right
-    now.  SO_REUSEADDR as Zenoh's own listener: a port in TIME_WAIT from a stopped system is free.
-    Other endpoint kinds are not checked here (False)."""
+    """Whether a listen endpoint is taken right now: ``tcp/host:port`` by a listening socket
+    (SO_REUSEADDR as Zenoh's own listener: a port in TIME_WAIT from a stopped system is free),
+    ``unixsock-stream/PATH`` by a live Zenoh listener's lock.  Other kinds: False."""
+    from daemon.net.local import unix_endpoint_held
+
+    if unix_endpoint_held(endpoint):
+        return True
     proto, _, addr = endpoint.partition("/")
     host, _, port = addr.split("#")[0].rpartition(":")
     if proto != "tcp" or not port.isdigit():

@@ -476,7 +476,9 @@ def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensatio
     transport/shared_memory/enabled = false every size arrives, so it is Zenoh's shared-memory
     transport (used on one host above a size threshold) that does not survive the clock offset
     (found here; a sender ahead, or behind, is not affected)."""
-    sut = System("assist.latency_compensation=true", "assist.force_delay_ms=20", "lrf.beams=181")
+    # zenoh.local=tcp: under `unshare -U` the node has another uid, hence another private runtime
+    # dir, and would not find the others' Unix sockets (daemon/net/local.py)
+    sut = System("assist.latency_compensation=true", "assist.force_delay_ms=20", "lrf.beams=181", "zenoh.local=tcp")
     try:
         for name in ("device", "robot"):
             sut.start("run", name)
@@ -501,7 +503,7 @@ def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensatio
 def test_a_restarted_sender_with_a_lower_clock_and_seq_is_accepted_at_once():
     """Issue: a device restarted with a lower monotonic clock (a rebooted host) was rejected for as
     long as its predecessor had run.  Its new incarnation is accepted from its first message."""
-    sut = System()
+    sut = System("zenoh.local=tcp")  # `unshare -U`: another uid, another runtime dir (see above)
     try:
         procs = sut.run_nodes(("device", "robot"))
         wait_until(lambda: _link(sut, "robot", "device/cmd_vel").get("received", 0) > 50, what="commands flow")

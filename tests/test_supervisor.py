@@ -62,8 +62,12 @@ def test_a_second_up_on_the_same_ports_exits_2_with_one_line_naming_them(make_sy
     second = sut.cli("up", timeout=30)
     assert second.returncode == 2, second.stderr
     assert second.stderr.count("\n") == 1 and "another system holds" in second.stderr, second.stderr
-    for port in range(sut.port_base, sut.port_base + 3):
-        assert f"tcp/127.0.0.1:{port}" in second.stderr
+    from daemon.supervisor import Supervisor
+
+    listen = Supervisor.from_config(sut.config, []).listen
+    for node in ("device", "robot", "assist"):  # the default mesh: this user's Unix sockets
+        (endpoint,) = listen[node]
+        assert endpoint.startswith("unixsock-stream/") and endpoint in second.stderr
     assert "started" not in second.stderr
     assert node_pids(sut.status()) == pids  # the first system is untouched
 
@@ -71,7 +75,7 @@ def test_a_second_up_on_the_same_ports_exits_2_with_one_line_naming_them(make_sy
 def test_up_names_only_the_port_that_is_taken(make_system):
     import socket
 
-    sut = make_system()
+    sut = make_system("zenoh.local=tcp")  # the loopback TCP mesh
     with socket.socket() as s:  # some other program listens on the robot's port
         s.bind(("127.0.0.1", sut.port_base + 1))
         s.listen()

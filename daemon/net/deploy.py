@@ -107,9 +107,11 @@ def _system(site: Site) -> dict:
 def single_host(site: Site) -> dict[str, str]:
     return {"config.toml": _toml(
         """Topology (a): device, robot and assist on one host (the built-in default).
-Full mesh on loopback: each node listens on zenoh.port_base + 0/1/2 (device/robot/assist)
-and connects to the two others; multicast scouting off.  Run: ttc-assist up --config THIS""",
-        {"system": _system(site), "zenoh": {**_zenoh("peer"), "port_base": site.port("device")}})}
+Full mesh: each node listens on its endpoint numbered zenoh.port_base + 0/1/2 (device/robot/assist)
+and connects to the two others; multicast scouting off.  local = "unix": the endpoints are Unix
+sockets in this user's 0700 runtime dir, so no other local user can reach the nodes ("tcp":
+127.0.0.1, reachable by every local user).  Run: ttc-assist up --config THIS""",
+        {"system": _system(site), "zenoh": {**_zenoh("peer"), "port_base": site.port("device"), "local": "unix"}})}
 
 
 def peer_to_peer(site: Site) -> dict[str, str]:

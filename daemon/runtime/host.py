@@ -26,7 +26,8 @@ import threading
 import time
 
 from daemon.runtime.scheduler import NodeRunner
-from daemon.runtime.bus import ZenohBus, mesh_config, mesh_ports
+from daemon.net.local import local_mesh
+from daemon.runtime.bus import ZenohBus
 from daemon.runtime.clock import RealClock
 from daemon.runtime.loop import LoopRunner
 from daemon.runtime import simstate
@@ -56,7 +57,7 @@ def zenoh_settings(config, node: str | None) -> dict:
     settings = dataclasses.asdict(config.zenoh)
     z = config.zenoh
     if not (z.listen or z.connect):
-        mesh = mesh_config(node, mesh_ports(z.port_base))
+        mesh = local_mesh(node, z.port_base, z.local)  # Unix sockets by default: this user only
         settings.update(listen=mesh["listen"], connect=mesh["connect"])
     elif node is None:
         settings["listen"] = []
