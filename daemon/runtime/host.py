@@ -53,7 +53,8 @@ def node_class(name: str):
 
 def zenoh_settings(config, node: str | None) -> dict:
     """Session settings for ``node`` (None: a CLI client, which never listens): explicit
-    endpoints from the config, or else the loopback full mesh on ``zenoh.port_base``."""
+    endpoints from the config, or else the single-host full mesh numbered by ``zenoh.port_base``
+    (Unix sockets or loopback TCP, ``zenoh.local``: :mod:`daemon.net.local`)."""
     settings = dataclasses.asdict(config.zenoh)
     z = config.zenoh
     if not (z.listen or z.connect):
