@@ -84,8 +84,8 @@ def test_killed_robot_makes_the_assist_stale_and_the_device_keeps_its_loop(make_
 def test_under_up_every_killed_node_is_restarted_at_once_and_healthy_again_ten_times(make_system):
     """The supervisor restarts a node killed after a healthy spell with its first back-off
     (0.1 s), never an escalated one, and nothing else is restarted.  How long the new process
-    then takes to become ready depends on the machine, so it is not asserted (it was 1.2-3.2 s on
-    the shared 2-core VM: python start-up, imports, Zenoh session)."""
+    then takes to become ready depends on the machine, so it is not asserted (python start-up,
+    imports, the Zenoh session: 3.15 s once on the loaded 2-core VM, issue 12)."""
     sut = make_system()
     up = sut.up()
     out = sut.outputs[up.pid]
