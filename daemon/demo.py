@@ -74,8 +74,12 @@ def run_demo(config, node_args: list[str], out_dir: Path, *, duration_s: float, 
                 if rows[-1]["t"] - last_print >= 5.0:
                     last_print = rows[-1]["t"]
                     r = rows[-1]
-                    print(f"  t={r['t']:5.1f} s  pose=({r['x']:.2f}, {r['y']:.2f})  v={r['v']:.2f}  case={r['case']}"
-                          f"  TTC={r['ttc']:.1f} s  f=({r['f_v']:+.2f}, {r['f_omega']:+.2f}) N", file=out, flush=True)
+                    print(
+                        f"  t={r['t']:5.1f} s  pose=({r['x']:.2f}, {r['y']:.2f})  v={r['v']:.2f}  case={r['case']}"
+                        f"  TTC={r['ttc']:.1f} s  f=({r['f_v']:+.2f}, {r['f_omega']:+.2f}) N",
+                        file=out,
+                        flush=True,
+                    )
             time.sleep(SAMPLE_PERIOD_S)
     finally:
         if bus is not None:
@@ -99,10 +103,21 @@ def to_trace(rows: list[dict], events: list[dict], config):
     import numpy as np
 
     col = {k: np.array([r[k] for r in rows], dtype=float) for k in rows[0] if k != "assist_state"}
-    columns = {**col, "f_hand_v": col["f_op_v"], "f_hand_omega": col["f_op_omega"], "case": col["case"].astype(int),
-               "collided": col["collided"] > 0.5, "clearance": np.full(len(rows), np.nan)}
-    meta = {"subject": "demo", "method": config.assist.method, "world": config.robot.world,
-            "T_th": config.proposed.T_th, "seed": 0}
+    columns = {
+        **col,
+        "f_hand_v": col["f_op_v"],
+        "f_hand_omega": col["f_op_omega"],
+        "case": col["case"].astype(int),
+        "collided": col["collided"] > 0.5,
+        "clearance": np.full(len(rows), np.nan),
+    }
+    meta = {
+        "subject": "demo",
+        "method": config.assist.method,
+        "world": config.robot.world,
+        "T_th": config.proposed.T_th,
+        "seed": 0,
+    }
     return RunTrace.from_columns(meta, columns, events)
 
 
@@ -117,10 +132,28 @@ def write_figures(rows, events, config, out_dir: Path) -> list[Path]:
 
 def sample_row(t: float, latest: dict) -> dict:
     o, d, f = latest["robot/odom"], latest["device/state"], latest["assist/force"]
-    return {"t": t, "x": o.x, "y": o.y, "theta": o.theta, "v": o.v, "omega": o.omega, "collided": o.collided,
-            "v_cmd": d.v_cmd, "omega_cmd": d.omega_cmd, "x1": d.x1, "x2": d.x2,
-            "f_cmd_v": d.f_cmd_v, "f_cmd_omega": d.f_cmd_omega, "f_op_v": d.f_op_v, "f_op_omega": d.f_op_omega,
-            "f_v": f.f_v, "f_omega": f.f_omega, "case": f.case, "ttc": f.ttc, "assist_state": f.state}
+    return {
+        "t": t,
+        "x": o.x,
+        "y": o.y,
+        "theta": o.theta,
+        "v": o.v,
+        "omega": o.omega,
+        "collided": o.collided,
+        "v_cmd": d.v_cmd,
+        "omega_cmd": d.omega_cmd,
+        "x1": d.x1,
+        "x2": d.x2,
+        "f_cmd_v": d.f_cmd_v,
+        "f_cmd_omega": d.f_cmd_omega,
+        "f_op_v": d.f_op_v,
+        "f_op_omega": d.f_op_omega,
+        "f_v": f.f_v,
+        "f_omega": f.f_omega,
+        "case": f.case,
+        "ttc": f.ttc,
+        "assist_state": f.state,
+    }
 
 
 def summarise(rows: list[dict], events: list[dict], config) -> dict:
@@ -146,6 +179,10 @@ def write_outputs(out_dir: Path, rows: list[dict], events: list[dict], summary: 
             if data:
                 w = csv.DictWriter(fh, fieldnames=list(data[0]))
                 w.writeheader()
-                w.writerows([{k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf") for k, v in r.items()}
-                             for r in data])
+                w.writerows(
+                    [
+                        {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf") for k, v in r.items()}
+                        for r in data
+                    ]
+                )
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))

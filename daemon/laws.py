@@ -14,8 +14,9 @@ def make_assist(config, method: str | None = None) -> AssistLaw:
     if method == "proposed":
         return ProposedAssist(**footprint, f_max=config.device.f_max, **vars_of(config.proposed))
     if method == "conventional":
-        return ConventionalAssist(**footprint, f_max=config.device.f_max, omega_th=config.proposed.Omega_th,
-                                  **vars_of(config.conventional))
+        return ConventionalAssist(
+            **footprint, f_max=config.device.f_max, omega_th=config.proposed.Omega_th, **vars_of(config.conventional)
+        )
     if method == "none":
         return NoAssist(**footprint, omega_th=config.proposed.Omega_th)
     raise ValueError(f"assist.method: must be one of {', '.join(METHODS)}; got {method!r}")

@@ -53,8 +53,8 @@ def read_carmen(path: str | Path) -> list[LogScan]:
 def _parse_flaser(fields: list[str], path: Path, lineno: int) -> LogScan:
     try:
         n = int(fields[1])
-        ranges = np.array(fields[2:2 + n], dtype=float)
-        x, y, theta = (float(v) for v in fields[2 + n:5 + n])
+        ranges = np.array(fields[2 : 2 + n], dtype=float)
+        x, y, theta = (float(v) for v in fields[2 + n : 5 + n])
         t = float(fields[-1])
     except (IndexError, ValueError):
         raise LogError(f"{path}:{lineno}: malformed FLASER line") from None
@@ -107,8 +107,15 @@ def replay(scans: list[LogScan], make_law, methods=REPLAY_METHODS) -> list[dict]
         pts = scan_points(scan, max_range)
         dt = max(scan.t - prev_t, 0.0)
         prev_t = scan.t
-        row = {"t": scan.t, "x": scan.pose[0], "y": scan.pose[1], "theta": scan.pose[2],
-               "v": float(v), "omega": float(omega), "points": int(pts.shape[0])}
+        row = {
+            "t": scan.t,
+            "x": scan.pose[0],
+            "y": scan.pose[1],
+            "theta": scan.pose[2],
+            "v": float(v),
+            "omega": float(omega),
+            "points": int(pts.shape[0]),
+        }
         for m, law in laws.items():
             out = law.step(pts, float(v), float(omega), dt)
             row.update({f"{m}_case": out.case, f"{m}_ttc": out.ttc, f"{m}_f_v": out.f_v, f"{m}_f_omega": out.f_omega})
@@ -132,7 +139,9 @@ def summarise(rows: list[dict], methods=REPLAY_METHODS, t_th: float = 10.0) -> d
             "ttc": {
                 "finite_share": float(finite.size / max(ttc.size, 1)),
                 "below_T_th_share": float((ttc <= t_th).sum() / max(ttc.size, 1)),
-                "p10": _pct(finite, 10), "p50": _pct(finite, 50), "p90": _pct(finite, 90),
+                "p10": _pct(finite, 10),
+                "p50": _pct(finite, 50),
+                "p90": _pct(finite, 90),
                 "min": float(finite.min()) if finite.size else math.inf,
             },
             "peak_abs_f_v": float(np.abs([r[f"{m}_f_v"] for r in rows]).max()),

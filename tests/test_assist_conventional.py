@@ -23,11 +23,13 @@ def beam_scan(obstacle_fn, resolution_deg, fov_deg=270.0):
 
 def wall_at(distance):
     """Ranges to a wall x = distance, 4 m wide (|y| <= 2)."""
+
     def fn(angles):
         with np.errstate(divide="ignore"):
             r = distance / np.cos(angles)
         y = r * np.sin(angles)
         return np.where((np.cos(angles) > 0) & (np.abs(y) <= 2.0), r, np.inf)
+
     return fn
 
 
@@ -40,8 +42,10 @@ def test_force_is_eq_11_for_a_wall_ahead(d):
 
 
 def test_force_grows_with_penetration_depth():
-    forces = [ConventionalAssist().step(scenes.scene(scenes.segment(d, -2, d, 2)), 0.4, 0.0, DT).f_v
-              for d in np.linspace(1.45, 0.75, 15)]
+    forces = [
+        ConventionalAssist().step(scenes.scene(scenes.segment(d, -2, d, 2)), 0.4, 0.0, DT).f_v
+        for d in np.linspace(1.45, 0.75, 15)
+    ]
     assert forces[0] == 0.0  # out of D_p: no force
     assert all(b < a for a, b in zip(forces[1:], forces[2:]))  # more negative as it nears
 
@@ -120,5 +124,7 @@ def test_angular_force_is_always_zero():
     rng = np.random.default_rng(4)
     law = ConventionalAssist()
     for _ in range(100):
-        out = law.step(rng.uniform(-2, 2, size=(rng.integers(0, 100), 2)), rng.uniform(0, 0.45), rng.uniform(-1.5, 1.5), DT)
+        out = law.step(
+            rng.uniform(-2, 2, size=(rng.integers(0, 100), 2)), rng.uniform(0, 0.45), rng.uniform(-1.5, 1.5), DT
+        )
         assert out.f_omega == 0.0 and out.f_v <= 0.0  # eq. 13; eq. 12 opposes forward motion

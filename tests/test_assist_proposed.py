@@ -80,7 +80,9 @@ def test_corridor_closed_ahead_is_case_2_slowing_down(depth):
     assert np.all(out.arc_ttc < assist.params.T_th)
 
 
-@pytest.mark.parametrize("scene", [scenes.block_ahead_right, lambda d: scenes.dead_end(depth=d)], ids=["block", "dead end"])
+@pytest.mark.parametrize(
+    "scene", [scenes.block_ahead_right, lambda d: scenes.dead_end(depth=d)], ids=["block", "dead end"]
+)
 def test_the_same_obstacle_beyond_v_t_th_is_case_0(scene):
     out = run(ProposedAssist(), scene(0.225 + 0.4 * 10.0 + 0.05), 0.4, 0.0, 10)
     assert out.ttc > 10.0 and (out.case, out.f_v, out.f_omega) == (0, 0.0, 0.0)
@@ -220,8 +222,10 @@ def test_case_does_not_chatter_around_t_th():
     # without hysteresis the same input does chatter (the test would catch its removal)
     bare = ProposedAssist(T_th=10.0, hysteresis=0.0)
     rng = np.random.default_rng(1)
-    cases = [bare.step(pts, 4.0 / (10.0 * (1.0 + 0.03 * math.sin(0.3 * k) + 0.005 * rng.standard_normal())), 0.0, DT).case
-             for k in range(400)]
+    cases = [
+        bare.step(pts, 4.0 / (10.0 * (1.0 + 0.03 * math.sin(0.3 * k) + 0.005 * rng.standard_normal())), 0.0, DT).case
+        for k in range(400)
+    ]
     assert sum(a != b for a, b in zip(cases, cases[1:])) > 10
 
 
@@ -242,8 +246,9 @@ def test_lpf_is_exact_for_any_step(dt):
         assert lpf.step(1.0, dt) == pytest.approx(1.0 - math.exp(-2.0 * dt * k), rel=1e-12)
 
 
-@pytest.mark.parametrize("bad, key", [({"N": 20}, "N"), ({"T_th": 0.0}, "T_th"), ({"K_v": -1.0}, "K_v"),
-                                      ({"compiled": "yes"}, "compiled")])
+@pytest.mark.parametrize(
+    "bad, key", [({"N": 20}, "N"), ({"T_th": 0.0}, "T_th"), ({"K_v": -1.0}, "K_v"), ({"compiled": "yes"}, "compiled")]
+)
 def test_invalid_parameters_are_rejected_naming_the_key(bad, key):
     with pytest.raises(ParamError) as err:
         ProposedAssist(**bad)

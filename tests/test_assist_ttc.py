@@ -109,7 +109,10 @@ def test_bad_points_shape_is_rejected():
 
 def test_compiled_kernel_matches_the_readable_one_on_random_scenes():
     """Tolerance rtol 1e-12: the two evaluate the same operations, in the same order per pair."""
-    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
+    pytest.importorskip(
+        "numba",
+        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
+    )
     rng = np.random.default_rng(2020)
     for _ in range(200):
         pts = rng.uniform(-4, 4, size=(rng.integers(0, 300), 2))
@@ -120,4 +123,6 @@ def test_compiled_kernel_matches_the_readable_one_on_random_scenes():
         want = arcs_time_to_collision(pts, v, omegas, **kw)
         got = ttc_numba.arcs_time_to_collision(pts, v, omegas, **kw)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=0.0)
-        assert ttc_numba.time_to_collision(pts, v, omegas[2]) == pytest.approx(time_to_collision(pts, v, omegas[2]), rel=1e-12)
+        assert ttc_numba.time_to_collision(pts, v, omegas[2]) == pytest.approx(
+            time_to_collision(pts, v, omegas[2]), rel=1e-12
+        )

@@ -32,18 +32,18 @@ def touching():
 # A hand-made sequence of scans (points, v_res, omega_res, dt) through every case.  With the
 # defaults (T_th = 10 s, hysteresis 0.1):
 HAND_SEQUENCE = (
-    [(scenes.open_space(), 0.4, 0.0, 0.0)] * 2                   # nothing seen: Case 0, no force
-    + [(wall_ahead(5.0), 0.45, 0.0, DT)]                          # TTC 11.1 s > T_th: still Case 0
-    + [(scenes.block_ahead_right(0.5), 0.4, 0.0, DT)] * 4         # blocked ahead, free left: Case 1
-    + [(scenes.block_ahead_right(0.5), 0.4, 0.3, DT)]             # the same on an arc
-    + [(scenes.dead_end(), 0.3, 0.0, DT)] * 4                     # every arc blocked: Case 2
-    + [(scenes.dead_end(), 0.3, -0.2, 0.1)]                       # ... turning right, longer dt
-    + [(wall_ahead(4.8), 0.45, 0.0, DT)] * 2                      # TTC 10.2 s: held by the hysteresis
-    + [(scenes.open_space(), 0.4, 0.0, DT)] * 3                   # back to Case 0, force decays
-    + [(scenes.block_ahead_right(0.5), 0.0, 0.0, DT)]             # stopped: TTC inf, Case 0
-    + [(scenes.block_ahead_right(0.5), -0.2, 0.1, DT)]            # reversing: TTC inf, Case 0
-    + [(touching(), 0.2, 0.0, DT)] * 2                            # touching: TTC 0, Case 2
-    + [(scenes.block_ahead_right(0.5), 0.4, 0.005, DT)]           # |omega| < Omega_th: straight
+    [(scenes.open_space(), 0.4, 0.0, 0.0)] * 2  # nothing seen: Case 0, no force
+    + [(wall_ahead(5.0), 0.45, 0.0, DT)]  # TTC 11.1 s > T_th: still Case 0
+    + [(scenes.block_ahead_right(0.5), 0.4, 0.0, DT)] * 4  # blocked ahead, free left: Case 1
+    + [(scenes.block_ahead_right(0.5), 0.4, 0.3, DT)]  # the same on an arc
+    + [(scenes.dead_end(), 0.3, 0.0, DT)] * 4  # every arc blocked: Case 2
+    + [(scenes.dead_end(), 0.3, -0.2, 0.1)]  # ... turning right, longer dt
+    + [(wall_ahead(4.8), 0.45, 0.0, DT)] * 2  # TTC 10.2 s: held by the hysteresis
+    + [(scenes.open_space(), 0.4, 0.0, DT)] * 3  # back to Case 0, force decays
+    + [(scenes.block_ahead_right(0.5), 0.0, 0.0, DT)]  # stopped: TTC inf, Case 0
+    + [(scenes.block_ahead_right(0.5), -0.2, 0.1, DT)]  # reversing: TTC inf, Case 0
+    + [(touching(), 0.2, 0.0, DT)] * 2  # touching: TTC 0, Case 2
+    + [(scenes.block_ahead_right(0.5), 0.4, 0.005, DT)]  # |omega| < Omega_th: straight
 )
 
 VARIANTS = {
@@ -80,9 +80,15 @@ def run_pair(reference, other, sequences):
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_the_compiled_step_agrees_with_the_readable_one(variant, drives):
-    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
-    results = run_pair(ProposedAssist(**law_kwargs(variant, compiled=False)),
-                       ProposedAssist(**law_kwargs(variant, compiled=True)), [HAND_SEQUENCE, *drives])
+    pytest.importorskip(
+        "numba",
+        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
+    )
+    results = run_pair(
+        ProposedAssist(**law_kwargs(variant, compiled=False)),
+        ProposedAssist(**law_kwargs(variant, compiled=True)),
+        [HAND_SEQUENCE, *drives],
+    )
     # the sequences do visit every case (and the arcs are evaluated on most steps)
     assert {ref.case for ref, _ in results} == {0, 1, 2}
     bad = [(k, diffs) for k, (_, diffs) in enumerate(results) if diffs]
@@ -115,9 +121,12 @@ def test_compare_outputs_flags_each_field_beyond_rtol():
     arc_ttc = out.arc_ttc.copy()
     arc_ttc[3] *= 1 + 1e-8
     assert bench.compare_outputs(out, dataclasses.replace(out, arc_ttc=arc_ttc)) == [
-        f"arc_ttc[3] {float(arc_ttc[3])!r} != {float(out.arc_ttc[3])!r} (1 arcs)"]
+        f"arc_ttc[3] {float(arc_ttc[3])!r} != {float(out.arc_ttc[3])!r} (1 arcs)"
+    ]
     assert bench.compare_outputs(out, dataclasses.replace(out, case=1, chosen=out.chosen + 1)) == [
-        "case 1 != 2", f"chosen {out.chosen + 1} != {out.chosen}"]
+        "case 1 != 2",
+        f"chosen {out.chosen + 1} != {out.chosen}",
+    ]
     # inf and nan compare equal to themselves, not to numbers
     assert bench.compare_outputs(out, dataclasses.replace(out, ttc=math.inf)) != []
     case0 = law.step(scenes.open_space(), 0.3, 0.0, DT)
@@ -126,9 +135,11 @@ def test_compare_outputs_flags_each_field_beyond_rtol():
 
 def test_the_interleaved_run_detects_a_perturbed_implementation(drives):
     kwargs = law_kwargs("configured")
-    impls = [bench.Impl("readable", ProposedAssist(**kwargs), 1),
-             bench.Impl("exact", ProposedAssist(**kwargs), 1),
-             bench.Impl("perturbed", ProposedAssist(**{**kwargs, "K_omega": kwargs["K_omega"] * (1 + 1e-7)}), 1)]
+    impls = [
+        bench.Impl("readable", ProposedAssist(**kwargs), 1),
+        bench.Impl("exact", ProposedAssist(**kwargs), 1),
+        bench.Impl("perturbed", ProposedAssist(**{**kwargs, "K_omega": kwargs["K_omega"] * (1 + 1e-7)}), 1),
+    ]
     result = bench.interleave(impls, [HAND_SEQUENCE, drives[0]], reps=1)
     dis = result["disagreements"]
     assert dis and all(d.startswith("perturbed vs readable") and "f_omega" in d for d in dis)
@@ -145,7 +156,10 @@ def test_the_interleaved_run_detects_a_perturbed_implementation(drives):
 
 def test_run_reports_a_disagreement_prominently(monkeypatch):
     """A compiled kernel that is off by 1e-7 (relative) in every TTC is reported first."""
-    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
+    pytest.importorskip(
+        "numba",
+        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
+    )
     real = ttc_numba.arcs_time_to_collision
     monkeypatch.setattr(ttc_numba, "arcs_time_to_collision", lambda *a, **k: real(*a, **k) * (1 + 1e-7))
     section = bench.run(quick=True)
@@ -167,7 +181,10 @@ EXPECTED_FIGURES = [
 
 
 def test_run_quick_has_the_expected_figures_with_finite_values():
-    pytest.importorskip("numba", reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it")
+    pytest.importorskip(
+        "numba",
+        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
+    )
     lines = []
     section = bench.run(quick=True, echo=lines.append)
     assert section.name == "assist step"
@@ -195,8 +212,11 @@ def test_run_without_numba_says_the_compiled_kernel_was_not_measured(monkeypatch
 
 
 def test_fit_linear_is_exact_on_linear_work_and_flags_quadratic_work():
-    rows = [{"M": m, "N": n, "points": float(m), "median_ms": 0.1 + 1e-5 * m + 2e-6 * n * m}
-            for m in (270, 1081, 4320) for n in (11, 21, 81, 181)]
+    rows = [
+        {"M": m, "N": n, "points": float(m), "median_ms": 0.1 + 1e-5 * m + 2e-6 * n * m}
+        for m in (270, 1081, 4320)
+        for n in (11, 21, 81, 181)
+    ]
     fit = bench.fit_linear(rows)
     assert fit["bilinear"]["max_rel_residual"] < 1e-9 and fit["bilinear"]["r2"] == pytest.approx(1.0)
     assert fit["bilinear"]["coef_ms"][3] == pytest.approx(2e-6)

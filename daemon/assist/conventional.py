@@ -38,10 +38,19 @@ class ConventionalParams:
     """Table 2, conventional-method rows."""
 
     L_p: float = param(0.7, unit="m", lo=0.0, doc="prediction distance along the commanded arc (= R_th)")
-    K_p: float = param(6.9, unit="N/m^2", lo=0.0, doc="force gain of eq. 11: K_p*L_p*D_p = 3.4 N per obstacle at most, the proposed K_v*V_max (half the stroke against a relaxed arm)")
+    K_p: float = param(
+        6.9,
+        unit="N/m^2",
+        lo=0.0,
+        doc="force gain of eq. 11: K_p*L_p*D_p = 3.4 N per obstacle at most, the proposed K_v*V_max (half the stroke against a relaxed arm)",
+    )
     D_p: float = param(0.7, unit="m", lo=0.0, lo_open=True, doc="detection distance of obstacles")
-    alpha: float = param(math.pi / 2, unit="rad", lo=0.0, hi=math.pi, doc="detection angle around the predicted direction")
-    cluster_gap: float = param(0.15, unit="m", lo=0.0, lo_open=True, doc="consecutive scan points farther apart start a new obstacle")
+    alpha: float = param(
+        math.pi / 2, unit="rad", lo=0.0, hi=math.pi, doc="detection angle around the predicted direction"
+    )
+    cluster_gap: float = param(
+        0.15, unit="m", lo=0.0, lo_open=True, doc="consecutive scan points farther apart start a new obstacle"
+    )
 
 
 def predicted_pose(v: float, omega: float, distance: float) -> tuple[float, float, float]:
@@ -146,8 +155,15 @@ class ConventionalAssist:
         :class:`ConventionalParams` fields.
     """
 
-    def __init__(self, *, half_width: float = 0.19, length: float = 0.0, f_max: float = math.inf,
-                 omega_th: float = 0.01, **params):
+    def __init__(
+        self,
+        *,
+        half_width: float = 0.19,
+        length: float = 0.0,
+        f_max: float = math.inf,
+        omega_th: float = 0.01,
+        **params,
+    ):
         self.half_width = float(half_width)
         self.length = float(length)
         self.f_max = float(f_max)
@@ -246,6 +262,7 @@ class NoAssist:
         AssistOutput
             f_v = f_omega = 0, case 0, the TTC in s.
         """
-        ttc = time_to_collision(as_points(points), v, omega, half_width=self.half_width, omega_th=self.omega_th,
-                                length=self.length)
+        ttc = time_to_collision(
+            as_points(points), v, omega, half_width=self.half_width, omega_th=self.omega_th, length=self.length
+        )
         return AssistOutput(0.0, 0.0, 0, ttc)

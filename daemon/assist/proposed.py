@@ -39,15 +39,42 @@ from . import ttc, ttc_numba
 class ProposedParams:
     """Table 2 of the paper (gains re-derived in newtons, see docs/interpretation.md)."""
 
-    Omega_th: float = param(0.01, unit="rad/s", lo=0.0, lo_open=True, doc="straight-motion threshold on |omega| (Fig. 5, Step 1-1)")
-    K_v: float = param(7.5, unit="N/(m/s)", lo=0.0, doc="translational force gain (eq. 32): a relaxed arm (135 N/m) yields half the asked speed change through eq. 7; paper 3.0e6 in device units")
-    K_omega: float = param(2.25, unit="N/(rad/s)", lo=0.0, doc="angular force gain (eq. 29, 33) on omega_p - omega_res: a relaxed arm (135 N/m) yields half the asked change through eq. 8")
-    R_th: float = param(0.7, unit="m", lo=0.0, lo_open=True, doc="operating range: chord length of the candidate arcs, r_i = R_th / (2 sin theta_i) (eq. 25)")
-    N: int = param(21, unit="", lo=3, hi=1001, doc="number of candidate arcs (eq. 24); odd so that the straight line is one")
-    T_th: float = param(10.0, unit="s", lo=0.0, lo_open=True, doc="time threshold for safe operation (Fig. 6, Step 2 and 4)")
+    Omega_th: float = param(
+        0.01, unit="rad/s", lo=0.0, lo_open=True, doc="straight-motion threshold on |omega| (Fig. 5, Step 1-1)"
+    )
+    K_v: float = param(
+        7.5,
+        unit="N/(m/s)",
+        lo=0.0,
+        doc="translational force gain (eq. 32): a relaxed arm (135 N/m) yields half the asked speed change through eq. 7; paper 3.0e6 in device units",
+    )
+    K_omega: float = param(
+        2.25,
+        unit="N/(rad/s)",
+        lo=0.0,
+        doc="angular force gain (eq. 29, 33) on omega_p - omega_res: a relaxed arm (135 N/m) yields half the asked change through eq. 8",
+    )
+    R_th: float = param(
+        0.7,
+        unit="m",
+        lo=0.0,
+        lo_open=True,
+        doc="operating range: chord length of the candidate arcs, r_i = R_th / (2 sin theta_i) (eq. 25)",
+    )
+    N: int = param(
+        21, unit="", lo=3, hi=1001, doc="number of candidate arcs (eq. 24); odd so that the straight line is one"
+    )
+    T_th: float = param(
+        10.0, unit="s", lo=0.0, lo_open=True, doc="time threshold for safe operation (Fig. 6, Step 2 and 4)"
+    )
     G_LPF: float = param(1.0, unit="rad/s", lo=0.0, lo_open=True, doc="cut-off of the force low-pass filter (eq. 30)")
-    hysteresis: float = param(0.1, unit="", lo=0.0, hi=1.0, doc="relative band above T_th before a case is left (anti-chatter)")
-    compiled: bool = param(False, doc="evaluate the TTC with the numba kernel (daemon/assist/ttc_numba.py) when numba imports; else the numpy one")
+    hysteresis: float = param(
+        0.1, unit="", lo=0.0, hi=1.0, doc="relative band above T_th before a case is left (anti-chatter)"
+    )
+    compiled: bool = param(
+        False,
+        doc="evaluate the TTC with the numba kernel (daemon/assist/ttc_numba.py) when numba imports; else the numpy one",
+    )
 
     def validate(self) -> None:
         """Raise :class:`daemon.params.ParamError` naming N when N is even."""
@@ -111,8 +138,9 @@ def candidate_ranges(n: int, r_th: float) -> np.ndarray:
     return r_th * ratio
 
 
-def choose_arc(arc_ttc: np.ndarray, arc_omega: np.ndarray, omega_res: float, threshold: float,
-               ttc_res: float) -> tuple[int, int]:
+def choose_arc(
+    arc_ttc: np.ndarray, arc_omega: np.ndarray, omega_res: float, threshold: float, ttc_res: float
+) -> tuple[int, int]:
     """Pick the case and the arc (Fig. 6, Step 4-5).
 
     Parameters

@@ -22,8 +22,14 @@ import math
 
 import numpy as np
 
-__all__ = ["as_points", "footprint_touched", "straight_path_length", "arc_path_lengths",
-           "arcs_time_to_collision", "time_to_collision"]
+__all__ = [
+    "as_points",
+    "footprint_touched",
+    "straight_path_length",
+    "arc_path_lengths",
+    "arcs_time_to_collision",
+    "time_to_collision",
+]
 
 
 def as_points(points) -> np.ndarray:
@@ -137,8 +143,9 @@ def arc_path_lengths(points: np.ndarray, radii, half_width: float) -> np.ndarray
     return np.abs(r[:, 0]) * theta_min  # eq. 20: l = |r| theta_min
 
 
-def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19, omega_th: float = 0.01,
-                           length: float = 0.0) -> np.ndarray:
+def arcs_time_to_collision(
+    points, v: float, omegas, *, half_width: float = 0.19, omega_th: float = 0.01, length: float = 0.0
+) -> np.ndarray:
     """TTC of N motions (v, omega_i) against the same points (Fig. 5, eq. 14-21).
 
     Parameters
@@ -176,8 +183,9 @@ def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19
     return np.maximum(lengths - 0.5 * length, 0.0) / v  # eq. 21, from the front edge
 
 
-def time_to_collision(points, v: float, omega: float, *, half_width: float = 0.19, omega_th: float = 0.01,
-                      length: float = 0.0) -> float:
+def time_to_collision(
+    points, v: float, omega: float, *, half_width: float = 0.19, omega_th: float = 0.01, length: float = 0.0
+) -> float:
     """TTC of one motion (v, omega) against ``points`` (Fig. 5, eq. 14-21).
 
     Parameters
@@ -200,5 +208,4 @@ def time_to_collision(points, v: float, omega: float, *, half_width: float = 0.1
     float
         TTC in s, as :func:`arcs_time_to_collision`.
     """
-    return float(arcs_time_to_collision(points, v, [omega], half_width=half_width, omega_th=omega_th,
-                                        length=length)[0])
+    return float(arcs_time_to_collision(points, v, [omega], half_width=half_width, omega_th=omega_th, length=length)[0])

@@ -87,8 +87,9 @@ if numba is not None:
     _arcs_ttc = numba.njit(cache=False)(_arcs_ttc)
 
 
-def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19, omega_th: float = 0.01,
-                           length: float = 0.0) -> np.ndarray:
+def arcs_time_to_collision(
+    points, v: float, omegas, *, half_width: float = 0.19, omega_th: float = 0.01, length: float = 0.0
+) -> np.ndarray:
     if numba is None:
         raise ImportError("numba is not installed: use daemon.assist.ttc")
     pts = as_points(points)
@@ -99,10 +100,10 @@ def arcs_time_to_collision(points, v: float, omegas, *, half_width: float = 0.19
     return out
 
 
-def time_to_collision(points, v: float, omega: float, *, half_width: float = 0.19, omega_th: float = 0.01,
-                      length: float = 0.0) -> float:
-    return float(arcs_time_to_collision(points, v, [omega], half_width=half_width, omega_th=omega_th,
-                                        length=length)[0])
+def time_to_collision(
+    points, v: float, omega: float, *, half_width: float = 0.19, omega_th: float = 0.01, length: float = 0.0
+) -> float:
+    return float(arcs_time_to_collision(points, v, [omega], half_width=half_width, omega_th=omega_th, length=length)[0])
 
 
 # The same contract as the readable functions, so the same documentation (compiled; ImportError without numba).

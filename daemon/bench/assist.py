@@ -46,8 +46,19 @@ from robot_sim.kinematics import integrate_arc
 from robot_sim.lrf import cast, scan_to_points
 from robot_sim.world import World, load_world
 
-__all__ = ["run", "compare_outputs", "interleave", "Impl", "report_disagreements", "plan_drives",
-           "drive_scans", "dead_end_world", "Drive", "fit_linear", "RTOL"]
+__all__ = [
+    "run",
+    "compare_outputs",
+    "interleave",
+    "Impl",
+    "report_disagreements",
+    "plan_drives",
+    "drive_scans",
+    "dead_end_world",
+    "Drive",
+    "fit_linear",
+    "RTOL",
+]
 
 NAME = "assist step"
 RTOL = 1e-9  # agreement of every implementation with ProposedAssist
@@ -90,12 +101,14 @@ QUICK = _Plan(True, 2, 1, 6, 3, GRID_M, (11, 181), 1, 4, 1)
 
 # ---- inputs -------------------------------------------------------------------------------------
 
+
 def dead_end_world() -> World:
     """A 1.2 m corridor closed by a wall 4 m ahead of the origin (the robot drives toward it)."""
     pts = [(-1.0, 0.6), (4.0, 0.6), (4.0, -0.6), (-1.0, -0.6)]
     segs = [(*a, *b) for a, b in zip(pts[:-1], pts[1:])]
-    return World.from_arrays(segs, route=((0.0, 0.0), (4.0, 0.0)), name="dead end",
-                             description="a 1.2 m corridor closed 4 m ahead")
+    return World.from_arrays(
+        segs, route=((0.0, 0.0), (4.0, 0.0)), name="dead end", description="a 1.2 m corridor closed 4 m ahead"
+    )
 
 
 def _drive(name, world, start, v, omega, steps, rng, footprint) -> Drive | None:
@@ -131,8 +144,9 @@ def _danger_fraction(drive: Drive, config, make) -> float:
     return sum(c != 0 for c in cases) / len(cases)
 
 
-def plan_drives(config, course_drives: int, dead_end_drives: int, steps: int, seed: int = 1,
-                min_danger: float = 0.7) -> list[Drive]:
+def plan_drives(
+    config, course_drives: int, dead_end_drives: int, steps: int, seed: int = 1, min_danger: float = 0.7
+) -> list[Drive]:
     """Seeded drives in the course world and in :func:`dead_end_world`, each collision-free and
     with the arcs evaluated on at least ``min_danger`` of its scans (the expensive path)."""
     rng = np.random.default_rng(seed)
@@ -174,6 +188,7 @@ def drive_scans(drive: Drive, lrf, beams: int | None = None) -> list[tuple[np.nd
 
 # ---- agreement ----------------------------------------------------------------------------------
 
+
 def _close(a: float, b: float, rtol: float) -> bool:
     if a == b or (math.isnan(a) and math.isnan(b)):
         return True
@@ -205,6 +220,7 @@ def compare_outputs(ref: AssistOutput, out: AssistOutput, rtol: float = RTOL) ->
 
 # ---- timing -------------------------------------------------------------------------------------
 
+
 @dataclass
 class Impl:
     """One implementation under test: a stateful law with ``reset()`` and ``step()``, the number
@@ -225,7 +241,7 @@ def interleave(impls: list[Impl], inputs: list[list], reps: int, echo=None) -> d
     disagreements: list[str] = []
     clock = time.perf_counter_ns
     for rep in range(reps):
-        order = impls[rep % len(impls):] + impls[:rep % len(impls)]
+        order = impls[rep % len(impls) :] + impls[: rep % len(impls)]
         active = [im for im in order if rep < im.reps]
         for d, scans in enumerate(inputs):
             for im in active:
@@ -280,8 +296,12 @@ def fit_linear(rows: list[dict]) -> dict:
         rel = np.abs(fit - t) / t
         ss_tot = float(((t - t.mean()) ** 2).sum())
         worst = int(np.argmax(rel))
-        out[key] = {"coef_ms": coef.tolist(), "r2": 1.0 - float(((t - fit) ** 2).sum()) / ss_tot if ss_tot > 0 else 1.0,
-                    "max_rel_residual": float(rel[worst]), "worst": (rows[worst]["M"], rows[worst]["N"])}
+        out[key] = {
+            "coef_ms": coef.tolist(),
+            "r2": 1.0 - float(((t - fit) ** 2).sum()) / ss_tot if ss_tot > 0 else 1.0,
+            "max_rel_residual": float(rel[worst]),
+            "worst": (rows[worst]["M"], rows[worst]["N"]),
+        }
     return out
 
 
@@ -289,12 +309,22 @@ def _scaling(config, drives: list[Drive], plan: _Plan, echo) -> list[dict]:
     """Median readable step time for every (M, N) of the plan's grid, cells interleaved."""
     cells = []
     for m in plan.grid_m:
-        inputs = [drive_scans(d, config.lrf, beams=m)[:plan.grid_steps] for d in drives]
+        inputs = [drive_scans(d, config.lrf, beams=m)[: plan.grid_steps] for d in drives]
         for n in plan.grid_n:
             kw = assist_kwargs(config)
             kw["N"] = n
-            cells.append({"M": m, "N": n, "law": ProposedAssist(**kw), "inputs": inputs, "times": [],
-                          "evaluated": 0, "steps": 0, "faults": 0})
+            cells.append(
+                {
+                    "M": m,
+                    "N": n,
+                    "law": ProposedAssist(**kw),
+                    "inputs": inputs,
+                    "times": [],
+                    "evaluated": 0,
+                    "steps": 0,
+                    "faults": 0,
+                }
+            )
     clock = time.perf_counter_ns
     for rep in range(plan.grid_reps):
         for c in cells:
@@ -315,10 +345,18 @@ def _scaling(config, drives: list[Drive], plan: _Plan, echo) -> list[dict]:
     rows = []
     for c in cells:
         points = [len(p) for scans in c["inputs"] for p, *_ in scans]
-        rows.append({"M": c["M"], "N": c["N"], "points": float(np.mean(points)),
-                     "median_ms": _ms(c["times"], 50), "p99_ms": _ms(c["times"], 99),
-                     "samples": len(c["times"]), "evaluated_fraction": c["evaluated"] / max(c["steps"], 1),
-                     "minor_faults_per_step": c["faults"] / max(len(c["times"]), 1)})
+        rows.append(
+            {
+                "M": c["M"],
+                "N": c["N"],
+                "points": float(np.mean(points)),
+                "median_ms": _ms(c["times"], 50),
+                "p99_ms": _ms(c["times"], 99),
+                "samples": len(c["times"]),
+                "evaluated_fraction": c["evaluated"] / max(c["steps"], 1),
+                "minor_faults_per_step": c["faults"] / max(len(c["times"]), 1),
+            }
+        )
     return rows
 
 
@@ -328,17 +366,20 @@ def report_disagreements(section: Section, disagreements: list[str]) -> None:
     n = len(disagreements)
     section.add(f"disagreements with ProposedAssist (rtol {RTOL:g})", float(n), "outputs", goal="0", met=n == 0)
     if n:
-        section.notes.insert(0, f"DISAGREEMENT: {n} outputs differ from ProposedAssist; first: "
-                             + "; ".join(disagreements[:3]))
+        section.notes.insert(
+            0, f"DISAGREEMENT: {n} outputs differ from ProposedAssist; first: " + "; ".join(disagreements[:3])
+        )
     section.details["disagreements"] = disagreements[:50]
 
 
 # ---- the section --------------------------------------------------------------------------------
 
+
 def assist_kwargs(config, **changes) -> dict:
     """The keyword arguments :func:`daemon.laws.make_assist` gives ProposedAssist, with ``changes``."""
-    kwargs = dict(half_width=config.robot.D, length=config.robot.length, f_max=config.device.f_max,
-                  **vars_of(config.proposed))
+    kwargs = dict(
+        half_width=config.robot.D, length=config.robot.length, f_max=config.device.f_max, **vars_of(config.proposed)
+    )
     return {**kwargs, **changes}
 
 
@@ -365,8 +406,15 @@ def _add_step_figures(section: Section, impls: dict[str, Impl], evaluated: float
     section.add("readable step, p99", p99, "ms")
     nb = impls.get("compiled")
     ref = _ms(nb.times_ns, 50) if nb is not None else math.nan
-    section.add("readable vs compiled TTC, median", med, "ms", "numba TTC kernel", ref,
-                f"<= {FLOOR_GOAL:g}x of compiled", None if nb is None else med <= FLOOR_GOAL * ref)
+    section.add(
+        "readable vs compiled TTC, median",
+        med,
+        "ms",
+        "numba TTC kernel",
+        ref,
+        f"<= {FLOOR_GOAL:g}x of compiled",
+        None if nb is None else med <= FLOOR_GOAL * ref,
+    )
     if nb is not None:
         section.add("readable vs compiled TTC, p99", p99, "ms", "numba TTC kernel", _ms(nb.times_ns, 99))
     section.add("scans that evaluated the arcs", 100.0 * evaluated, "%")
@@ -375,17 +423,30 @@ def _add_step_figures(section: Section, impls: dict[str, Impl], evaluated: float
 def _add_scaling_figures(section: Section, rows: list[dict], period_ms: float) -> None:
     fit = fit_linear(rows)
     bil = fit["bilinear"]
-    section.add("scaling: max relative residual of t = a + bM + cN + dNM", 100.0 * bil["max_rel_residual"], "%",
-                goal=f"<= {100 * LINEAR_GOAL:.0f}% (linear in the work)", met=bil["max_rel_residual"] <= LINEAR_GOAL)
+    section.add(
+        "scaling: max relative residual of t = a + bM + cN + dNM",
+        100.0 * bil["max_rel_residual"],
+        "%",
+        goal=f"<= {100 * LINEAR_GOAL:.0f}% (linear in the work)",
+        met=bil["max_rel_residual"] <= LINEAR_GOAL,
+    )
     big = max(rows, key=lambda r: (r["M"] * r["N"], r["N"]))
-    section.add(f"largest size (M={big['M']}, N={big['N']}), median", big["median_ms"], "ms",
-                "one scan period", period_ms, "fits (ratio <= 1)", big["median_ms"] <= period_ms)
+    section.add(
+        f"largest size (M={big['M']}, N={big['N']}), median",
+        big["median_ms"],
+        "ms",
+        "one scan period",
+        period_ms,
+        "fits (ratio <= 1)",
+        big["median_ms"] <= period_ms,
+    )
     section.notes.append(
         f"scaling fit t = a + bM + cN + dNM (relative least squares): R^2 = {bil['r2']:.4f}, worst cell "
         f"(M, N) = {bil['worst']}, d = {bil['coef_ms'][3] * 1e6:.2f} ns per (arc, point) pair; bare t = a + dNM: "
         f"R^2 = {fit['pairs']['r2']:.4f}, max relative residual {100 * fit['pairs']['max_rel_residual']:.0f}% at "
         f"{fit['pairs']['worst']}; largest size p99 {big['p99_ms']:.2f} ms; minor page faults per step up to "
-        f"{max(r['minor_faults_per_step'] for r in rows):.0f} (a cell)")
+        f"{max(r['minor_faults_per_step'] for r in rows):.0f} (a cell)"
+    )
     section.details["scaling"] = rows
     section.details["scaling_fit"] = fit
 
@@ -414,13 +475,16 @@ def run(quick: bool = False, echo: Callable[[str], None] | None = None) -> Secti
         f"inputs: {len(drives)} drives ({sum(d.world.name == 'course' for d in drives)} in the course world), "
         f"{steps} scans of {min(points)}-{max(points)} points (of {config.lrf.beams} beams), N = {config.proposed.N}; "
         f"case 0/1/2 on {cases[0]}/{cases[1]}/{cases[2]} scans; samples per implementation: "
-        + ", ".join(f"{im.name} {len(im.times_ns)}" for im in impls))
-    section.details["step_ms"] = {im.name: {"median": _ms(im.times_ns, 50), "p99": _ms(im.times_ns, 99),
-                                            "samples": len(im.times_ns)} for im in impls}
+        + ", ".join(f"{im.name} {len(im.times_ns)}" for im in impls)
+    )
+    section.details["step_ms"] = {
+        im.name: {"median": _ms(im.times_ns, 50), "p99": _ms(im.times_ns, 99), "samples": len(im.times_ns)}
+        for im in impls
+    }
     section.details["cases"] = cases
     period_ms = 1000.0 / config.lrf.rate_hz
     course = [d for d in drives if d.world.name == "course"]
     dead_end = [d for d in drives if d.world.name != "course"]
-    rows = _scaling(config, course[:plan.grid_drives] + dead_end[-1:], plan, echo)
+    rows = _scaling(config, course[: plan.grid_drives] + dead_end[-1:], plan, echo)
     _add_scaling_figures(section, rows, period_ms)
     return section
