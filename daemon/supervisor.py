@@ -92,8 +92,15 @@ class Child:
 
 
 class Supervisor:
-    def __init__(self, node_args: list[str], nodes=NODE_NAMES, out=sys.stderr, watchdog_s: float = WATCHDOG_S,
-                 start_timeout_s: float = START_TIMEOUT_S, listen: dict[str, list[str]] | None = None):
+    def __init__(
+        self,
+        node_args: list[str],
+        nodes=NODE_NAMES,
+        out=sys.stderr,
+        watchdog_s: float = WATCHDOG_S,
+        start_timeout_s: float = START_TIMEOUT_S,
+        listen: dict[str, list[str]] | None = None,
+    ):
         self.node_args = node_args
         self.listen = listen or {}
         self.out = out
@@ -125,8 +132,12 @@ class Supervisor:
             c.sock.setblocking(False)
         env = dict(os.environ, NOTIFY_SOCKET=c.sock_path, WATCHDOG_USEC=str(int(self.watchdog_s * 1e6)))
         env.pop("WATCHDOG_PID", None)
-        c.proc = subprocess.Popen([sys.executable, "-m", "daemon", "run", c.name, *self.node_args],
-                                  env=env, preexec_fn=_die_with_parent, stdin=subprocess.DEVNULL)
+        c.proc = subprocess.Popen(
+            [sys.executable, "-m", "daemon", "run", c.name, *self.node_args],
+            env=env,
+            preexec_fn=_die_with_parent,
+            stdin=subprocess.DEVNULL,
+        )
         c.ready, c.status, c.restart_at = False, "starting", None
         c.started = c.last_watchdog = time.monotonic()
         self.say(f"{c.name} started (pid {c.proc.pid})")
@@ -182,8 +193,10 @@ class Supervisor:
         2 at once, with one line, when another system holds the listen endpoints."""
         held = self.held_endpoints()
         if held:
-            self.say(f"another system holds {', '.join(held)}: stop it, or give this one another "
-                     "zenoh.port_base (or zenoh.listen)")
+            self.say(
+                f"another system holds {', '.join(held)}: stop it, or give this one another "
+                "zenoh.port_base (or zenoh.listen)"
+            )
             self.tmp.cleanup()
             return EXIT_HELD
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -29,8 +29,10 @@ HEALTHY_DEADLINE_S = 120.0  # generous: imports on a saturated machine
 
 def start_hogs(n: int) -> list[subprocess.Popen]:
     """``n`` processes that spin on a core each, in their own process groups."""
-    return [subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL,
-                             start_new_session=True) for _ in range(n)]
+    return [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL, start_new_session=True)
+        for _ in range(n)
+    ]
 
 
 class _Lines:
@@ -54,17 +56,21 @@ def run(duration_s: float, hogs: int, overrides: list[str] = (), out=None) -> di
     from daemon.runtime.host import zenoh_settings
     from daemon.runtime.proc import free_port_base, stop_process_groups
 
-    sets = [f"zenoh.port_base={free_port_base()}", f"system.namespace=underload/{uuid.uuid4().hex[:8]}",
-            *overrides]
+    sets = [f"zenoh.port_base={free_port_base()}", f"system.namespace=underload/{uuid.uuid4().hex[:8]}", *overrides]
     cfg = config_mod.load(None, sets)
     procs = start_hogs(hogs)
     bus = None
     report: dict = {"hogs": hogs, "cpus": os.cpu_count(), "duration_s": duration_s}
     try:
         t0 = time.monotonic()
-        up = subprocess.Popen([sys.executable, "-m", "daemon", "up", *(f"--set={s}" for s in sets)],
-                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                              text=True, start_new_session=True)
+        up = subprocess.Popen(
+            [sys.executable, "-m", "daemon", "up", *(f"--set={s}" for s in sets)],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
         procs.append(up)
         lines = _Lines(up.stderr)
         bus = ZenohBus(zenoh_settings(cfg, None))
@@ -90,11 +96,17 @@ def run(duration_s: float, hogs: int, overrides: list[str] = (), out=None) -> di
             if out is not None and samples % 10 == 0:
                 print(f"  {time.monotonic() - t1:5.1f} s: {healthy}/{samples} healthy", file=out, flush=True)
             time.sleep(SAMPLE_S)
-        report.update(samples=samples, healthy_samples=healthy, robot_cmd_stale_samples=cmd_stale,
-                      device_rate_hz_min=min(rates) if rates else None,
-                      device_rate_hz_median=sorted(rates)[len(rates) // 2] if rates else None,
-                      watchdog_kills=lines.count("watchdog expired"), start_timeouts=lines.count("not ready"),
-                      restarts=lines.count("restarting in"), load_1min=round(os.getloadavg()[0], 2))
+        report.update(
+            samples=samples,
+            healthy_samples=healthy,
+            robot_cmd_stale_samples=cmd_stale,
+            device_rate_hz_min=min(rates) if rates else None,
+            device_rate_hz_median=sorted(rates)[len(rates) // 2] if rates else None,
+            watchdog_kills=lines.count("watchdog expired"),
+            start_timeouts=lines.count("not ready"),
+            restarts=lines.count("restarting in"),
+            load_1min=round(os.getloadavg()[0], 2),
+        )
     finally:
         if bus is not None:
             bus.close()
@@ -106,13 +118,22 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m daemon.underload", description=__doc__.splitlines()[0])
     p.add_argument("--hogs", type=int, default=4, help="busy processes (default 4)")
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="seconds after healthy (default 60)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="config override for the system under test")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override for the system under test",
+    )
     args = p.parse_args(argv)
     report = run(args.duration, args.hogs, args.overrides, out=sys.stderr)
     print(json.dumps(report, indent=1))
-    ok = (report["time_to_healthy_s"] is not None and report["watchdog_kills"] == 0
-          and report["healthy_samples"] == report["samples"])
+    ok = (
+        report["time_to_healthy_s"] is not None
+        and report["watchdog_kills"] == 0
+        and report["healthy_samples"] == report["samples"]
+    )
     return 0 if ok else 1
 
 

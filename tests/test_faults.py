@@ -94,8 +94,12 @@ def test_under_up_every_killed_node_is_restarted_at_once_and_healthy_again_ten_t
         name = ("device", "robot", "assist")[k % 3]
         pid = node_pids(sut.status())[name]
         os.kill(pid, signal.SIGKILL)
-        wait_for(lambda: (s := sut.status())["healthy"] and node_pids(s)[name] != pid, timeout_s=30.0,
-                 interval_s=0.05, what=f"{name} back (round {k})")
+        wait_for(
+            lambda: (s := sut.status())["healthy"] and node_pids(s)[name] != pid,
+            timeout_s=30.0,
+            interval_s=0.05,
+            what=f"{name} back (round {k})",
+        )
         # the back-off is reset once a node has been ready 2 s: wait for that before the next kill
         wait_for(lambda: sut.node(name)["uptime_s"] > 2.5, what=f"{name} ready 2.5 s (round {k})")
     restarts = [line for line in out.lines if "restarting in" in line]
@@ -136,10 +140,15 @@ def test_bad_config_exits_2_before_any_process_starts(tmp_path):
     import sys
     from system import ROOT
 
-    for args in (["up", "--set", "robot.V_max=fast"], ["run", "robot", "--set", "timeouts.cmd_vel=-1"],
-                 ["demo", "--set", "latency.robot/scan.jitter_ms=-3"], ["up", "--set", "nosuch.key=1"]):
-        proc = subprocess.run([sys.executable, "-m", "daemon", *args], capture_output=True, text=True, cwd=ROOT,
-                              timeout=30)
+    for args in (
+        ["up", "--set", "robot.V_max=fast"],
+        ["run", "robot", "--set", "timeouts.cmd_vel=-1"],
+        ["demo", "--set", "latency.robot/scan.jitter_ms=-3"],
+        ["up", "--set", "nosuch.key=1"],
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "daemon", *args], capture_output=True, text=True, cwd=ROOT, timeout=30
+        )
         assert proc.returncode == 2, (args, proc.stderr)
         assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
         assert "started" not in proc.stderr
@@ -169,8 +178,14 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
 
     rng = np.random.default_rng(5)
     pubs = [sut.bus.publisher(sut.key(k)) for k in ("assist/force", "robot/odom")]
-    hostile = [b"", b"\xc1", msgpack.packb({"fv": float("nan")}), msgpack.packb({"n": -1, "t": 0}),
-               msgpack.packb([1, 2, 3]), msgpack.packb({"n": 1, "t": 1, "fv": 1e308, "fw": 0.0, "k": 5})]
+    hostile = [
+        b"",
+        b"\xc1",
+        msgpack.packb({"fv": float("nan")}),
+        msgpack.packb({"n": -1, "t": 0}),
+        msgpack.packb([1, 2, 3]),
+        msgpack.packb({"n": 1, "t": 1, "fv": 1e308, "fw": 0.0, "k": 5}),
+    ]
 
     def blast():
         for _ in range(20):
@@ -178,9 +193,20 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
             p.put(hostile[rng.integers(len(hostile))] if rng.random() < 0.7 else rng.bytes(int(rng.integers(1, 80))))
         time.sleep(0.02)  # pacing: 20 payloads per 20 ms = ~1 kHz of hostile traffic (not a wait)
 
-    ref = subprocess.Popen([sys.executable, "-m", "daemon.bench.refloop", "--duration", "4",
-                            "--spin-us", str(sut.config.system.loop_spin_us)], cwd=ROOT, stdout=subprocess.PIPE,
-                           text=True)
+    ref = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "daemon.bench.refloop",
+            "--duration",
+            "4",
+            "--spin-us",
+            str(sut.config.system.loop_spin_us),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         d0 = sut.node("device")["loop"]
         while ref.poll() is None:

@@ -38,14 +38,17 @@ def acl_system(make_system, tmp_path):
     sut = make_system()
     port = sut.port_base
     passwords = {r: secrets.token_urlsafe(12) for r in acl.ROLES}
-    site = deploy.Site(namespace=sut.namespace, router_host="127.0.0.1", router_port=port, etc=str(tmp_path),
-                       passwords=passwords)
+    site = deploy.Site(
+        namespace=sut.namespace, router_host="127.0.0.1", router_port=port, etc=str(tmp_path), passwords=passwords
+    )
     deploy.write(deploy.render("router-acl", site), tmp_path)
     # the observer (a recorder) has no shipped credentials file: the test writes one
-    (tmp_path / "observer.json5").write_text(json.dumps(
-        {"transport": {"auth": {"usrpwd": {"user": "observer", "password": passwords["observer"]}}}}))
-    (tmp_path / "stranger.json5").write_text(json.dumps(
-        {"transport": {"auth": {"usrpwd": {"user": "robot", "password": "not-the-password"}}}}))
+    (tmp_path / "observer.json5").write_text(
+        json.dumps({"transport": {"auth": {"usrpwd": {"user": "observer", "password": passwords["observer"]}}}})
+    )
+    (tmp_path / "stranger.json5").write_text(
+        json.dumps({"transport": {"auth": {"usrpwd": {"user": "robot", "password": "not-the-password"}}}})
+    )
     buses = []
 
     def client(role):
@@ -83,10 +86,12 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
     rounds = [0]  # rounds of foreign commands sent so far
 
     def attack():
-        pubs = [(intruders["monitor"].publisher(f"{ns}/device/cmd_vel"), "cmd"),
-                (intruders["assist-as-driver"].publisher(f"{ns}/device/cmd_vel"), "cmd"),
-                (intruders["monitor"].publisher(f"{ns}/assist/force"), "force"),
-                (intruders["device-as-assist"].publisher(f"{ns}/assist/force"), "force")]
+        pubs = [
+            (intruders["monitor"].publisher(f"{ns}/device/cmd_vel"), "cmd"),
+            (intruders["assist-as-driver"].publisher(f"{ns}/device/cmd_vel"), "cmd"),
+            (intruders["monitor"].publisher(f"{ns}/assist/force"), "force"),
+            (intruders["device-as-assist"].publisher(f"{ns}/assist/force"), "force"),
+        ]
         i = 0
         while not stop.is_set():
             i += 1
@@ -96,8 +101,19 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
                 if kind == "cmd":
                     pub.put(CmdVel(seq=FOREIGN_SEQ + i, t=t, v=0.5, omega=0.3).to_bytes())
                 else:
-                    pub.put(AssistForce(seq=FOREIGN_SEQ + i, t=t, f_v=4.321, f_omega=-1.234, case=2, ttc=0.1,
-                                        state="ok", method="proposed", scan_t=t).to_bytes())
+                    pub.put(
+                        AssistForce(
+                            seq=FOREIGN_SEQ + i,
+                            t=t,
+                            f_v=4.321,
+                            f_omega=-1.234,
+                            case=2,
+                            ttc=0.1,
+                            state="ok",
+                            method="proposed",
+                            scan_t=t,
+                        ).to_bytes()
+                    )
             stop.wait(0.02)
 
     attacker = threading.Thread(target=attack, daemon=True)
@@ -111,14 +127,28 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
 
         # now the real device: it drives, and the assist's forces reach it
         sut.start("run", "device", "--config", str(etc / "device.toml"))
-        robot = wait_for(lambda: (r := _status(monitor, ns, "robot")) and r["distance_m"] > 0.3 and r,
-                         what="the legitimate device drives the robot through the router")
-        device = wait_for(lambda: (d := _status(monitor, ns, "device")) and d["links"]["assist/force"]["received"] > 20
-                          and d["assist"] == "fresh" and d, what="assist forces arriving at the device")
+        robot = wait_for(
+            lambda: (r := _status(monitor, ns, "robot")) and r["distance_m"] > 0.3 and r,
+            what="the legitimate device drives the robot through the router",
+        )
+        device = wait_for(
+            lambda: (
+                (d := _status(monitor, ns, "device"))
+                and d["links"]["assist/force"]["received"] > 20
+                and d["assist"] == "fresh"
+                and d
+            ),
+            what="assist forces arriving at the device",
+        )
         # every subscription a node needs passes the ACL (the conventional method reads cmd_vel)
-        wait_for(lambda: (a := _status(monitor, ns, "assist")) and all(
-            a["links"][k]["received"] > 0 for k in ("robot/scan", "robot/odom", "device/cmd_vel")) and a,
-            what="the assist receiving scans, odometry and the commanded velocity")
+        wait_for(
+            lambda: (
+                (a := _status(monitor, ns, "assist"))
+                and all(a["links"][k]["received"] > 0 for k in ("robot/scan", "robot/odom", "device/cmd_vel"))
+                and a
+            ),
+            what="the assist receiving scans, odometry and the commanded velocity",
+        )
         assert device["links"]["robot/odom"]["received"] > 0
         sent = rounds[0]
         wait_for(lambda: rounds[0] >= sent + 25, what="25 more foreign rounds while the real device drives")
@@ -129,7 +159,9 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
     assert seen["cmd"] and all(m.seq < FOREIGN_SEQ for m in seen["cmd"]), "a foreign cmd_vel got through"
     assert seen["force"] and all(m.seq < FOREIGN_SEQ for m in seen["force"]), "a foreign assist/force got through"
     assert all(abs(m.f_v) < 4.0 for m in seen["force"])
-    assert device["links"]["assist/force"]["out_of_order"] == 0 and robot["links"]["device/cmd_vel"]["out_of_order"] == 0
+    assert (
+        device["links"]["assist/force"]["out_of_order"] == 0 and robot["links"]["device/cmd_vel"]["out_of_order"] == 0
+    )
 
     # status: the monitor may read it (through the real CLI, remote, as a client of the router)
     ep = f"tcp/127.0.0.1:{port}"
@@ -144,7 +176,9 @@ def test_acl_only_the_device_drives_and_only_the_assist_pushes(acl_system):
     assert proc.returncode == 1 and "no running node answered" in proc.stderr, proc.stdout + proc.stderr
     assert _status(monitor, ns, "assist")["method"] == "proposed"
     # the operator may
-    proc = sut.cli("set", "assist.method", "conventional", "--connect", ep, "--zenoh-config", str(etc / "operator.json5"))
+    proc = sut.cli(
+        "set", "assist.method", "conventional", "--connect", ep, "--zenoh-config", str(etc / "operator.json5")
+    )
     assert proc.returncode == 0 and "conventional" in proc.stdout, proc.stdout + proc.stderr
     wait_for(lambda: _status(monitor, ns, "assist")["method"] == "conventional", what="operator's set applied")
 
@@ -173,5 +207,7 @@ def test_plain_router_topology_drives(make_system, tmp_path):
         return proc.returncode == 0 and st["nodes"]["robot"]["status"]["distance_m"] > 0.3 and st
 
     st = wait_for(driving, timeout_s=40, interval_s=0.5, what="driving through the plain router")
-    assert all(st["net"][n]["mode"] == "client" and len(st["net"][n]["links"]) == 1 for n in ("device", "robot", "assist"))
+    assert all(
+        st["net"][n]["mode"] == "client" and len(st["net"][n]["links"]) == 1 for n in ("device", "robot", "assist")
+    )
     assert st["net"]["router"]["mode"] == "router"

@@ -22,7 +22,9 @@ DEPLOY = ROOT / "deploy"
 def test_deploy_folder_is_what_the_renderer_makes():
     files = deploy.render_all()
     on_disk = {str(p.relative_to(DEPLOY)) for p in DEPLOY.rglob("*") if p.is_file() and p.name != "README.md"}
-    assert on_disk == set(files), "regenerate: python -c 'from daemon.net import deploy; deploy.write(deploy.render_all(), \"deploy\")'"
+    assert on_disk == set(files), (
+        "regenerate: python -c 'from daemon.net import deploy; deploy.write(deploy.render_all(), \"deploy\")'"
+    )
     for name, text in files.items():
         assert (DEPLOY / name).read_text() == text, f"deploy/{name} differs from deploy.render_all()"
     readme = (DEPLOY / "README.md").read_text()
@@ -112,7 +114,7 @@ def test_the_acl_allows_exactly_what_each_node_declares(node):
     bus = RecordingBus()
     node_class(node)(config_mod.load(), bus, bus.network.clock)
     section = acl.access_control(ns, acl.identities("usernames"))
-    strip = lambda keys: sorted(k[len(ns) + 1:] for k in keys)  # noqa: E731
+    strip = lambda keys: sorted(k[len(ns) + 1 :] for k in keys)  # noqa: E731
     assert strip(bus.declared["put"]) == sorted(acl.PUTS[node])
     assert strip(bus.declared["subscribe"]) == sorted(acl.SUBSCRIBES[node])
     for kind, message in (("put", "put"), ("subscribe", "declare_subscriber"), ("queryable", "declare_queryable")):
@@ -132,7 +134,9 @@ def test_the_acl_allows_exactly_what_each_node_declares(node):
 
 
 def test_acl_identities():
-    subj = acl.access_control("a/b", acl.identities("interfaces", {"device": ["eth1"], "robot": ["eth2", "wg0"]}))["subjects"]
+    subj = acl.access_control("a/b", acl.identities("interfaces", {"device": ["eth1"], "robot": ["eth2", "wg0"]}))[
+        "subjects"
+    ]
     assert subj == [{"id": "device", "interfaces": ["eth1"]}, {"id": "robot", "interfaces": ["eth2", "wg0"]}]
     with pytest.raises(ValueError):
         acl.identities("usernames", {"intruder": ["x"]})
@@ -149,7 +153,10 @@ def test_cli_acl_and_net_config(tmp_path, capsys):
     assert main(["acl", "--by", "interfaces"]) == 2  # interfaces must be given
     assert main(["acl", "--by", "interfaces", "--id", "device=eth1", "--set", "system.namespace=x/y"]) == 0
     assert '"x/y/device/cmd_vel"' in capsys.readouterr().out
-    assert main(["net-config", "router-acl", "--out", str(tmp_path), "--router-host", "10.0.0.5", "--random-passwords"]) == 0
+    assert (
+        main(["net-config", "router-acl", "--out", str(tmp_path), "--router-host", "10.0.0.5", "--random-passwords"])
+        == 0
+    )
     users = (tmp_path / "users.txt").read_text()
     assert "CHANGE-ME" not in users and users.count(":") == len(acl.ROLES)
     assert "tcp/10.0.0.5:7447" in (tmp_path / "device.toml").read_text()
@@ -162,21 +169,61 @@ def test_remote_options_on_status_get_set():
         args = parser.parse_args([*cmd, "--connect", "tcp/10.0.0.5:7447", "--zenoh-config", "/x.json5"])
         assert args.connect == ["tcp/10.0.0.5:7447"] and args.zenoh_config == "/x.json5"
     cfg = remote_config(config_mod.load(), ["tls/r:7447"], None, "/x.json5")
-    assert (cfg.zenoh.mode, cfg.zenoh.connect, cfg.zenoh.listen, cfg.zenoh.config_file) == ("client", ["tls/r:7447"], [], "/x.json5")
+    assert (cfg.zenoh.mode, cfg.zenoh.connect, cfg.zenoh.listen, cfg.zenoh.config_file) == (
+        "client",
+        ["tls/r:7447"],
+        [],
+        "/x.json5",
+    )
     assert remote_config(config_mod.load(), ["tcp/h:1"], "peer").zenoh.mode == "peer"
 
 
 def test_network_view_formatting():
     net = {
-        "device": {"node": "device", "host": "op", "zid": "aa", "mode": "peer", "cli_rtt_ms": 0.9,
-                   "links": [{"zid": "bb", "node": "robot", "src": "tcp/10.1.0.1:7461", "dst": "tcp/10.1.0.2:40000",
-                              "interfaces": ["eth0"], "auth": None},
-                             {"zid": "cc", "node": None, "src": "tcp/127.0.0.1:7461", "dst": "tcp/127.0.0.1:5", "interfaces": ["lo"], "auth": None}],
-                   "rtt_ms": {"robot": {"last_ms": 0.5, "p50_ms": 0.4, "min_ms": 0.3, "max_ms": 0.9, "ok": 15, "lost": 1, "age_s": 0.2}}},
+        "device": {
+            "node": "device",
+            "host": "op",
+            "zid": "aa",
+            "mode": "peer",
+            "cli_rtt_ms": 0.9,
+            "links": [
+                {
+                    "zid": "bb",
+                    "node": "robot",
+                    "src": "tcp/10.1.0.1:7461",
+                    "dst": "tcp/10.1.0.2:40000",
+                    "interfaces": ["eth0"],
+                    "auth": None,
+                },
+                {
+                    "zid": "cc",
+                    "node": None,
+                    "src": "tcp/127.0.0.1:7461",
+                    "dst": "tcp/127.0.0.1:5",
+                    "interfaces": ["lo"],
+                    "auth": None,
+                },
+            ],
+            "rtt_ms": {
+                "robot": {
+                    "last_ms": 0.5,
+                    "p50_ms": 0.4,
+                    "min_ms": 0.3,
+                    "max_ms": 0.9,
+                    "ok": 15,
+                    "lost": 1,
+                    "age_s": 0.2,
+                }
+            },
+        },
         "robot": {"node": "robot", "host": "rb", "zid": "bb", "mode": "peer", "links": [], "rtt_ms": {}},
     }
     assert host_label(net["device"]) == "op (10.1.0.1)"
     (row,) = link_rows(net)
-    assert (row["from"], row["to"], row["path"]) == ("device", "robot", "tcp/10.1.0.1:7461 -> tcp/10.1.0.2:40000 [eth0]")
+    assert (row["from"], row["to"], row["path"]) == (
+        "device",
+        "robot",
+        "tcp/10.1.0.1:7461 -> tcp/10.1.0.2:40000 [eth0]",
+    )
     text = "\n".join(format_net(net))
     assert "device -> robot   rtt p50 0.40 ms" in text and "lost 1/16" in text

@@ -43,8 +43,10 @@ HOSTS = {"op": "device", "rb": "robot", "as": "assist"}  # namespace suffix -> n
 ALLOWANCE_S = 0.25  # this shared VM stalls a process for up to ~100 ms; status is sampled at 20 Hz
 
 # run a ttc-assist command under its own hostname (a fresh UTS namespace from `unshare --uts`)
-RUN_AS_HOST = ("import runpy, socket, sys; socket.sethostname(sys.argv[1]); "
-               "sys.argv = ['ttc-assist'] + sys.argv[2:]; runpy.run_module('daemon', run_name='__main__')")
+RUN_AS_HOST = (
+    "import runpy, socket, sys; socket.sethostname(sys.argv[1]); "
+    "sys.argv = ['ttc-assist'] + sys.argv[2:]; runpy.run_module('daemon', run_name='__main__')"
+)
 
 # the observer: a Zenoh client of the local node; one JSON line per sample on stdout
 OBSERVER = r"""
@@ -127,20 +129,33 @@ class Net:
         return self._start(f"{h}: {' '.join(argv[:2])}", cmd, stdout)
 
     def python(self, h, label, code, *args):
-        return self._start(f"{h}: {label}", [IP, "netns", "exec", self.ns[h], sys.executable, "-c", code, *args],
-                           subprocess.PIPE)
+        return self._start(
+            f"{h}: {label}", [IP, "netns", "exec", self.ns[h], sys.executable, "-c", code, *args], subprocess.PIPE
+        )
 
     def _start(self, label, cmd, stdout):
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=stdout, stderr=subprocess.PIPE,
-                                text=True, start_new_session=True)
+        proc = subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=stdout,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
         self.procs.append(proc)
         self.outputs[proc.pid] = Output(proc.stderr)
         self.labels[proc.pid] = label
         return proc
 
     def cli(self, h, *argv, timeout=30):
-        return subprocess.run([IP, "netns", "exec", self.ns[h], sys.executable, "-m", "daemon", *argv], cwd=ROOT,
-                              capture_output=True, text=True, timeout=timeout)
+        return subprocess.run(
+            [IP, "netns", "exec", self.ns[h], sys.executable, "-m", "daemon", *argv],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
 
     def logs(self) -> str:
         return "\n".join(f"--- {self.labels[p.pid]}: {self.outputs[p.pid].text()[-1500:]}" for p in self.procs)
@@ -200,7 +215,9 @@ def net():
     try:
         reason = n.build()
         if reason:
-            pytest.skip(f"{reason}: run as root (or with CAP_NET_ADMIN and CAP_SYS_ADMIN) to test across network namespaces")
+            pytest.skip(
+                f"{reason}: run as root (or with CAP_NET_ADMIN and CAP_SYS_ADMIN) to test across network namespaces"
+            )
         yield n
     finally:
         n.close()
@@ -208,27 +225,53 @@ def net():
 
 def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
     ns = f"test/{uuid.uuid4().hex[:8]}"
-    site = deploy.Site(namespace=ns, operator_host=net.addr["op"], robot_host=net.addr["rb"], assist_host=net.addr["as"])
+    site = deploy.Site(
+        namespace=ns, operator_host=net.addr["op"], robot_host=net.addr["rb"], assist_host=net.addr["as"]
+    )
     cfg_dir = tmp_path
     try:
         deploy.write(deploy.render("peer-to-peer", site), cfg_dir)
         config = config_mod.load(str(cfg_dir / "robot.toml"))
         for h, node in HOSTS.items():
             net.popen(h, ["run", node, "--config", str(cfg_dir / f"{node}.toml")])
-        robot_view = Observer(net.python("rb", "observer", OBSERVER, ns, f"tcp/127.0.0.1:{site.port('robot')}", "robot,assist"))
+        robot_view = Observer(
+            net.python("rb", "observer", OBSERVER, ns, f"tcp/127.0.0.1:{site.port('robot')}", "robot,assist")
+        )
         op_view = Observer(net.python("op", "observer", OBSERVER, ns, f"tcp/127.0.0.1:{site.port('device')}", "device"))
 
         # --- driving, with assist forces arriving at the device
-        wait_for(lambda: (r := robot_view.latest("robot")) and r["distance_m"] > 0.3 and r["v"] > 0.1,
-                 timeout_s=40, what="the robot driving the course (device on another host)")
-        dev = wait_for(lambda: (d := op_view.latest("device")) and d["assist"] == "fresh"
-                       and max(abs(f) for f in d["force_cmd_N"]) > 1e-3 and d["links"]["assist/force"]["received"] > 20 and d,
-                       timeout_s=30, what="assist forces arriving at the device across the network")
-        pids = {"device": dev["pid"], "robot": robot_view.latest("robot")["pid"], "assist": robot_view.latest("assist")["pid"]}
+        wait_for(
+            lambda: (r := robot_view.latest("robot")) and r["distance_m"] > 0.3 and r["v"] > 0.1,
+            timeout_s=40,
+            what="the robot driving the course (device on another host)",
+        )
+        dev = wait_for(
+            lambda: (
+                (d := op_view.latest("device"))
+                and d["assist"] == "fresh"
+                and max(abs(f) for f in d["force_cmd_N"]) > 1e-3
+                and d["links"]["assist/force"]["received"] > 20
+                and d
+            ),
+            timeout_s=30,
+            what="assist forces arriving at the device across the network",
+        )
+        pids = {
+            "device": dev["pid"],
+            "robot": robot_view.latest("robot")["pid"],
+            "assist": robot_view.latest("assist")["pid"],
+        }
 
         # --- remote status from the operator station, through the robot host's address
-        proc = net.cli("op", "status", "--json", "--set", f"system.namespace={ns}", "--connect",
-                       f"tcp/{net.addr['rb']}:{site.port('robot')}")
+        proc = net.cli(
+            "op",
+            "status",
+            "--json",
+            "--set",
+            f"system.namespace={ns}",
+            "--connect",
+            f"tcp/{net.addr['rb']}:{site.port('robot')}",
+        )
         st = json.loads(proc.stdout)
         assert proc.returncode == 0 and st["healthy"], proc.stdout[-3000:] + proc.stderr
         for h, node in HOSTS.items():
@@ -236,8 +279,9 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
             assert net.addr[h] in host and (not net.uts or host.startswith(net.hostname(h))), (node, host)
         rtt = st["net"]["device"]["rtt_ms"]["robot"]
         assert rtt["ok"] > 0 and 0.0 < rtt["p50_ms"] < 100.0, rtt
-        table = net.cli("op", "status", "--set", f"system.namespace={ns}", "--connect",
-                        f"tcp/{net.addr['rb']}:{site.port('robot')}").stdout
+        table = net.cli(
+            "op", "status", "--set", f"system.namespace={ns}", "--connect", f"tcp/{net.addr['rb']}:{site.port('robot')}"
+        ).stdout
         assert "device -> robot" in table and f"tcp/{net.addr['op']}" in table and "[eth0]" in table, table
 
         # --- the operator station loses its link
@@ -246,38 +290,78 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
         net.link("op", "down")
         timeouts, robot = config.timeouts, config.robot
         stop_within = timeouts.cmd_vel + 1.0 / robot.motion_rate_hz + v_cut / robot.dV_max + ALLOWANCE_S
-        stopped_at = wait_for(lambda: next((t for t, v in robot_view.odom() if t > t_cut and v == 0.0), None),
-                              timeout_s=5, what="the robot stopping after the link went down")
+        stopped_at = wait_for(
+            lambda: next((t for t, v in robot_view.odom() if t > t_cut and v == 0.0), None),
+            timeout_s=5,
+            what="the robot stopping after the link went down",
+        )
         assert (stopped_at - t_cut) * 1e-9 <= stop_within, (stopped_at - t_cut) * 1e-9
         # the robot had been moving until its cmd_vel timeout: it stopped on the timeout, not before the cut
         assert any(v > 0.0 for t, v in robot_view.odom() if t_cut < t < t_cut + int(timeouts.cmd_vel * 0.5e9))
-        dev = wait_for(lambda: (d := op_view.latest("device")) and d["force_cmd_N"] == [0.0, 0.0]
-                       and d["assist"] == "stale" and d, timeout_s=5, what="device assist force to zero")
-        zero_at = next(line["t"] for line in op_view.history if line["t"] > t_cut and (d := line.get("device"))
-                       and d["force_cmd_N"] == [0.0, 0.0] and d["assist"] == "stale")
+        dev = wait_for(
+            lambda: (d := op_view.latest("device")) and d["force_cmd_N"] == [0.0, 0.0] and d["assist"] == "stale" and d,
+            timeout_s=5,
+            what="device assist force to zero",
+        )
+        zero_at = next(
+            line["t"]
+            for line in op_view.history
+            if line["t"] > t_cut
+            and (d := line.get("device"))
+            and d["force_cmd_N"] == [0.0, 0.0]
+            and d["assist"] == "stale"
+        )
         assert (zero_at - t_cut) * 1e-9 <= timeouts.force + ALLOWANCE_S + 0.1, (zero_at - t_cut) * 1e-9
         # observe the cut-off robot for 100 more odometry samples (1 s at 100 Hz): it must not move
-        wait_for(lambda: sum(t > stopped_at for t, _ in robot_view.odom()) >= 100, timeout_s=10,
-                 what="odometry while cut off")
+        wait_for(
+            lambda: sum(t > stopped_at for t, _ in robot_view.odom()) >= 100,
+            timeout_s=10,
+            what="odometry while cut off",
+        )
         assert all(v == 0.0 for t, v in robot_view.odom() if t > stopped_at), "the robot moved while cut off"
         assert robot_view.latest("robot")["cmd_fresh"] is False and op_view.latest("device")["force_scale"] == 0.0
 
         # --- link back: the same processes resume by themselves
         t_up = time.monotonic_ns()
         net.link("op", "up")
-        moving_at = wait_for(lambda: next((t for t, v in robot_view.odom() if t > t_up and v > 0.05), None),
-                             timeout_s=20, what="the robot driving again after the link came back")
-        wait_for(lambda: (d := op_view.latest("device")) and d["assist"] == "fresh" and d["force_scale"] > 0.0,
-                 timeout_s=20, what="assist forces back at the device")
-        st = wait_for(lambda: (p := net.cli("op", "status", "--json", "--set", f"system.namespace={ns}", "--connect",
-                                            f"tcp/{net.addr['rb']}:{site.port('robot')}")).returncode == 0
-                      and json.loads(p.stdout), timeout_s=20, interval_s=0.5, what="healthy again")
+        moving_at = wait_for(
+            lambda: next((t for t, v in robot_view.odom() if t > t_up and v > 0.05), None),
+            timeout_s=20,
+            what="the robot driving again after the link came back",
+        )
+        wait_for(
+            lambda: (d := op_view.latest("device")) and d["assist"] == "fresh" and d["force_scale"] > 0.0,
+            timeout_s=20,
+            what="assist forces back at the device",
+        )
+        st = wait_for(
+            lambda: (
+                (
+                    p := net.cli(
+                        "op",
+                        "status",
+                        "--json",
+                        "--set",
+                        f"system.namespace={ns}",
+                        "--connect",
+                        f"tcp/{net.addr['rb']}:{site.port('robot')}",
+                    )
+                ).returncode
+                == 0
+                and json.loads(p.stdout)
+            ),
+            timeout_s=20,
+            interval_s=0.5,
+            what="healthy again",
+        )
         assert {n: st["nodes"][n]["status"]["pid"] for n in pids} == pids, "a node was restarted"
         assert all(p.poll() is None for p in net.procs), "a process died"
         print(f"\n{table}")
-        print(f"\nnetns: v at cut {v_cut:.2f} m/s; robot stopped {(stopped_at - t_cut) * 1e-9:.3f} s after the cut "
-              f"(bound {stop_within:.3f}); device force zero by {(zero_at - t_cut) * 1e-9:.3f} s "
-              f"(bound {timeouts.force + ALLOWANCE_S + 0.1:.3f}); robot moving {(moving_at - t_up) * 1e-9:.2f} s after "
-              f"link up; device->robot rtt p50 {rtt['p50_ms']:.2f} ms")
+        print(
+            f"\nnetns: v at cut {v_cut:.2f} m/s; robot stopped {(stopped_at - t_cut) * 1e-9:.3f} s after the cut "
+            f"(bound {stop_within:.3f}); device force zero by {(zero_at - t_cut) * 1e-9:.3f} s "
+            f"(bound {timeouts.force + ALLOWANCE_S + 0.1:.3f}); robot moving {(moving_at - t_up) * 1e-9:.2f} s after "
+            f"link up; device->robot rtt p50 {rtt['p50_ms']:.2f} ms"
+        )
     except AssertionError as err:
         raise AssertionError(f"{err}\nprocess output:\n{net.logs()}") from None

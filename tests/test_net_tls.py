@@ -45,10 +45,21 @@ def pki(tmp_path_factory):
 def test_tls_trust_decides_who_connects(pki, tmp_path, mtls):
     d, other = pki["dir"], pki["other"]
     ep = f"tls/127.0.0.1:{_free_port()}"
-    server = _bus("router", tmp_path, "server", ep, {
-        "root_ca_certificate": str(d / "ca.pem"), "listen_private_key": str(d / "router.key"),
-        "listen_certificate": str(d / "router.pem"), "enable_mtls": mtls}, listen=True)
+    server = _bus(
+        "router",
+        tmp_path,
+        "server",
+        ep,
+        {
+            "root_ca_certificate": str(d / "ca.pem"),
+            "listen_private_key": str(d / "router.key"),
+            "listen_certificate": str(d / "router.pem"),
+            "enable_mtls": mtls,
+        },
+        listen=True,
+    )
     try:
+
         def connect(name, **tls):
             return _bus("client", tmp_path, name, ep, {**tls, **({"enable_mtls": True} if mtls else {})})
 
@@ -63,8 +74,12 @@ def test_tls_trust_decides_who_connects(pki, tmp_path, mtls):
             with pytest.raises(BusError):
                 connect("ca-only", root_ca_certificate=str(d / "ca.pem"))
             with pytest.raises(BusError):
-                connect("rogue", root_ca_certificate=str(d / "ca.pem"), connect_private_key=str(other / "device.key"),
-                        connect_certificate=str(other / "device.pem"))
+                connect(
+                    "rogue",
+                    root_ca_certificate=str(d / "ca.pem"),
+                    connect_private_key=str(other / "device.key"),
+                    connect_certificate=str(other / "device.pem"),
+                )
         client = connect("trusted", root_ca_certificate=str(d / "ca.pem"), **(good_cert if mtls else {}))
         try:
             assert client.routers() == [server.zid()]
@@ -117,6 +132,7 @@ def test_router_tls_topology_end_to_end(make_system, tmp_path):
     router_links = st["net"]["router"]["links"]
     assert {lk["auth"] for lk in router_links} >= {"device", "robot", "assist", "monitor"}, router_links
     assert all(lk["src"].startswith("tls/") for lk in router_links)
+
     # the nodes measure their round trips to each other through the router
     def rtt_device_robot():
         st = json.loads(sut.cli("status", "--json", *args).stdout)

@@ -65,13 +65,27 @@ def test_render_substitutes_placeholders():
 def test_service_directives(name):
     d = directives(render_units()[name])
     expect = {
-        "Type": "notify", "NotifyAccess": "main", "WatchdogSec": "2", "Restart": "on-failure",
-        "RestartSec": "1", "TimeoutStopSec": "3", "PartOf": "ttc-assist.target",
-        "WantedBy": "ttc-assist.target", "DynamicUser": "yes", "NoNewPrivileges": "yes",
-        "ProtectSystem": "strict", "ProtectHome": "yes", "PrivateTmp": "yes",
-        "PrivateDevices": "yes", "ProtectKernelTunables": "yes", "ProtectKernelModules": "yes",
-        "ProtectKernelLogs": "yes", "RestrictAddressFamilies": "AF_UNIX AF_INET AF_INET6 AF_NETLINK",
-        "CapabilityBoundingSet": "", "MemoryDenyWriteExecute": "yes", "LockPersonality": "yes",
+        "Type": "notify",
+        "NotifyAccess": "main",
+        "WatchdogSec": "2",
+        "Restart": "on-failure",
+        "RestartSec": "1",
+        "TimeoutStopSec": "3",
+        "PartOf": "ttc-assist.target",
+        "WantedBy": "ttc-assist.target",
+        "DynamicUser": "yes",
+        "NoNewPrivileges": "yes",
+        "ProtectSystem": "strict",
+        "ProtectHome": "yes",
+        "PrivateTmp": "yes",
+        "PrivateDevices": "yes",
+        "ProtectKernelTunables": "yes",
+        "ProtectKernelModules": "yes",
+        "ProtectKernelLogs": "yes",
+        "RestrictAddressFamilies": "AF_UNIX AF_INET AF_INET6 AF_NETLINK",
+        "CapabilityBoundingSet": "",
+        "MemoryDenyWriteExecute": "yes",
+        "LockPersonality": "yes",
         "RestrictRealtime": "yes",
     }
     for k, v in expect.items():
@@ -103,8 +117,9 @@ def test_a_home_or_private_installation_relaxes_exactly_protect_home_and_dynamic
     for name in SERVICES:
         d = directives(home[name])
         assert d["ProtectHome"] == ["read-only"] and d["User"] == ["nobody"] and "DynamicUser" not in d
-        assert {k: v for k, v in d.items() if k not in ("ProtectHome", "User")} == \
-            {k: v for k, v in directives(render_units()[name]).items() if k not in ("ProtectHome", "DynamicUser")}
+        assert {k: v for k, v in d.items() if k not in ("ProtectHome", "User")} == {
+            k: v for k, v in directives(render_units()[name]).items() if k not in ("ProtectHome", "DynamicUser")
+        }
     with pytest.raises(ValueError):
         render_units(protect_home="no")
     with pytest.raises(ValueError):
@@ -130,12 +145,15 @@ def test_home_installation_units_verify_silently_and_stay_ok(tmp_path, name):
     import pwd
 
     me = pwd.getpwuid(os.getuid()).pw_name  # a real user (verify warns about "nobody")
-    paths = {p.name: p for p in write_units(tmp_path / "units", bindir, tmp_path / "c.toml",
-                                            protect_home="read-only", user=me)}
+    paths = {
+        p.name: p
+        for p in write_units(tmp_path / "units", bindir, tmp_path / "c.toml", protect_home="read-only", user=me)
+    }
     r = subprocess.run([ANALYZE, "verify", str(paths[name])], capture_output=True, text=True, timeout=60)
     assert (r.returncode, r.stdout, r.stderr) == (0, "", ""), r.stdout + r.stderr
-    r = subprocess.run([ANALYZE, "security", "--offline=yes", str(paths[name])], capture_output=True, text=True,
-                       timeout=60)
+    r = subprocess.run(
+        [ANALYZE, "security", "--offline=yes", str(paths[name])], capture_output=True, text=True, timeout=60
+    )
     m = re.search(r"Overall exposure level for \S+: ([0-9.]+) (\w+)", r.stdout + r.stderr)
     assert m and float(m.group(1)) <= 4.9, r.stdout + r.stderr
 
@@ -154,7 +172,9 @@ def test_verify_would_catch_a_typo(installed, tmp_path):
 @pytest.mark.parametrize("name", SERVICES)
 def test_security_exposure_ok(installed, name):
     paths, _, _ = installed
-    r = subprocess.run([ANALYZE, "security", "--offline=yes", str(paths[name])], capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [ANALYZE, "security", "--offline=yes", str(paths[name])], capture_output=True, text=True, timeout=60
+    )
     m = re.search(r"Overall exposure level for \S+: ([0-9.]+) (\w+)", r.stdout + r.stderr)
     if m is None and "--offline" in r.stderr:
         pytest.skip(f"this systemd-analyze has no offline security mode: {r.stderr.strip()}")

@@ -25,8 +25,14 @@ def test_a_killed_robot_resumes_its_pose_and_a_cleanly_stopped_one_starts_afresh
     procs["robot"].send_signal(signal.SIGKILL)
     procs["robot"].wait(10)
     robot = sut.start("run", "robot")
-    after = wait_for(lambda: (s := sut.status())["healthy"] and s["nodes"]["robot"]["status"]["pid"] != before["pid"]
-                     and s["nodes"]["robot"]["status"], what="a new robot")
+    after = wait_for(
+        lambda: (
+            (s := sut.status())["healthy"]
+            and s["nodes"]["robot"]["status"]["pid"] != before["pid"]
+            and s["nodes"]["robot"]["status"]
+        ),
+        what="a new robot",
+    )
     away = _dist(before["pose"], start)
     assert away > 0.5
     # where it was (a state written at most 0.2 s before the kill), not at the start pose
@@ -38,22 +44,37 @@ def test_a_killed_robot_resumes_its_pose_and_a_cleanly_stopped_one_starts_afresh
     assert robot.wait(10) == 0
     assert not simstate.state_path(sut.namespace, "robot").exists()
     sut.start("run", "robot")
-    fresh = wait_for(lambda: (s := sut.status())["healthy"] and s["nodes"]["robot"]["status"]["pid"] != after["pid"]
-                     and s["nodes"]["robot"]["status"], what="a fresh robot")
+    fresh = wait_for(
+        lambda: (
+            (s := sut.status())["healthy"]
+            and s["nodes"]["robot"]["status"]["pid"] != after["pid"]
+            and s["nodes"]["robot"]["status"]
+        ),
+        what="a fresh robot",
+    )
     assert fresh["distance_m"] < 0.5 * before["distance_m"]
 
 
 def test_a_killed_device_resumes_the_operators_route(make_system):
     sut = make_system()
     procs = sut.run_nodes()
-    wait_for(lambda: sut.node("device")["operator"]["route_progress_m"] > 1.5, timeout_s=60,
-             what="the operator 1.5 m along the route")
+    wait_for(
+        lambda: sut.node("device")["operator"]["route_progress_m"] > 1.5,
+        timeout_s=60,
+        what="the operator 1.5 m along the route",
+    )
     before = sut.node("device")
     procs["device"].send_signal(signal.SIGKILL)
     procs["device"].wait(10)
     sut.start("run", "device")
-    after = wait_for(lambda: (s := sut.status())["healthy"] and s["nodes"]["device"]["status"]["pid"] != before["pid"]
-                     and s["nodes"]["device"]["status"], what="a new device")
+    after = wait_for(
+        lambda: (
+            (s := sut.status())["healthy"]
+            and s["nodes"]["device"]["status"]["pid"] != before["pid"]
+            and s["nodes"]["device"]["status"]
+        ),
+        what="a new device",
+    )
     op0, op1 = before["operator"], after["operator"]
     assert op1["laps"] == op0["laps"]
     assert op1["route_progress_m"] >= 0.5 * op0["route_progress_m"], (op0, op1)  # not back at 0
@@ -64,12 +85,18 @@ def test_a_bad_state_file_is_a_fresh_start_not_a_crash(make_system):
     path = simstate.state_path(sut.namespace, "robot")
     path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     start = load_world(sut.config.robot.world).start_pose
-    for text in ("{", json.dumps({"world": "course", "x": float("nan")}), json.dumps([1, 2]),
-                 json.dumps({"world": "elsewhere", "x": 1.0, "y": 1.0, "theta": 0.0}), "x" * 10000):
+    for text in (
+        "{",
+        json.dumps({"world": "course", "x": float("nan")}),
+        json.dumps([1, 2]),
+        json.dumps({"world": "elsewhere", "x": 1.0, "y": 1.0, "theta": 0.0}),
+        "x" * 10000,
+    ):
         path.write_text(text)
         proc = sut.start("run", "robot")
-        r = wait_for(lambda: (s := sut.status())["nodes"]["robot"]["alive"] and s["nodes"]["robot"]["status"],
-                     what="robot up")
+        r = wait_for(
+            lambda: (s := sut.status())["nodes"]["robot"]["alive"] and s["nodes"]["robot"]["status"], what="robot up"
+        )
         assert _dist(r["pose"], start) < 1e-9, text[:40]
         assert "ignored" in "\n".join(sut.outputs[proc.pid].lines)
         proc.send_signal(signal.SIGTERM)

@@ -11,11 +11,13 @@ def slow_start_env(tmp_path, seconds: float) -> dict:
     """Every ``ttc-assist run`` process started with this environment spends ``seconds`` in
     start-up before its imports (a ``sitecustomize`` on PYTHONPATH): a cold cache or a loaded
     machine, reproducibly.  The supervisor itself starts at normal speed."""
-    (tmp_path / "sitecustomize.py").write_text(textwrap.dedent(f"""\
+    (tmp_path / "sitecustomize.py").write_text(
+        textwrap.dedent(f"""\
         import sys, time
         if sys.argv[1:2] == ["run"]:
             time.sleep({seconds})
-        """))
+        """)
+    )
     return {"PYTHONPATH": str(tmp_path)}
 
 
@@ -50,6 +52,7 @@ def test_a_hung_node_under_up_is_killed_by_its_watchdog_and_restarted(make_syste
     out = sut.outputs[up.pid]
     pid = node_pids(wait_for(lambda: (s := sut.status())["healthy"] and s, what="healthy"))["robot"]
     import os
+
     os.kill(pid, signal.SIGUSR2)  # fault injection: the loop hangs, the process stays up
     wait_for(lambda: "robot watchdog expired" in out.text(), what="watchdog kill")
     wait_for(lambda: (s := sut.status())["healthy"] and node_pids(s)["robot"] != pid, what="robot back")

@@ -70,14 +70,32 @@ def test_units_cli_prints_and_installs_units_for_this_installation(tmp_path):
     from system import ROOT
 
     conf = tmp_path / "etc" / "config.toml"
-    out = subprocess.run([sys.executable, "-m", "daemon", "units", "--install", str(tmp_path / "units"),
-                          "--unit-config", str(conf), "--set", "system.namespace=site/a"],
-                         capture_output=True, text=True, cwd=ROOT)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "daemon",
+            "units",
+            "--install",
+            str(tmp_path / "units"),
+            "--unit-config",
+            str(conf),
+            "--set",
+            "system.namespace=site/a",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert out.returncode == 0, out.stderr
     units = tmp_path / "units"
     names = sorted(p.name for p in units.iterdir())
-    assert names == ["ttc-assist-assist.service", "ttc-assist-device.service", "ttc-assist-robot.service",
-                     "ttc-assist.target"]
+    assert names == [
+        "ttc-assist-assist.service",
+        "ttc-assist-device.service",
+        "ttc-assist-robot.service",
+        "ttc-assist.target",
+    ]
     assert config.load(conf).system.namespace == "site/a"  # created, and it loads
     inst = detect_installation(None, str(conf))
     exe = Path(sys.executable).parent / "ttc-assist"
@@ -87,15 +105,36 @@ def test_units_cli_prints_and_installs_units_for_this_installation(tmp_path):
     assert f"ProtectHome={inst.protect_home}\n" in text
     assert (f"User={inst.user}\n" in text) if inst.user else ("DynamicUser=yes\n" in text)
     conf.write_text('[system]\nnamespace = "kept"\n')  # an existing config is never overwritten
-    again = subprocess.run([sys.executable, "-m", "daemon", "units", "--install", str(units), "--unit-config",
-                            str(conf)], capture_output=True, text=True, cwd=ROOT)
+    again = subprocess.run(
+        [sys.executable, "-m", "daemon", "units", "--install", str(units), "--unit-config", str(conf)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert again.returncode == 0 and str(conf) not in again.stdout and "kept" in conf.read_text()
     if shutil.which("systemd-analyze"):
-        r = subprocess.run(["systemd-analyze", "verify", *map(str, sorted(units.iterdir()))], capture_output=True,
-                           text=True, timeout=60)
+        r = subprocess.run(
+            ["systemd-analyze", "verify", *map(str, sorted(units.iterdir()))],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert (r.returncode, r.stdout, r.stderr) == (0, "", ""), r.stdout + r.stderr
     printed = subprocess.run([sys.executable, "-m", "daemon", "units"], capture_output=True, text=True, cwd=ROOT)
     assert printed.returncode == 0 and printed.stdout.count("# ---- ") == 4
-    bad = subprocess.run([sys.executable, "-m", "daemon", "units", "--install", str(units), "--unit-config",
-                          "/proc/no/such/config.toml"], capture_output=True, text=True, cwd=ROOT)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "daemon",
+            "units",
+            "--install",
+            str(units),
+            "--unit-config",
+            "/proc/no/such/config.toml",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "cannot create" in bad.stderr, bad.stderr

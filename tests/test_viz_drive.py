@@ -20,8 +20,16 @@ class Pty:
     def __init__(self, argv, env=None):
         master, slave = os.openpty()
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 100, 0, 0))
-        self.proc = subprocess.Popen(argv, cwd=ROOT, stdin=slave, stdout=slave, stderr=slave, close_fds=True,
-                                     env={**os.environ, "TERM": "xterm", **(env or {})}, start_new_session=True)
+        self.proc = subprocess.Popen(
+            argv,
+            cwd=ROOT,
+            stdin=slave,
+            stdout=slave,
+            stderr=slave,
+            close_fds=True,
+            env={**os.environ, "TERM": "xterm", **(env or {})},
+            start_new_session=True,
+        )
         os.close(slave)
         self.master = master
         self.buf = bytearray()
@@ -81,14 +89,22 @@ def test_drive_moves_the_robot_on_a_key_and_stops_it_on_quit(make_system):
         assert "nodes stopped" in term.text()
     finally:
         term.close()
-    wait_for(lambda: not any(sut.status()["nodes"][n]["alive"] for n in ("device", "robot", "assist")),
-             what="the nodes drive started are gone")
+    wait_for(
+        lambda: not any(sut.status()["nodes"][n]["alive"] for n in ("device", "robot", "assist")),
+        what="the nodes drive started are gone",
+    )
 
 
 def test_drive_without_a_terminal_is_one_clear_line(make_system):
     sut = make_system()
-    proc = subprocess.run([sys.executable, "-m", "daemon", "drive", *sut.args()], cwd=ROOT, stdin=subprocess.DEVNULL,
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "daemon", "drive", *sut.args()],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip() == "ttc-assist: error: drive needs a terminal (stdin and stdout must be a TTY)"
 

@@ -28,9 +28,11 @@ class FoxgloveWsClient:
     def __init__(self, host: str, port: int, timeout_s: float = 5.0):
         self.sock = socket.create_connection((host, port), timeout=timeout_s)
         key = base64.b64encode(os.urandom(16)).decode()
-        req = (f"GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
-               f"Sec-WebSocket-Protocol: {', '.join(SUBPROTOCOLS)}\r\n\r\n")
+        req = (
+            f"GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+            f"Sec-WebSocket-Protocol: {', '.join(SUBPROTOCOLS)}\r\n\r\n"
+        )
         self.sock.sendall(req.encode())
         buf = b""
         while b"\r\n\r\n" not in buf:
@@ -139,12 +141,21 @@ class FoxgloveWsClient:
 
 
 # ================================================================== the tests
-EXPECTED = {"/tf": "foxglove.FrameTransform", "/scan": "foxglove.LaserScan", "/world": "foxglove.SceneUpdate",
-            "/robot/footprint": "foxglove.SceneUpdate", "/robot/trail": "foxglove.SceneUpdate",
-            "/assist/arcs": "foxglove.SceneUpdate", "/device/state": "ttc_assist.DeviceState",
-            "/device/cmd_vel": "ttc_assist.CmdVel", "/robot/odom": "ttc_assist.Odom",
-            "/robot/event": "ttc_assist.RobotEvent", "/assist/force": "ttc_assist.AssistForce",
-            "/assist/debug": "ttc_assist.AssistDebug", "/system/params": "ttc_assist.Params"}
+EXPECTED = {
+    "/tf": "foxglove.FrameTransform",
+    "/scan": "foxglove.LaserScan",
+    "/world": "foxglove.SceneUpdate",
+    "/robot/footprint": "foxglove.SceneUpdate",
+    "/robot/trail": "foxglove.SceneUpdate",
+    "/assist/arcs": "foxglove.SceneUpdate",
+    "/device/state": "ttc_assist.DeviceState",
+    "/device/cmd_vel": "ttc_assist.CmdVel",
+    "/robot/odom": "ttc_assist.Odom",
+    "/robot/event": "ttc_assist.RobotEvent",
+    "/assist/force": "ttc_assist.AssistForce",
+    "/assist/debug": "ttc_assist.AssistDebug",
+    "/system/params": "ttc_assist.Params",
+}
 
 
 def free_port() -> int:
@@ -181,8 +192,15 @@ def test_live_view_advertises_streams_scans_and_sets_parameters(make_system):
         # the same channels and schemas as a recording
         assert {t: c["schemaName"] for t, c in chans.items() if t in EXPECTED} == EXPECTED
         assert chans["/scan"]["encoding"] == "protobuf" and chans["/robot/odom"]["encoding"] == "json"
-        client.send_json({"op": "subscribe", "subscriptions": [
-            {"id": 10, "channelId": chans["/scan"]["id"]}, {"id": 11, "channelId": chans["/assist/force"]["id"]}]})
+        client.send_json(
+            {
+                "op": "subscribe",
+                "subscriptions": [
+                    {"id": 10, "channelId": chans["/scan"]["id"]},
+                    {"id": 11, "channelId": chans["/assist/force"]["id"]},
+                ],
+            }
+        )
         scans = []
         forces = []
 
@@ -205,29 +223,42 @@ def test_live_view_advertises_streams_scans_and_sets_parameters(make_system):
         assert values["assist.method"] == "proposed" and values["proposed.T_th"] == sut.config.proposed.T_th
         assert "latency.robot/scan.delay_ms" in values and "conventional.K_p" in values
         client.send_json({"op": "subscribeParameterUpdates", "parameterNames": ["assist.method"]})
-        client.send_json({"op": "setParameters", "id": "set1",
-                          "parameters": [{"name": "assist.method", "value": "conventional"}]})
+        client.send_json(
+            {"op": "setParameters", "id": "set1", "parameters": [{"name": "assist.method", "value": "conventional"}]}
+        )
         assert param_values(client, "set1") == {"assist.method": "conventional"}
         wait_for(lambda: sut.node("assist")["method"] == "conventional", what="assist switched to conventional")
-        wait_for(lambda: forces.append(m := client.recv()) or (isinstance(m, tuple) and m[0] == 11
-                                                               and json.loads(m[2])["method"] == "conventional"),
-                 what="forces from the conventional method")
+        wait_for(
+            lambda: (
+                forces.append(m := client.recv())
+                or (isinstance(m, tuple) and m[0] == 11 and json.loads(m[2])["method"] == "conventional")
+            ),
+            what="forces from the conventional method",
+        )
 
-        client.send_json({"op": "setParameters", "id": "bad",
-                          "parameters": [{"name": "assist.method", "value": "bogus"}]})
+        client.send_json(
+            {"op": "setParameters", "id": "bad", "parameters": [{"name": "assist.method", "value": "bogus"}]}
+        )
         status = client.wait(is_op("status"))
         assert status["level"] == 2 and "refused" in status["message"] and "bogus" in status["message"]
         assert param_values(client, "bad") == {"assist.method": "conventional"}  # unchanged
         assert sut.node("assist")["method"] == "conventional"
 
-        client.send_json({"op": "setParameters", "id": "lat",
-                          "parameters": [{"name": "latency.robot/scan.delay_ms", "value": 30}]})
+        client.send_json(
+            {"op": "setParameters", "id": "lat", "parameters": [{"name": "latency.robot/scan.delay_ms", "value": 30}]}
+        )
         assert param_values(client, "lat") == {"latency.robot/scan.delay_ms": 30.0}
         assert sut.node("robot")["injected"]["robot/scan"]["delay_ms"] == 30.0
 
         assert sut.cli("set", "assist.method", "none").returncode == 0
-        update = client.wait(lambda m: isinstance(m, dict) and m.get("op") == "parameterValues" and "id" not in m
-                             and any(p["name"] == "assist.method" and p["value"] == "none" for p in m["parameters"]))
+        update = client.wait(
+            lambda m: (
+                isinstance(m, dict)
+                and m.get("op") == "parameterValues"
+                and "id" not in m
+                and any(p["name"] == "assist.method" and p["value"] == "none" for p in m["parameters"])
+            )
+        )
         assert update
     finally:
         client.close()

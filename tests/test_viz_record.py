@@ -15,12 +15,22 @@ from daemon.viz.cli import layout_path
 from daemon.viz.plot import PlotError, recording_to_trace
 from daemon.viz.record import record_virtual_run
 
-PROTO = {"/tf": "foxglove.FrameTransform", "/scan": "foxglove.LaserScan", "/world": "foxglove.SceneUpdate",
-         "/robot/footprint": "foxglove.SceneUpdate", "/robot/trail": "foxglove.SceneUpdate",
-         "/assist/arcs": "foxglove.SceneUpdate"}
-JSON = {"/device/state": "ttc_assist.DeviceState", "/device/cmd_vel": "ttc_assist.CmdVel",
-        "/robot/odom": "ttc_assist.Odom", "/assist/force": "ttc_assist.AssistForce",
-        "/assist/debug": "ttc_assist.AssistDebug", "/system/params": "ttc_assist.Params"}
+PROTO = {
+    "/tf": "foxglove.FrameTransform",
+    "/scan": "foxglove.LaserScan",
+    "/world": "foxglove.SceneUpdate",
+    "/robot/footprint": "foxglove.SceneUpdate",
+    "/robot/trail": "foxglove.SceneUpdate",
+    "/assist/arcs": "foxglove.SceneUpdate",
+}
+JSON = {
+    "/device/state": "ttc_assist.DeviceState",
+    "/device/cmd_vel": "ttc_assist.CmdVel",
+    "/robot/odom": "ttc_assist.Odom",
+    "/assist/force": "ttc_assist.AssistForce",
+    "/assist/debug": "ttc_assist.AssistDebug",
+    "/system/params": "ttc_assist.Params",
+}
 
 
 def read_mcap(path):
@@ -29,9 +39,14 @@ def read_mcap(path):
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
-        chans = {c.topic: (summary.schemas[c.schema_id].name if c.schema_id else "",
-                           summary.schemas[c.schema_id].encoding if c.schema_id else "", c.message_encoding)
-                 for c in summary.channels.values()}
+        chans = {
+            c.topic: (
+                summary.schemas[c.schema_id].name if c.schema_id else "",
+                summary.schemas[c.schema_id].encoding if c.schema_id else "",
+                c.message_encoding,
+            )
+            for c in summary.channels.values()
+        }
         stats = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         counted, times, first = {}, [], {}
@@ -218,8 +233,11 @@ def test_a_recorder_killed_mid_write_loses_at_most_the_last_flush_interval(tmp_p
     rec = McapRecorder(path, cfg, source="virtual")
     period_ns = 10_000_000  # odometry at 100 Hz of log time
     for n in range(1, 1001):  # 10 s
-        rec.record("robot/odom", Odom(seq=n, t=n * period_ns, x=0.01 * n, y=0.0, theta=0.0, v=0.3, omega=0.0,
-                                      collided=False).to_bytes(), n * period_ns)
+        rec.record(
+            "robot/odom",
+            Odom(seq=n, t=n * period_ns, x=0.01 * n, y=0.0, theta=0.0, v=0.3, omega=0.0, collided=False).to_bytes(),
+            n * period_ns,
+        )
         if n in (250, 1000):  # a "kill" at 2.5 s and at 10 s: the bytes on disk right now
             shutil.copy(path, tmp_path / f"killed_at_{n}.mcap")
     for n in (250, 1000):

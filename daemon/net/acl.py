@@ -55,8 +55,17 @@ CLI_ROLES = ("monitor", "operator", "observer")
 ROLES = NODE_ROLES + CLI_ROLES
 IDENTITY_KINDS = ("usernames", "cert_common_names", "interfaces")
 
-MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
-            "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+MESSAGES = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+)
 
 # what each node publishes and subscribes to (suffixes under the namespace; DESIGN §2)
 PUTS = {
@@ -73,8 +82,13 @@ NET_SUFFIX = "net"  # {ns}/{node}/net: the latency probe (daemon.net.probe)
 
 
 def _rule(rid: str, messages: Iterable[str], keys: Iterable[str], flows=("ingress",), permission="allow") -> dict:
-    return {"id": rid, "permission": permission, "flows": list(flows), "messages": list(messages),
-            "key_exprs": list(keys)}
+    return {
+        "id": rid,
+        "permission": permission,
+        "flows": list(flows),
+        "messages": list(messages),
+        "key_exprs": list(keys),
+    }
 
 
 def rules(ns: str) -> list[dict]:
@@ -84,8 +98,11 @@ def rules(ns: str) -> list[dict]:
         out += [
             _rule(f"{n}-put", ["put"], [f"{ns}/{k}" for k in PUTS[n]]),
             _rule(f"{n}-subscribe", ["declare_subscriber"], [f"{ns}/{k}" for k in SUBSCRIBES[n]]),
-            _rule(f"{n}-serve", ["declare_queryable"],
-                  [f"{ns}/{n}/status", f"{ns}/{n}/config/**", f"{ns}/{n}/{NET_SUFFIX}"]),
+            _rule(
+                f"{n}-serve",
+                ["declare_queryable"],
+                [f"{ns}/{n}/status", f"{ns}/{n}/config/**", f"{ns}/{n}/{NET_SUFFIX}"],
+            ),
             _rule(f"{n}-reply", ["reply"], [f"{ns}/{n}/**"]),
             _rule(f"{n}-alive", ["liveliness_token"], [f"{ns}/alive/{n}"]),
         ]
@@ -103,8 +120,14 @@ def rules(ns: str) -> list[dict]:
 def policies(roles: Iterable[str]) -> list[dict]:
     roles = list(roles)
     nodes = [r for r in roles if r in NODE_ROLES]
-    out = [{"id": f"{n}", "rules": [f"{n}-put", f"{n}-subscribe", f"{n}-serve", f"{n}-reply", f"{n}-alive"],
-            "subjects": [n]} for n in nodes]
+    out = [
+        {
+            "id": f"{n}",
+            "rules": [f"{n}-put", f"{n}-subscribe", f"{n}-serve", f"{n}-reply", f"{n}-alive"],
+            "subjects": [n],
+        }
+        for n in nodes
+    ]
     if nodes:
         out.append({"id": "nodes-probe", "rules": ["probe"], "subjects": nodes})
     clis = [r for r in roles if r in CLI_ROLES]
@@ -161,8 +184,13 @@ def access_control(ns: str, subjects: Mapping[str, Mapping[str, Iterable[str]]])
             raise ValueError(f"{role}: no identity given (an empty subject matches every instance)")
         subj.append(entry)
     roles = [s["id"] for s in subj]
-    return {"enabled": True, "default_permission": "deny", "rules": rules(ns), "subjects": subj,
-            "policies": policies(roles)}
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules(ns),
+        "subjects": subj,
+        "policies": policies(roles),
+    }
 
 
 def to_json5(section: dict, comment: str = "") -> str:

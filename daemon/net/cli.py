@@ -42,18 +42,31 @@ def _remote(func):
     def run(args, cfg):
         cfg = remote_config(cfg, args.connect or (), args.zenoh_mode, args.zenoh_config)
         return func(args, cfg)
+
     run.__doc__ = func.__doc__
     return run
 
 
 def add_remote_options(parser) -> None:
-    parser.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
-                        help="reach the system through this Zenoh endpoint (a node or the router), "
-                             "e.g. tcp/192.168.10.20:7462 or tls/robot.local:7447 (repeatable)")
-    parser.add_argument("--mode", dest="zenoh_mode", choices=("client", "peer"),
-                        help="session mode with --connect (default client: one connection, routed by it)")
-    parser.add_argument("--zenoh-config", metavar="FILE",
-                        help="Zenoh JSON5 file for this session: TLS keys, user/password (as zenoh.config_file)")
+    parser.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        help="reach the system through this Zenoh endpoint (a node or the router), "
+        "e.g. tcp/192.168.10.20:7462 or tls/robot.local:7447 (repeatable)",
+    )
+    parser.add_argument(
+        "--mode",
+        dest="zenoh_mode",
+        choices=("client", "peer"),
+        help="session mode with --connect (default client: one connection, routed by it)",
+    )
+    parser.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="Zenoh JSON5 file for this session: TLS keys, user/password (as zenoh.config_file)",
+    )
 
 
 def cmd_router(args, cfg) -> int:
@@ -111,9 +124,17 @@ def cmd_net_config(args, cfg) -> int:
     if len(ports) != 3:
         raise _usage("--ports: expected three ports DEVICE,ROBOT,ASSIST")
     passwords = {r: secrets.token_urlsafe(18) for r in acl_mod.ROLES} if args.random_passwords else {}
-    site = deploy.Site(namespace=cfg.system.namespace, operator_host=args.operator_host, robot_host=args.robot_host,
-                       assist_host=args.assist_host or "", router_host=args.router_host or "",
-                       router_port=args.router_port, ports=ports, etc=args.etc, passwords=passwords)
+    site = deploy.Site(
+        namespace=cfg.system.namespace,
+        operator_host=args.operator_host,
+        robot_host=args.robot_host,
+        assist_host=args.assist_host or "",
+        router_host=args.router_host or "",
+        router_port=args.router_port,
+        ports=ports,
+        etc=args.etc,
+        passwords=passwords,
+    )
     try:
         files = deploy.render(args.topology, site)
     except ValueError as err:
@@ -131,34 +152,60 @@ def register(subparsers, add_common) -> None:
             p.set_defaults(func=_remote(p.get_default("func")))
 
     p = subparsers.add_parser("router", help=cmd_router.__doc__)
-    p.add_argument("--listen", metavar="ENDPOINT", action="append", default=[],
-                   help="listen here (repeatable; default zenoh.listen, else tcp/0.0.0.0:7447)")
+    p.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        help="listen here (repeatable; default zenoh.listen, else tcp/0.0.0.0:7447)",
+    )
     add_common(p)
     p.set_defaults(func=cmd_router)
 
     p = subparsers.add_parser("acl", help=cmd_acl.__doc__)
-    p.add_argument("--by", default="usernames", choices=acl_mod.IDENTITY_KINDS,
-                   help="how identities are matched (default usernames)")
-    p.add_argument("--id", metavar="ROLE=VALUE[,VALUE]", action="append", default=[],
-                   help=f"identity of a role (roles: {', '.join(acl_mod.ROLES)}; default: the role's name)")
+    p.add_argument(
+        "--by",
+        default="usernames",
+        choices=acl_mod.IDENTITY_KINDS,
+        help="how identities are matched (default usernames)",
+    )
+    p.add_argument(
+        "--id",
+        metavar="ROLE=VALUE[,VALUE]",
+        action="append",
+        default=[],
+        help=f"identity of a role (roles: {', '.join(acl_mod.ROLES)}; default: the role's name)",
+    )
     add_common(p)
     p.set_defaults(func=cmd_acl)
 
     p = subparsers.add_parser("certs", help=cmd_certs.__doc__)
     p.add_argument("--out", required=True, metavar="DIR", help="where ca.pem, ca.key and NAME.pem/.key go")
-    p.add_argument("--names", default="router,device,robot,assist,monitor,operator",
-                   help="comma list of identities (default router,device,robot,assist,monitor,operator)")
-    p.add_argument("--san", metavar="NAME=SAN[,SAN]", action="append", default=[],
-                   help="subjectAltName entries, e.g. router=192.168.10.20,robot.local (the address clients dial)")
+    p.add_argument(
+        "--names",
+        default="router,device,robot,assist,monitor,operator",
+        help="comma list of identities (default router,device,robot,assist,monitor,operator)",
+    )
+    p.add_argument(
+        "--san",
+        metavar="NAME=SAN[,SAN]",
+        action="append",
+        default=[],
+        help="subjectAltName entries, e.g. router=192.168.10.20,robot.local (the address clients dial)",
+    )
     p.add_argument("--days", type=int, default=825, help="validity (default 825 days)")
     add_common(p)
     p.set_defaults(func=cmd_certs)
 
     p = subparsers.add_parser("net-config", help=cmd_net_config.__doc__)
     p.add_argument("topology", choices=tuple(deploy.RENDER))
-    p.add_argument("--out", required=True, metavar="DIR", help="directory the topology's files are written to (created)")
+    p.add_argument(
+        "--out", required=True, metavar="DIR", help="directory the topology's files are written to (created)"
+    )
     site = deploy.Site()
-    p.add_argument("--operator-host", default=site.operator_host, help=f"device host address (default {site.operator_host})")
+    p.add_argument(
+        "--operator-host", default=site.operator_host, help=f"device host address (default {site.operator_host})"
+    )
     p.add_argument("--robot-host", default=site.robot_host, help=f"robot host address (default {site.robot_host})")
     p.add_argument("--assist-host", default="", help="assist host address (default: the robot host)")
     p.add_argument("--router-host", default="", help="router address (default: the robot host)")

@@ -40,20 +40,21 @@ CLI_IDENTITIES = ("monitor", "operator")
 @dataclass(frozen=True)
 class Site:
     namespace: str = "ttc/robot0"
-    operator_host: str = "192.168.10.10"   # the device runs here
-    robot_host: str = "192.168.10.20"      # the robot (and its LRF) runs here
-    assist_host: str = ""                  # "" = robot_host (the assist may sit on either)
-    router_host: str = ""                  # "" = robot_host
+    operator_host: str = "192.168.10.10"  # the device runs here
+    robot_host: str = "192.168.10.20"  # the robot (and its LRF) runs here
+    assist_host: str = ""  # "" = robot_host (the assist may sit on either)
+    router_host: str = ""  # "" = robot_host
     router_port: int = 7447
-    ports: tuple = (7461, 7462, 7463)      # device, robot, assist (peer-to-peer listeners)
-    etc: str = "/etc/ttc-assist"           # where the files are installed
-    loopback: bool = True                  # peer-to-peer nodes also listen on 127.0.0.1
+    ports: tuple = (7461, 7462, 7463)  # device, robot, assist (peer-to-peer listeners)
+    etc: str = "/etc/ttc-assist"  # where the files are installed
+    loopback: bool = True  # peer-to-peer nodes also listen on 127.0.0.1
     passwords: dict = field(default_factory=dict)  # role -> password (router-acl)
     bindir: str = "/usr/bin"
 
     def host(self, node: str) -> str:
-        return {"device": self.operator_host, "robot": self.robot_host,
-                "assist": self.assist_host or self.robot_host}[node]
+        return {"device": self.operator_host, "robot": self.robot_host, "assist": self.assist_host or self.robot_host}[
+            node
+        ]
 
     def port(self, node: str) -> int:
         return int(self.ports[NODES.index(node)])
@@ -95,8 +96,14 @@ def _json5(comment: str, doc: dict) -> str:
 
 
 def _zenoh(mode: str, listen=(), connect=(), config_file: str = "") -> dict:
-    return {"mode": mode, "listen": list(listen), "connect": list(connect), "multicast_scouting": False,
-            "gossip": True, "config_file": config_file}
+    return {
+        "mode": mode,
+        "listen": list(listen),
+        "connect": list(connect),
+        "multicast_scouting": False,
+        "gossip": True,
+        "config_file": config_file,
+    }
 
 
 def _system(site: Site) -> dict:
@@ -105,13 +112,16 @@ def _system(site: Site) -> dict:
 
 # ---------------------------------------------------------------- topologies
 def single_host(site: Site) -> dict[str, str]:
-    return {"config.toml": _toml(
-        """Topology (a): device, robot and assist on one host (the built-in default).
+    return {
+        "config.toml": _toml(
+            """Topology (a): device, robot and assist on one host (the built-in default).
 Full mesh: each node listens on its endpoint numbered zenoh.port_base + 0/1/2 (device/robot/assist)
 and connects to the two others; multicast scouting off.  local = "unix": the endpoints are Unix
 sockets in this user's 0700 runtime dir, so no other local user can reach the nodes ("tcp":
 127.0.0.1, reachable by every local user).  Run: ttc-assist up --config THIS""",
-        {"system": _system(site), "zenoh": {**_zenoh("peer"), "port_base": site.port("device"), "local": "unix"}})}
+            {"system": _system(site), "zenoh": {**_zenoh("peer"), "port_base": site.port("device"), "local": "unix"}},
+        )
+    }
 
 
 def peer_to_peer(site: Site) -> dict[str, str]:
@@ -127,7 +137,8 @@ It listens on its LAN address (and on loopback, for a local `ttc-assist status`)
 to the two others; both sides of a pair dial, so any start order works and a node that comes
 back reconnects by itself.  Run: ttc-assist run {node} --config THIS
 Status from anywhere that reaches it: ttc-assist status --connect tcp/{site.host(node)}:{site.port(node)}""",
-            {"system": _system(site), "zenoh": _zenoh("peer", listen, connect)})
+            {"system": _system(site), "zenoh": _zenoh("peer", listen, connect)},
+        )
     return files
 
 
@@ -138,8 +149,13 @@ def _client_nodes(site: Site, scheme: str, comment: str, json5_for) -> dict[str,
             f"""{comment}
 The {node} is a Zenoh client of the router at {site.router}:{site.router_port}: it listens on
 nothing, so all its traffic passes the router.  Run: ttc-assist run {node} --config THIS""",
-            {"system": _system(site), "zenoh": _zenoh("client", [], [f"{scheme}/{site.router}:{site.router_port}"],
-                                                      site.path(json5_for(node)))})
+            {
+                "system": _system(site),
+                "zenoh": _zenoh(
+                    "client", [], [f"{scheme}/{site.router}:{site.router_port}"], site.path(json5_for(node))
+                ),
+            },
+        )
     return files
 
 
@@ -147,37 +163,52 @@ WAIT_FOR_ROUTER = {"connect": {"timeout_ms": -1}}  # a client node waits for the
 
 
 def router(site: Site) -> dict[str, str]:
-    files = {"router.toml": _toml(
-        f"""Topology (c): the router (ttc-assist router --config THIS) on {site.router}.
+    files = {
+        "router.toml": _toml(
+            f"""Topology (c): the router (ttc-assist router --config THIS) on {site.router}.
 Every node is a client of it.  No authentication: anybody who reaches the port may publish —
 use router-acl or router-tls on a shared network.""",
-        {"system": _system(site), "zenoh": _zenoh("router", [f"tcp/0.0.0.0:{site.router_port}"])})}
+            {"system": _system(site), "zenoh": _zenoh("router", [f"tcp/0.0.0.0:{site.router_port}"])},
+        )
+    }
     files["client.json5"] = _json5(
         """Zenoh settings of a client node: wait for the router at start (connect.timeout_ms -1)
 instead of exiting, so any start order works; a client reconnects by itself after the router
-restarts.""", WAIT_FOR_ROUTER)
+restarts.""",
+        WAIT_FOR_ROUTER,
+    )
     files.update(_client_nodes(site, "tcp", "Topology (c): through a Zenoh router.", lambda n: "client.json5"))
     return files
 
 
 def router_acl(site: Site) -> dict[str, str]:
     section = acl_mod.access_control(site.namespace, acl_mod.identities("usernames"))
-    files = {"router.toml": _toml(
-        """Topology (c) locked down: the router authenticates every client by user name and password
+    files = {
+        "router.toml": _toml(
+            """Topology (c) locked down: the router authenticates every client by user name and password
 and applies the access-control list in router.json5 (ACL subjects = usernames).
 Run: ttc-assist router --config THIS""",
-        {"system": _system(site), "zenoh": _zenoh("router", [f"tcp/0.0.0.0:{site.router_port}"], [],
-                                                  site.path("router.json5"))})}
+            {
+                "system": _system(site),
+                "zenoh": _zenoh("router", [f"tcp/0.0.0.0:{site.router_port}"], [], site.path("router.json5")),
+            },
+        )
+    }
     files["router.json5"] = _json5(
         """Router: user/password authentication (the dictionary holds user:password lines; a client
 without valid credentials is refused when it opens its session) and the ACL: default deny, each
 identity allowed what its role needs (daemon/net/acl.py, deploy/README.md).  Zenoh reads this
 once: to change the ACL, restart the router.""",
-        {"transport": {"auth": {"usrpwd": {"dictionary_file": site.path("users.txt")}}}, "access_control": section})
+        {"transport": {"auth": {"usrpwd": {"dictionary_file": site.path("users.txt")}}}, "access_control": section},
+    )
     roles = [*NODES, *CLI_IDENTITIES, "observer"]
     files["users.txt"] = "".join(f"{r}:{site.password(r)}\n" for r in roles)
-    _identity_files(files, "tcp", lambda role: f"Credentials of the {role} (keep this file private: chmod 600).",
-                    lambda role: {"transport": {"auth": {"usrpwd": {"user": role, "password": site.password(role)}}}})
+    _identity_files(
+        files,
+        "tcp",
+        lambda role: f"Credentials of the {role} (keep this file private: chmod 600).",
+        lambda role: {"transport": {"auth": {"usrpwd": {"user": role, "password": site.password(role)}}}},
+    )
     files.update(_client_nodes(site, "tcp", "Topology (c) with authentication and ACL.", lambda n: f"{n}.json5"))
     return files
 
@@ -189,34 +220,68 @@ def _identity_files(files: dict, scheme: str, describe, doc_of) -> None:
         doc = doc_of(role)
         if role in NODES:
             doc = {**WAIT_FOR_ROUTER, **doc}
-        cli = "" if role in NODES else f"\nFor the CLI: ttc-assist status --connect {scheme}/ROUTER:PORT --zenoh-config THIS"
+        cli = (
+            ""
+            if role in NODES
+            else f"\nFor the CLI: ttc-assist status --connect {scheme}/ROUTER:PORT --zenoh-config THIS"
+        )
         files[f"{role}.json5"] = _json5(describe(role) + cli, doc)
 
 
 def router_tls(site: Site) -> dict[str, str]:
     tls = lambda name: site.path(f"tls/{name}")  # noqa: E731
     section = acl_mod.access_control(site.namespace, acl_mod.identities("cert_common_names"))
-    files = {"router.toml": _toml(
-        f"""Topology (d): clients reach the router over TLS with mutual authentication; the router
+    files = {
+        "router.toml": _toml(
+            f"""Topology (d): clients reach the router over TLS with mutual authentication; the router
 identifies each client by its certificate's common name and applies the ACL in router.json5.
-Certificates: ttc-assist certs --out {site.path('tls')} --san router={site.router}
+Certificates: ttc-assist certs --out {site.path("tls")} --san router={site.router}
 Run: ttc-assist router --config THIS""",
-        {"system": _system(site), "zenoh": _zenoh("router", [f"tls/0.0.0.0:{site.router_port}"], [],
-                                                  site.path("router.json5"))})}
+            {
+                "system": _system(site),
+                "zenoh": _zenoh("router", [f"tls/0.0.0.0:{site.router_port}"], [], site.path("router.json5")),
+            },
+        )
+    }
     files["router.json5"] = _json5(
         """Router: TLS listener with mutual TLS (a client must present a certificate signed by the CA)
 and the ACL by certificate common name.  For server authentication only, set enable_mtls to
 false here and in the clients — then the router cannot tell clients apart by certificate: use
 the router-acl usernames for the ACL instead.""",
-        {"transport": {"link": {"tls": {"root_ca_certificate": tls("ca.pem"), "listen_private_key": tls("router.key"),
-                                        "listen_certificate": tls("router.pem"), "enable_mtls": True}}},
-         "access_control": section})
-    _identity_files(files, "tls",
-                    lambda role: f"TLS identity of the {role}: its certificate (CN={role}) and the CA that signed the router's.",
-                    lambda role: {"transport": {"link": {"tls": {
-                        "root_ca_certificate": tls("ca.pem"), "connect_private_key": tls(f"{role}.key"),
-                        "connect_certificate": tls(f"{role}.pem"), "enable_mtls": True}}}})
-    files.update(_client_nodes(site, "tls", "Topology (d): through the router over mutual TLS.", lambda n: f"{n}.json5"))
+        {
+            "transport": {
+                "link": {
+                    "tls": {
+                        "root_ca_certificate": tls("ca.pem"),
+                        "listen_private_key": tls("router.key"),
+                        "listen_certificate": tls("router.pem"),
+                        "enable_mtls": True,
+                    }
+                }
+            },
+            "access_control": section,
+        },
+    )
+    _identity_files(
+        files,
+        "tls",
+        lambda role: f"TLS identity of the {role}: its certificate (CN={role}) and the CA that signed the router's.",
+        lambda role: {
+            "transport": {
+                "link": {
+                    "tls": {
+                        "root_ca_certificate": tls("ca.pem"),
+                        "connect_private_key": tls(f"{role}.key"),
+                        "connect_certificate": tls(f"{role}.pem"),
+                        "enable_mtls": True,
+                    }
+                }
+            }
+        },
+    )
+    files.update(
+        _client_nodes(site, "tls", "Topology (d): through the router over mutual TLS.", lambda n: f"{n}.json5")
+    )
     return files
 
 
@@ -224,9 +289,12 @@ def acl_files(site: Site) -> dict[str, str]:
     note = """The access_control section of a Zenoh config, for namespace {ns}, subjects by {kind}.
 Generated: ttc-assist acl --by {kind} [--set system.namespace=...]; merge it into the config
 file of the instance that enforces it (the router, or every peer).  It cannot change at run time."""
-    return {f"acl-{tag}.json5": acl_mod.to_json5(acl_mod.access_control(site.namespace, acl_mod.identities(kind)),
-                                                 note.format(ns=site.namespace, kind=kind))
-            for tag, kind in (("usernames", "usernames"), ("cert-cn", "cert_common_names"))}
+    return {
+        f"acl-{tag}.json5": acl_mod.to_json5(
+            acl_mod.access_control(site.namespace, acl_mod.identities(kind)), note.format(ns=site.namespace, kind=kind)
+        )
+        for tag, kind in (("usernames", "usernames"), ("cert-cn", "cert_common_names"))
+    }
 
 
 ROUTER_UNIT = """# ttc-assist Zenoh router (topologies c and d, deploy/README.md).
@@ -272,11 +340,22 @@ WantedBy=multi-user.target
 
 
 def systemd_files(site: Site) -> dict[str, str]:
-    return {"ttc-assist-router.service": ROUTER_UNIT.format(bindir=site.bindir, config=site.path("router.toml"), etc=site.etc)}
+    return {
+        "ttc-assist-router.service": ROUTER_UNIT.format(
+            bindir=site.bindir, config=site.path("router.toml"), etc=site.etc
+        )
+    }
 
 
-RENDER = {"single-host": single_host, "peer-to-peer": peer_to_peer, "router": router, "router-acl": router_acl,
-          "router-tls": router_tls, "acl": acl_files, "systemd": systemd_files}
+RENDER = {
+    "single-host": single_host,
+    "peer-to-peer": peer_to_peer,
+    "router": router,
+    "router-acl": router_acl,
+    "router-tls": router_tls,
+    "acl": acl_files,
+    "systemd": systemd_files,
+}
 
 
 def render(topology: str, site: Site | None = None) -> dict[str, str]:

@@ -59,7 +59,7 @@ def local_mesh(node: str | None, port_base: int, transport: str = "unix", env=No
 def unix_endpoint_held(endpoint: str) -> bool:
     """Whether a live Zenoh listener holds this ``unixsock-stream/PATH`` endpoint: it keeps an
     exclusive lock on ``PATH.lock`` (a socket file left by a killed process holds nothing)."""
-    path = endpoint[len(PREFIX):] if endpoint.startswith(PREFIX) else None
+    path = endpoint[len(PREFIX) :] if endpoint.startswith(PREFIX) else None
     if path is None:
         return False
     try:

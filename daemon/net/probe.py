@@ -73,8 +73,17 @@ class _Rtt:
 class NetProbe:
     """The probe of one process; :meth:`close` stops it.  ``ping=False``: answer only."""
 
-    def __init__(self, bus, namespace: str, node: str, *, peers: Iterable[str] = PEERS,
-                 period_s: float = PERIOD_S, timeout_s: float = PING_TIMEOUT_S, ping: bool = True):
+    def __init__(
+        self,
+        bus,
+        namespace: str,
+        node: str,
+        *,
+        peers: Iterable[str] = PEERS,
+        period_s: float = PERIOD_S,
+        timeout_s: float = PING_TIMEOUT_S,
+        ping: bool = True,
+    ):
         self.bus, self.ns, self.node = bus, namespace, node
         self.key = f"{namespace}/{node}/net"
         self.peers = tuple(p for p in peers if p != node)
@@ -125,8 +134,16 @@ class NetProbe:
             names = dict(self._names)
         for link in links:
             zid = str(link.zid)
-            out.append({"zid": zid, "node": names.get(zid), "src": str(link.src), "dst": str(link.dst),
-                        "interfaces": list(link.interfaces or []), "auth": link.auth_identifier})
+            out.append(
+                {
+                    "zid": zid,
+                    "node": names.get(zid),
+                    "src": str(link.src),
+                    "dst": str(link.dst),
+                    "interfaces": list(link.interfaces or []),
+                    "auth": link.auth_identifier,
+                }
+            )
         return out
 
     def doc(self) -> dict:
@@ -135,10 +152,15 @@ class NetProbe:
             rtt = {peer: r.stats(now) for peer, r in self._rtt.items() if r.last_ok_ns is not None or r.samples}
         params = getattr(self.bus, "params", None)
         return {
-            "node": self.node, "host": self.host, "pid": self.pid, "zid": self.zid,
-            "mode": getattr(params, "mode", None), "listen": list(getattr(params, "listen", []) or []),
+            "node": self.node,
+            "host": self.host,
+            "pid": self.pid,
+            "zid": self.zid,
+            "mode": getattr(params, "mode", None),
+            "listen": list(getattr(params, "listen", []) or []),
             "uptime_s": round((now - self.started_ns) * 1e-9, 3),
-            "links": self.links(), "rtt_ms": rtt,
+            "links": self.links(),
+            "rtt_ms": rtt,
         }
 
     # ---------------------------------------------------------------- measuring
@@ -258,7 +280,9 @@ def link_rows(net: dict) -> list[dict]:
         for b, st in sorted(doc.get("rtt_ms", {}).items()):
             link = next((lk for z, lk in by_zid.items() if zid_name.get(z) == b or lk.get("node") == b), None)
             if link is not None:
-                path = f"{link['src']} -> {link['dst']}" + (f" [{','.join(link['interfaces'])}]" if link["interfaces"] else "")
+                path = f"{link['src']} -> {link['dst']}" + (
+                    f" [{','.join(link['interfaces'])}]" if link["interfaces"] else ""
+                )
             else:
                 hops = [zid_name.get(z) or lk.get("node") or z[:8] for z, lk in by_zid.items()]
                 path = "via " + (", ".join(h for h in hops if h) or "?")
@@ -272,10 +296,14 @@ def format_net(net: dict) -> list[str]:
     lines = ["network (round trips over Zenoh, last 16 pings; one-way ~ half):"]
     for name, doc in net.items():
         auth = sorted({lk["auth"] for lk in doc.get("links", []) if lk.get("auth")})
-        lines.append(f"  {name:<7} on {host_label(doc)}, zenoh {doc.get('mode')} {doc.get('zid', '')[:8]}, "
-                     f"{len(doc.get('links', []))} link(s){', peers authenticated as ' + ', '.join(auth) if auth else ''}; "
-                     f"client rtt {_ms(doc.get('cli_rtt_ms'))} ms")
+        lines.append(
+            f"  {name:<7} on {host_label(doc)}, zenoh {doc.get('mode')} {doc.get('zid', '')[:8]}, "
+            f"{len(doc.get('links', []))} link(s){', peers authenticated as ' + ', '.join(auth) if auth else ''}; "
+            f"client rtt {_ms(doc.get('cli_rtt_ms'))} ms"
+        )
     for r in link_rows(net):
-        lines.append(f"  {r['from']:>7} -> {r['to']:<7} rtt p50 {_ms(r['p50_ms'])} ms (last {_ms(r['last_ms'])}, "
-                     f"min {_ms(r['min_ms'])}, max {_ms(r['max_ms'])}, lost {r['lost']}/{r['ok'] + r['lost']})  {r['path']}")
+        lines.append(
+            f"  {r['from']:>7} -> {r['to']:<7} rtt p50 {_ms(r['p50_ms'])} ms (last {_ms(r['last_ms'])}, "
+            f"min {_ms(r['min_ms'])}, max {_ms(r['max_ms'])}, lost {r['lost']}/{r['ok'] + r['lost']})  {r['path']}"
+        )
     return lines

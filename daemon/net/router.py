@@ -61,12 +61,18 @@ def run_router(config, listen=None, stop: threading.Event | None = None) -> int:
     def summary() -> str:
         links = probe.links()
         auth = sorted({lk["auth"] for lk in links if lk["auth"]})
-        return (f"router {probe.zid[:8]} on {', '.join(settings['listen'])}: {len(links)} link(s)"
-                + (f", authenticated: {', '.join(auth)}" if auth else ""))
+        return f"router {probe.zid[:8]} on {', '.join(settings['listen'])}: {len(links)} link(s)" + (
+            f", authenticated: {', '.join(auth)}" if auth else ""
+        )
 
     notifier.ready(summary())
-    log.info("router serving on %s (zid %s, namespace %s, zenoh config %s)", ", ".join(settings["listen"]),
-             probe.zid, config.system.namespace, settings.get("config_file") or "-")
+    log.info(
+        "router serving on %s (zid %s, namespace %s, zenoh config %s)",
+        ", ".join(settings["listen"]),
+        probe.zid,
+        config.system.namespace,
+        settings.get("config_file") or "-",
+    )
     while not stop.wait(STATUS_PERIOD_S):
         notifier.status(summary())
     notifier.stopping()

@@ -41,20 +41,46 @@ def _openssl(*args: str, cwd: Path) -> None:
         raise PkiError(f"openssl {args[0]} failed: {proc.stderr.strip()[-400:]}")
 
 
-def make_ca(out: str | os.PathLike, cn: str = "ttc-assist CA", days: int = DEFAULT_DAYS, name: str = "ca") -> tuple[Path, Path]:
+def make_ca(
+    out: str | os.PathLike, cn: str = "ttc-assist CA", days: int = DEFAULT_DAYS, name: str = "ca"
+) -> tuple[Path, Path]:
     """A self-signed CA: ``(out/NAME.pem, out/NAME.key)``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    _openssl("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
-             "-keyout", f"{name}.key", "-out", f"{name}.pem", "-days", str(days), "-subj", f"/CN={cn}",
-             "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign",
-             cwd=out)
+    _openssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+        "-keyout",
+        f"{name}.key",
+        "-out",
+        f"{name}.pem",
+        "-days",
+        str(days),
+        "-subj",
+        f"/CN={cn}",
+        "-addext",
+        "basicConstraints=critical,CA:TRUE",
+        "-addext",
+        "keyUsage=critical,keyCertSign,cRLSign",
+        cwd=out,
+    )
     os.chmod(out / f"{name}.key", 0o600)
     return out / f"{name}.pem", out / f"{name}.key"
 
 
-def make_cert(out: str | os.PathLike, name: str, cn: str | None = None, sans: Iterable[str] = (),
-              ca: str = "ca", days: int = DEFAULT_DAYS) -> tuple[Path, Path]:
+def make_cert(
+    out: str | os.PathLike,
+    name: str,
+    cn: str | None = None,
+    sans: Iterable[str] = (),
+    ca: str = "ca",
+    days: int = DEFAULT_DAYS,
+) -> tuple[Path, Path]:
     """``(out/NAME.pem, out/NAME.key)`` signed by ``out/CA.pem``.  ``sans`` are subjectAltName
     entries such as ``DNS:robot.local`` or ``IP:192.168.10.20`` (bare addresses become IP:,
     bare names DNS:)."""
@@ -63,18 +89,47 @@ def make_cert(out: str | os.PathLike, name: str, cn: str | None = None, sans: It
     if any(c in cn for c in "/\\=,+\n"):
         raise PkiError(f"common name must not contain / \\ = , + or newlines: {cn!r}")
     alt = [_san(s) for s in sans]
-    ext = ["basicConstraints=CA:FALSE", "keyUsage=critical,digitalSignature",
-           "extendedKeyUsage=serverAuth,clientAuth"]
+    ext = ["basicConstraints=CA:FALSE", "keyUsage=critical,digitalSignature", "extendedKeyUsage=serverAuth,clientAuth"]
     if alt:
         ext.append("subjectAltName=" + ",".join(alt))
     with tempfile.TemporaryDirectory() as tmp:
         extfile = Path(tmp) / "ext.cnf"
         extfile.write_text("\n".join(ext) + "\n")
         csr = Path(tmp) / "req.csr"
-        _openssl("req", "-new", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
-                 "-keyout", f"{name}.key", "-subj", f"/CN={cn}", "-out", str(csr), cwd=out)
-        _openssl("x509", "-req", "-in", str(csr), "-CA", f"{ca}.pem", "-CAkey", f"{ca}.key", "-CAcreateserial",
-                 "-days", str(days), "-out", f"{name}.pem", "-extfile", str(extfile), cwd=out)
+        _openssl(
+            "req",
+            "-new",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-keyout",
+            f"{name}.key",
+            "-subj",
+            f"/CN={cn}",
+            "-out",
+            str(csr),
+            cwd=out,
+        )
+        _openssl(
+            "x509",
+            "-req",
+            "-in",
+            str(csr),
+            "-CA",
+            f"{ca}.pem",
+            "-CAkey",
+            f"{ca}.key",
+            "-CAcreateserial",
+            "-days",
+            str(days),
+            "-out",
+            f"{name}.pem",
+            "-extfile",
+            str(extfile),
+            cwd=out,
+        )
     os.chmod(out / f"{name}.key", 0o600)
     return out / f"{name}.pem", out / f"{name}.key"
 
@@ -88,8 +143,13 @@ def _san(s: str) -> str:
     return f"DNS:{s}"
 
 
-def make_pki(out: str | os.PathLike, names: Iterable[str] = ("router", "device", "robot", "assist", "monitor", "operator"),
-             sans: dict[str, Iterable[str]] | None = None, ca_cn: str = "ttc-assist CA", days: int = DEFAULT_DAYS) -> dict[str, tuple[Path, Path]]:
+def make_pki(
+    out: str | os.PathLike,
+    names: Iterable[str] = ("router", "device", "robot", "assist", "monitor", "operator"),
+    sans: dict[str, Iterable[str]] | None = None,
+    ca_cn: str = "ttc-assist CA",
+    days: int = DEFAULT_DAYS,
+) -> dict[str, tuple[Path, Path]]:
     """A CA and one certificate per name (CN = name); ``sans`` per name (the router's must name
     the address clients dial).  Returns ``{name: (pem, key)}`` including ``"ca"``."""
     sans = dict(sans or {})

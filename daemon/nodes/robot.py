@@ -48,8 +48,10 @@ class RobotNode(Node):
         self.seq = {"odom": 0, "scan": 0, "event": 0}
 
     def tasks(self) -> list[Task]:
-        return [Task("motion", 1.0 / self.config.robot.motion_rate_hz, self.move),
-                Task("lrf", 1.0 / self.config.lrf.rate_hz, self.scan)]
+        return [
+            Task("motion", 1.0 / self.config.robot.motion_rate_hz, self.move),
+            Task("lrf", 1.0 / self.config.lrf.rate_hz, self.scan),
+        ]
 
     def deactivate(self, t_ns: int) -> None:
         """Stop now and say so: zero velocity in a last odometry message."""
@@ -98,14 +100,33 @@ class RobotNode(Node):
         lrf = self.config.lrf
         s = cast(self.world, self.state_xy.pose, lrf, self.rng)
         self.seq["scan"] += 1
-        self.scan_out.put(Scan(seq=self.seq["scan"], t=t_ns, angles=s.angles, ranges=s.ranges,
-                               mount_x=lrf.mount_x, mount_y=lrf.mount_y, mount_yaw=lrf.mount_yaw).to_bytes())
+        self.scan_out.put(
+            Scan(
+                seq=self.seq["scan"],
+                t=t_ns,
+                angles=s.angles,
+                ranges=s.ranges,
+                mount_x=lrf.mount_x,
+                mount_y=lrf.mount_y,
+                mount_yaw=lrf.mount_yaw,
+            ).to_bytes()
+        )
 
     def publish_odom(self, t_ns: int) -> None:
         s = self.state_xy
         self.seq["odom"] += 1
-        self.odom_out.put(Odom(seq=self.seq["odom"], t=t_ns, x=s.x, y=s.y, theta=s.theta, v=s.v, omega=s.omega,
-                               collided=self.in_contact).to_bytes())
+        self.odom_out.put(
+            Odom(
+                seq=self.seq["odom"],
+                t=t_ns,
+                x=s.x,
+                y=s.y,
+                theta=s.theta,
+                v=s.v,
+                omega=s.omega,
+                collided=self.in_contact,
+            ).to_bytes()
+        )
 
     def event(self, t_ns: int, kind: str, x: float, y: float) -> None:
         self.seq["event"] += 1
@@ -114,8 +135,15 @@ class RobotNode(Node):
     # ---- the simulated world across a restart ---------------------------------------------------
     def sim_state(self) -> dict:
         s = self.state_xy
-        return {"world": self.world.name, "x": s.x, "y": s.y, "theta": s.theta, "collisions": self.collisions,
-                "distance_m": self.distance_m, **{f"crossed_{k}": n for k, n in self.crossed.items()}}
+        return {
+            "world": self.world.name,
+            "x": s.x,
+            "y": s.y,
+            "theta": s.theta,
+            "collisions": self.collisions,
+            "distance_m": self.distance_m,
+            **{f"crossed_{k}": n for k, n in self.crossed.items()},
+        }
 
     def resume(self, doc: dict) -> None:
         """Continue where a predecessor was, at rest (``ValueError`` naming a bad field)."""
@@ -133,12 +161,19 @@ class RobotNode(Node):
         s = self.state_xy
         r = self.config.robot
         return {
-            "pose": [s.x, s.y, s.theta], "v": s.v, "omega": s.omega,
-            "cmd": list(self.cmd), "cmd_fresh": self.cmd_in.age_s(now_ns) <= self.config.timeouts.cmd_vel,
+            "pose": [s.x, s.y, s.theta],
+            "v": s.v,
+            "omega": s.omega,
+            "cmd": list(self.cmd),
+            "cmd_fresh": self.cmd_in.age_s(now_ns) <= self.config.timeouts.cmd_vel,
             "cmd_timeouts": self.cmd_timeouts,
-            "collisions": self.collisions, "in_contact": self.in_contact, "contact_s": self.contact_s,
+            "collisions": self.collisions,
+            "in_contact": self.in_contact,
+            "contact_s": self.contact_s,
             "clearance_m": clearance(self.world, s.pose, r.D, r.length),
-            "distance_m": self.distance_m, "lines_crossed": dict(self.crossed), "world": self.world.name,
+            "distance_m": self.distance_m,
+            "lines_crossed": dict(self.crossed),
+            "world": self.world.name,
         }
 
     def summary(self) -> str:

@@ -53,8 +53,10 @@ def runtime_dir(env=None) -> Path:
     d.mkdir(mode=0o700, parents=True, exist_ok=True)
     st = d.lstat()
     if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o022:
-        raise OSError(f"{d} is not a private directory of this user (owner uid {st.st_uid}, mode "
-                      f"{stat.S_IMODE(st.st_mode):o}): refusing to keep state there")
+        raise OSError(
+            f"{d} is not a private directory of this user (owner uid {st.st_uid}, mode "
+            f"{stat.S_IMODE(st.st_mode):o}): refusing to keep state there"
+        )
     return d
 
 

@@ -99,8 +99,13 @@ def detect_installation(bindir: str | None = None, config_path: str = "/etc/ttc-
     return Installation(bindir, config_path, "read-only" if home else "yes", user)
 
 
-def render_units(bindir: str | os.PathLike = "/usr/bin", config_path: str | os.PathLike = "/etc/ttc-assist/config.toml",
-                 *, protect_home: str = "yes", user: str | None = None) -> dict[str, str]:
+def render_units(
+    bindir: str | os.PathLike = "/usr/bin",
+    config_path: str | os.PathLike = "/etc/ttc-assist/config.toml",
+    *,
+    protect_home: str = "yes",
+    user: str | None = None,
+) -> dict[str, str]:
     """``{unit file name: text}`` with ``@BINDIR@`` and ``@CONFIG@`` substituted, and
     ``ProtectHome=`` / ``DynamicUser=`` as :class:`Installation` says."""
     bindir = _check_path("bindir", bindir)
@@ -114,11 +119,15 @@ def render_units(bindir: str | os.PathLike = "/usr/bin", config_path: str | os.P
         text = (units_dir() / name).read_text(encoding="utf-8")
         text = text.replace("@BINDIR@", bindir).replace("@CONFIG@", config_path)
         if protect_home != "yes":
-            text = text.replace("\nProtectHome=yes\n", "\n# the installation lies under a home directory: visible, read-only\n"
-                                f"ProtectHome={protect_home}\n")
+            text = text.replace(
+                "\nProtectHome=yes\n",
+                f"\n# the installation lies under a home directory: visible, read-only\nProtectHome={protect_home}\n",
+            )
         if user is not None:
-            text = text.replace("\nDynamicUser=yes\n", "\n# the installation is not readable by other users: run as its owner\n"
-                                f"User={user}\n")
+            text = text.replace(
+                "\nDynamicUser=yes\n",
+                f"\n# the installation is not readable by other users: run as its owner\nUser={user}\n",
+            )
         out[name] = text
     return out
 
@@ -134,14 +143,19 @@ def install(dest: str | os.PathLike, inst: Installation, config_text: str) -> li
             cfg.write_text(config_text, encoding="utf-8")
             cfg.chmod(0o644)
         except OSError as e:
-            raise ValueError(f"cannot create the units' config {cfg} ({e.strerror or e}); "
-                             "create it or pass --unit-config") from None
+            raise ValueError(
+                f"cannot create the units' config {cfg} ({e.strerror or e}); create it or pass --unit-config"
+            ) from None
         paths.append(cfg)
     return paths
 
 
-def write_units(dest: str | os.PathLike, bindir: str | os.PathLike = "/usr/bin", config_path: str | os.PathLike = "/etc/ttc-assist/config.toml",
-                **kw) -> list[Path]:
+def write_units(
+    dest: str | os.PathLike,
+    bindir: str | os.PathLike = "/usr/bin",
+    config_path: str | os.PathLike = "/etc/ttc-assist/config.toml",
+    **kw,
+) -> list[Path]:
     """Render the units (``kw``: see :func:`render_units`) and write them into ``dest``; return
     the written paths."""
     dest = Path(dest)

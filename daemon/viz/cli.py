@@ -50,8 +50,11 @@ def cmd_record(args, cfg) -> int:
 
     from_bus = sum(n for t, n in summary["counts"].items() if t.lstrip("/") in KEY_TYPES or t == "/tf")
     if not from_bus:
-        print(f"ttc-assist record: nothing arrived from {cfg.system.namespace} (is the system up?); "
-              f"{args.file} holds only the world", file=sys.stderr)
+        print(
+            f"ttc-assist record: nothing arrived from {cfg.system.namespace} (is the system up?); "
+            f"{args.file} holds only the world",
+            file=sys.stderr,
+        )
         return 1
     print(f"  open it in Foxglove (Open local file), layout: {layout_path()} (`ttc-assist layout`)", file=sys.stderr)
     return 0
@@ -64,8 +67,14 @@ def cmd_view(args, cfg) -> int:
     if not (0 <= args.port <= 65535):
         raise _usage(f"--port: expected 0..65535; got {args.port}")
     try:
-        return serve(cfg, host=args.host, port=args.port, out=sys.stderr, parent_pid=args.exit_with_parent,
-                     layout=str(layout_path()))
+        return serve(
+            cfg,
+            host=args.host,
+            port=args.port,
+            out=sys.stderr,
+            parent_pid=args.exit_with_parent,
+            layout=str(layout_path()),
+        )
     except BridgeError as e:
         raise _usage(str(e)) from None
 
@@ -118,18 +127,39 @@ def _wrap_up(sub) -> None:
     if p is None:
         return
     p.add_argument("--foxglove", action="store_true", help="also serve the system live to Foxglove (as `view`)")
-    p.add_argument("--foxglove-port", type=int, default=DEFAULT_PORT, metavar="PORT",
-                   help=f"Foxglove WebSocket port (default {DEFAULT_PORT})")
-    p.add_argument("--foxglove-host", default=DEFAULT_HOST, metavar="HOST",
-                   help=f"Foxglove WebSocket address (default {DEFAULT_HOST}, loopback)")
+    p.add_argument(
+        "--foxglove-port",
+        type=int,
+        default=DEFAULT_PORT,
+        metavar="PORT",
+        help=f"Foxglove WebSocket port (default {DEFAULT_PORT})",
+    )
+    p.add_argument(
+        "--foxglove-host",
+        default=DEFAULT_HOST,
+        metavar="HOST",
+        help=f"Foxglove WebSocket address (default {DEFAULT_HOST}, loopback)",
+    )
     original = p.get_default("func")
 
     def cmd_up(args, cfg) -> int:
         if not args.foxglove:
             return original(args, cfg)
-        view = subprocess.Popen([sys.executable, "-m", "daemon", "view", "--port", str(args.foxglove_port),
-                                 "--host", args.foxglove_host, f"--exit-with-parent={os.getpid()}", *_node_args(args)],
-                                stdin=subprocess.DEVNULL)
+        view = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "daemon",
+                "view",
+                "--port",
+                str(args.foxglove_port),
+                "--host",
+                args.foxglove_host,
+                f"--exit-with-parent={os.getpid()}",
+                *_node_args(args),
+            ],
+            stdin=subprocess.DEVNULL,
+        )
         try:
             return original(args, cfg)
         finally:
@@ -154,7 +184,9 @@ def register(sub, add_common) -> None:
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("view", help=cmd_view.__doc__)
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0 = any free)")
+    p.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0 = any free)"
+    )
     p.add_argument("--host", default=DEFAULT_HOST, help=f"address to listen on (default {DEFAULT_HOST}, loopback)")
     p.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse_suppress())
     add_common(p)

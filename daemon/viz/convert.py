@@ -89,8 +89,12 @@ def _proto(topic: str, cls: str, source: str, doc: str) -> ChannelSpec:
 
 
 def _json(topic: str, title: str, props: dict, source: str, doc: str) -> ChannelSpec:
-    schema = {"title": title, "description": doc, "type": "object",
-              "properties": {k: (v if isinstance(v, dict) else {"type": v}) for k, v in props.items()}}
+    schema = {
+        "title": title,
+        "description": doc,
+        "type": "object",
+        "properties": {k: (v if isinstance(v, dict) else {"type": v}) for k, v in props.items()},
+    }
     return ChannelSpec(topic, "json", title, "jsonschema", json.dumps(schema).encode(), source, doc)
 
 
@@ -105,28 +109,80 @@ def _build_channels() -> dict[str, ChannelSpec]:
         _proto("/world", "SceneUpdate", "robot.world", "walls, circles, start/finish lines, route"),
         _proto("/robot/footprint", "SceneUpdate", "robot/odom", "footprint in base_link; red while in contact"),
         _proto("/robot/trail", "SceneUpdate", "robot/odom", "path driven so far"),
-        _proto("/assist/arcs", "SceneUpdate", "assist/debug", "candidate arcs coloured by TTC, chosen arc, current motion"),
-        _json("/device/state", "ttc_assist.DeviceState",
-              {"t": _INT, "seq": _INT, "x1": _NUM, "x2": _NUM, "f_cmd_v": _NUM, "f_cmd_omega": _NUM,
-               "f_op_v": _NUM, "f_op_omega": _NUM, "v_cmd": _NUM, "omega_cmd": _NUM},
-              "device/state", "handle positions (m), force command and RFOB operator force (N), velocity commands"),
-        _json("/device/cmd_vel", "ttc_assist.CmdVel", {"t": _INT, "seq": _INT, "v": _NUM, "omega": _NUM},
-              "device/cmd_vel", "velocity command (m/s, rad/s)"),
-        _json("/robot/odom", "ttc_assist.Odom",
-              {"t": _INT, "seq": _INT, "x": _NUM, "y": _NUM, "theta": _NUM, "v": _NUM, "omega": _NUM,
-               "collided": _BOOL},
-              "robot/odom", "robot pose (m, rad) and response velocities (m/s, rad/s)"),
-        _json("/robot/event", "ttc_assist.RobotEvent", {"t": _INT, "seq": _INT, "kind": _STR, "x": _NUM, "y": _NUM},
-              "robot/event", "collision, start_line, finish_line"),
-        _json("/assist/force", "ttc_assist.AssistForce",
-              {"t": _INT, "seq": _INT, "f_v": _NUM, "f_omega": _NUM, "case": _INT, "ttc": _TTC,
-               "ttc_plot": {"type": "number", "description": f"TTC clipped at {TTC_PLOT_MAX_S:g} s"},
-               "T_th": _NUM, "state": _STR, "method": _STR, "scan_t": _INT},
-              "assist/force", "assist force command (N), case, TTC (s)"),
-        _json("/assist/debug", "ttc_assist.AssistDebug",
-              {"t": _INT, "seq": _INT, "arc_omega": {"type": "array", "items": {"type": "number"}},
-               "arc_ttc": {"type": "array", "items": _TTC}, "chosen": _INT},
-              "assist/debug", "candidate arcs (rad/s) and their TTCs (s); chosen index or -1"),
+        _proto(
+            "/assist/arcs", "SceneUpdate", "assist/debug", "candidate arcs coloured by TTC, chosen arc, current motion"
+        ),
+        _json(
+            "/device/state",
+            "ttc_assist.DeviceState",
+            {
+                "t": _INT,
+                "seq": _INT,
+                "x1": _NUM,
+                "x2": _NUM,
+                "f_cmd_v": _NUM,
+                "f_cmd_omega": _NUM,
+                "f_op_v": _NUM,
+                "f_op_omega": _NUM,
+                "v_cmd": _NUM,
+                "omega_cmd": _NUM,
+            },
+            "device/state",
+            "handle positions (m), force command and RFOB operator force (N), velocity commands",
+        ),
+        _json(
+            "/device/cmd_vel",
+            "ttc_assist.CmdVel",
+            {"t": _INT, "seq": _INT, "v": _NUM, "omega": _NUM},
+            "device/cmd_vel",
+            "velocity command (m/s, rad/s)",
+        ),
+        _json(
+            "/robot/odom",
+            "ttc_assist.Odom",
+            {"t": _INT, "seq": _INT, "x": _NUM, "y": _NUM, "theta": _NUM, "v": _NUM, "omega": _NUM, "collided": _BOOL},
+            "robot/odom",
+            "robot pose (m, rad) and response velocities (m/s, rad/s)",
+        ),
+        _json(
+            "/robot/event",
+            "ttc_assist.RobotEvent",
+            {"t": _INT, "seq": _INT, "kind": _STR, "x": _NUM, "y": _NUM},
+            "robot/event",
+            "collision, start_line, finish_line",
+        ),
+        _json(
+            "/assist/force",
+            "ttc_assist.AssistForce",
+            {
+                "t": _INT,
+                "seq": _INT,
+                "f_v": _NUM,
+                "f_omega": _NUM,
+                "case": _INT,
+                "ttc": _TTC,
+                "ttc_plot": {"type": "number", "description": f"TTC clipped at {TTC_PLOT_MAX_S:g} s"},
+                "T_th": _NUM,
+                "state": _STR,
+                "method": _STR,
+                "scan_t": _INT,
+            },
+            "assist/force",
+            "assist force command (N), case, TTC (s)",
+        ),
+        _json(
+            "/assist/debug",
+            "ttc_assist.AssistDebug",
+            {
+                "t": _INT,
+                "seq": _INT,
+                "arc_omega": {"type": "array", "items": {"type": "number"}},
+                "arc_ttc": {"type": "array", "items": _TTC},
+                "chosen": _INT,
+            },
+            "assist/debug",
+            "candidate arcs (rad/s) and their TTCs (s); chosen index or -1",
+        ),
         _json("/system/params", "ttc_assist.Params", {}, "{node}/config", "runtime parameters by section"),
     ]
     return {s.topic: s for s in specs}
@@ -353,20 +409,49 @@ class Converter:
         if suffix == "robot/odom":
             return self._odom(msg, log_time, pub)
         if suffix == "device/state":
-            return [Out("/device/state", _dumps({
-                "t": msg.t, "seq": msg.seq, "x1": msg.x1, "x2": msg.x2, "f_cmd_v": msg.f_cmd_v,
-                "f_cmd_omega": msg.f_cmd_omega, "f_op_v": msg.f_op_v, "f_op_omega": msg.f_op_omega,
-                "v_cmd": msg.v_cmd, "omega_cmd": msg.omega_cmd}), log_time, pub)]
+            return [
+                Out(
+                    "/device/state",
+                    _dumps(
+                        {
+                            "t": msg.t,
+                            "seq": msg.seq,
+                            "x1": msg.x1,
+                            "x2": msg.x2,
+                            "f_cmd_v": msg.f_cmd_v,
+                            "f_cmd_omega": msg.f_cmd_omega,
+                            "f_op_v": msg.f_op_v,
+                            "f_op_omega": msg.f_op_omega,
+                            "v_cmd": msg.v_cmd,
+                            "omega_cmd": msg.omega_cmd,
+                        }
+                    ),
+                    log_time,
+                    pub,
+                )
+            ]
         if suffix == "device/cmd_vel":
-            return [Out("/device/cmd_vel", _dumps({"t": msg.t, "seq": msg.seq, "v": msg.v, "omega": msg.omega}),
-                        log_time, pub)]
+            return [
+                Out(
+                    "/device/cmd_vel",
+                    _dumps({"t": msg.t, "seq": msg.seq, "v": msg.v, "omega": msg.omega}),
+                    log_time,
+                    pub,
+                )
+            ]
         if suffix == "assist/force":
             return self._force(msg, log_time, pub)
         if suffix == "assist/debug":
             return self._debug(msg, log_time, pub)
         if suffix == "robot/event":
-            return [Out("/robot/event", _dumps({"t": msg.t, "seq": msg.seq, "kind": msg.kind, "x": msg.x, "y": msg.y}),
-                        log_time, pub)]
+            return [
+                Out(
+                    "/robot/event",
+                    _dumps({"t": msg.t, "seq": msg.seq, "kind": msg.kind, "x": msg.x, "y": msg.y}),
+                    log_time,
+                    pub,
+                )
+            ]
         raise KeyError(suffix)
 
     # ---- per message ----------------------------------------------------------------------
@@ -385,9 +470,14 @@ class Converter:
 
     def _scan(self, m: Scan, pub: int) -> bytes:
         start, end, ranges = self.beam_grid(np.asarray(m.angles, dtype=float), np.asarray(m.ranges, dtype=float))
-        return fm.LaserScan(timestamp=_ts(pub), frame_id=BASE_FRAME,
-                                 pose=_pose(m.mount_x, m.mount_y, 0.05, m.mount_yaw),
-                                 start_angle=start, end_angle=end, ranges=ranges).encode()
+        return fm.LaserScan(
+            timestamp=_ts(pub),
+            frame_id=BASE_FRAME,
+            pose=_pose(m.mount_x, m.mount_y, 0.05, m.mount_yaw),
+            start_angle=start,
+            end_angle=end,
+            ranges=ranges,
+        ).encode()
 
     def beam_grid(self, angles: np.ndarray, ranges: np.ndarray) -> tuple[float, float, list]:
         """The returned beams on an evenly spaced grid (what LaserScan needs): the configured
@@ -407,11 +497,33 @@ class Converter:
 
     def _odom(self, m: Odom, log_time: int, pub: int) -> list[Out]:
         self.last_odom = m
-        fm_ft = fm.FrameTransform(timestamp=_ts(pub), parent_frame_id=WORLD_FRAME, child_frame_id=BASE_FRAME,
-                                       translation=fm.Vector3(x=m.x, y=m.y, z=0.0), rotation=_quat(m.theta))
-        outs = [Out("/robot/odom", _dumps({"t": m.t, "seq": m.seq, "x": m.x, "y": m.y, "theta": m.theta, "v": m.v,
-                                           "omega": m.omega, "collided": m.collided}), log_time, pub),
-                Out("/tf", fm_ft.encode(), log_time, pub)]
+        fm_ft = fm.FrameTransform(
+            timestamp=_ts(pub),
+            parent_frame_id=WORLD_FRAME,
+            child_frame_id=BASE_FRAME,
+            translation=fm.Vector3(x=m.x, y=m.y, z=0.0),
+            rotation=_quat(m.theta),
+        )
+        outs = [
+            Out(
+                "/robot/odom",
+                _dumps(
+                    {
+                        "t": m.t,
+                        "seq": m.seq,
+                        "x": m.x,
+                        "y": m.y,
+                        "theta": m.theta,
+                        "v": m.v,
+                        "omega": m.omega,
+                        "collided": m.collided,
+                    }
+                ),
+                log_time,
+                pub,
+            ),
+            Out("/tf", fm_ft.encode(), log_time, pub),
+        ]
         if m.collided != self._collided:
             self._collided = m.collided
             outs.append(Out("/robot/footprint", self._footprint(m.collided, pub), log_time, pub))
@@ -426,9 +538,19 @@ class Converter:
         return outs
 
     def _force(self, m: AssistForce, log_time: int, pub: int) -> list[Out]:
-        doc = {"t": m.t, "seq": m.seq, "f_v": m.f_v, "f_omega": m.f_omega, "case": m.case,
-               "ttc": _finite_or_none(m.ttc), "ttc_plot": min(m.ttc, TTC_PLOT_MAX_S), "T_th": self.T_th,
-               "state": m.state, "method": m.method, "scan_t": m.scan_t}
+        doc = {
+            "t": m.t,
+            "seq": m.seq,
+            "f_v": m.f_v,
+            "f_omega": m.f_omega,
+            "case": m.case,
+            "ttc": _finite_or_none(m.ttc),
+            "ttc_plot": min(m.ttc, TTC_PLOT_MAX_S),
+            "T_th": self.T_th,
+            "state": m.state,
+            "method": m.method,
+            "scan_t": m.scan_t,
+        }
         outs = [Out("/assist/force", _dumps(doc), log_time, pub)]
         outs.append(Out("/assist/arcs", self._motion_scene(m, pub), log_time, pub))
         if m.state != "ok" and self._arcs_shown:
@@ -438,8 +560,13 @@ class Converter:
         return outs
 
     def _debug(self, m: AssistDebug, log_time: int, pub: int) -> list[Out]:
-        doc = {"t": m.t, "seq": m.seq, "arc_omega": [float(x) for x in np.asarray(m.arc_omega, float).tolist()],
-               "arc_ttc": [_finite_or_none(x) for x in np.asarray(m.arc_ttc, float).tolist()], "chosen": m.chosen}
+        doc = {
+            "t": m.t,
+            "seq": m.seq,
+            "arc_omega": [float(x) for x in np.asarray(m.arc_omega, float).tolist()],
+            "arc_ttc": [_finite_or_none(x) for x in np.asarray(m.arc_ttc, float).tolist()],
+            "chosen": m.chosen,
+        }
         outs = [Out("/assist/debug", _dumps(doc), log_time, pub)]
         outs.append(Out("/assist/arcs", self._arcs_scene(m, pub), log_time, pub))
         self._arcs_shown = True
@@ -454,48 +581,116 @@ class Converter:
             L = math.hypot(bx - ax, by - ay)
             if L <= 1e-9:
                 continue
-            cubes.append(fm.CubePrimitive(pose=_pose(0.5 * (ax + bx), 0.5 * (ay + by), 0.1, math.atan2(by - ay, bx - ax)),
-                                            size=fm.Vector3(x=L, y=0.03, z=0.2), color=grey))
-        cylinders = [fm.CylinderPrimitive(pose=_pose(cx, cy, 0.1), size=fm.Vector3(x=2 * r, y=2 * r, z=0.2),
-                                            bottom_scale=1.0, top_scale=1.0, color=grey)
-                     for cx, cy, r in np.asarray(w.circles, float).tolist()]
+            cubes.append(
+                fm.CubePrimitive(
+                    pose=_pose(0.5 * (ax + bx), 0.5 * (ay + by), 0.1, math.atan2(by - ay, bx - ax)),
+                    size=fm.Vector3(x=L, y=0.03, z=0.2),
+                    color=grey,
+                )
+            )
+        cylinders = [
+            fm.CylinderPrimitive(
+                pose=_pose(cx, cy, 0.1),
+                size=fm.Vector3(x=2 * r, y=2 * r, z=0.2),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=grey,
+            )
+            for cx, cy, r in np.asarray(w.circles, float).tolist()
+        ]
         lines, texts = [], []
-        for name, seg, col in (("start", w.start_line, _color(0.1, 0.8, 0.2)), ("finish", w.finish_line, _color(0.9, 0.2, 0.2))):
+        for name, seg, col in (
+            ("start", w.start_line, _color(0.1, 0.8, 0.2)),
+            ("finish", w.finish_line, _color(0.9, 0.2, 0.2)),
+        ):
             (x0, y0), (x1, y1) = np.asarray(seg, float).tolist()
-            lines.append(fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.04,
-                                            points=[_pt(x0, y0, 0.01), _pt(x1, y1, 0.01)], color=col))
-            texts.append(fm.TextPrimitive(pose=_pose(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.3), billboard=True,
-                                            font_size=14.0, scale_invariant=True, color=col, text=name))
+            lines.append(
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineStrip,
+                    thickness=0.04,
+                    points=[_pt(x0, y0, 0.01), _pt(x1, y1, 0.01)],
+                    color=col,
+                )
+            )
+            texts.append(
+                fm.TextPrimitive(
+                    pose=_pose(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.3),
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=col,
+                    text=name,
+                )
+            )
         route = np.asarray(w.route, float)
         if route.shape[0] > 1:
-            lines.append(fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.01,
-                                            points=[_pt(x, y, 0.005) for x, y in route.tolist()],
-                                            color=_color(0.4, 0.6, 1.0, 0.5)))
-        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=WORLD_FRAME, id="world", cubes=cubes, cylinders=cylinders,
-                               lines=lines, texts=texts)
+            lines.append(
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineStrip,
+                    thickness=0.01,
+                    points=[_pt(x, y, 0.005) for x, y in route.tolist()],
+                    color=_color(0.4, 0.6, 1.0, 0.5),
+                )
+            )
+        ent = fm.SceneEntity(
+            timestamp=_ts(t),
+            frame_id=WORLD_FRAME,
+            id="world",
+            cubes=cubes,
+            cylinders=cylinders,
+            lines=lines,
+            texts=texts,
+        )
         return fm.SceneUpdate(entities=[ent]).encode()
 
     def _footprint(self, collided: bool, t: int) -> bytes:
         hx, hy = 0.5 * self.length, self.D
         rgb = (0.95, 0.15, 0.15) if collided else (0.2, 0.5, 1.0)
         col = _color(*rgb, 0.9)
-        body = fm.CubePrimitive(pose=_pose(0.0, 0.0, 0.025), size=fm.Vector3(x=2 * hx, y=2 * hy, z=0.05),
-                                  color=_color(*rgb, 0.35))
-        outline = fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineLoop, thickness=0.015,
-                                     points=[_pt(hx, hy, 0.05), _pt(-hx, hy, 0.05), _pt(-hx, -hy, 0.05), _pt(hx, -hy, 0.05)],
-                                     color=col)
-        heading = fm.ArrowPrimitive(pose=_pose(0.0, 0.0, 0.06), shaft_length=0.6 * hx, shaft_diameter=0.02,
-                                      head_length=0.4 * hx, head_diameter=0.06, color=col)
+        body = fm.CubePrimitive(
+            pose=_pose(0.0, 0.0, 0.025), size=fm.Vector3(x=2 * hx, y=2 * hy, z=0.05), color=_color(*rgb, 0.35)
+        )
+        outline = fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineLoop,
+            thickness=0.015,
+            points=[_pt(hx, hy, 0.05), _pt(-hx, hy, 0.05), _pt(-hx, -hy, 0.05), _pt(hx, -hy, 0.05)],
+            color=col,
+        )
+        heading = fm.ArrowPrimitive(
+            pose=_pose(0.0, 0.0, 0.06),
+            shaft_length=0.6 * hx,
+            shaft_diameter=0.02,
+            head_length=0.4 * hx,
+            head_diameter=0.06,
+            color=col,
+        )
         lrf = self.config.lrf
-        sensor = fm.CylinderPrimitive(pose=_pose(lrf.mount_x, lrf.mount_y, 0.05), size=fm.Vector3(x=0.06, y=0.06, z=0.05),
-                                        bottom_scale=1.0, top_scale=1.0, color=_color(0.1, 0.1, 0.1, 1.0))
-        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=BASE_FRAME, id="footprint", frame_locked=True,
-                               cubes=[body], lines=[outline], arrows=[heading], cylinders=[sensor])
+        sensor = fm.CylinderPrimitive(
+            pose=_pose(lrf.mount_x, lrf.mount_y, 0.05),
+            size=fm.Vector3(x=0.06, y=0.06, z=0.05),
+            bottom_scale=1.0,
+            top_scale=1.0,
+            color=_color(0.1, 0.1, 0.1, 1.0),
+        )
+        ent = fm.SceneEntity(
+            timestamp=_ts(t),
+            frame_id=BASE_FRAME,
+            id="footprint",
+            frame_locked=True,
+            cubes=[body],
+            lines=[outline],
+            arrows=[heading],
+            cylinders=[sensor],
+        )
         return fm.SceneUpdate(entities=[ent]).encode()
 
     def _trail_scene(self, t: int) -> bytes:
-        line = fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.02,
-                                  points=[_pt(x, y, 0.01) for x, y in self._trail], color=_color(1.0, 0.5, 0.0, 0.9))
+        line = fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineStrip,
+            thickness=0.02,
+            points=[_pt(x, y, 0.01) for x, y in self._trail],
+            color=_color(1.0, 0.5, 0.0, 0.9),
+        )
         ent = fm.SceneEntity(timestamp=_ts(t), frame_id=WORLD_FRAME, id="trail", lines=[line])
         return fm.SceneUpdate(entities=[ent]).encode()
 
@@ -507,9 +702,15 @@ class Converter:
             curv_fn, ranges_fn = self._candidate
             curv, lengths = curv_fn(n, self.R_th), ranges_fn(n, self.R_th) + 0.5 * self.length
             pts = [arc_points(float(curv[i]), float(lengths[i]), z=0.02) for i in range(n)]
-            chosen = [fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.035,
-                                       points=arc_points(float(curv[i]), float(lengths[i]), z=0.03),
-                                       color=_color(0.0, 0.9, 1.0, 1.0)) for i in range(n)]
+            chosen = [
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineStrip,
+                    thickness=0.035,
+                    points=arc_points(float(curv[i]), float(lengths[i]), z=0.03),
+                    color=_color(0.0, 0.9, 1.0, 1.0),
+                )
+                for i in range(n)
+            ]
             self._arc_cache = (key, pts, chosen, {})
         return self._arc_cache
 
@@ -520,8 +721,15 @@ class Converter:
             _key, pts, chosen_lines, by_level = self._arc_lines(n)
             ttc = np.asarray(m.arc_ttc, float)
             with np.errstate(invalid="ignore"):
-                levels = np.where(np.isfinite(ttc), np.clip(np.rint(ttc / self.T_th * COLOR_LEVELS), 0, COLOR_LEVELS),
-                                  COLOR_LEVELS).astype(int).tolist()
+                levels = (
+                    np.where(
+                        np.isfinite(ttc),
+                        np.clip(np.rint(ttc / self.T_th * COLOR_LEVELS), 0, COLOR_LEVELS),
+                        COLOR_LEVELS,
+                    )
+                    .astype(int)
+                    .tolist()
+                )
             for i in range(n):
                 if i == m.chosen:
                     lines.append(chosen_lines[i])
@@ -529,8 +737,11 @@ class Converter:
                 line = by_level.get((i, levels[i]))
                 if line is None:
                     line = by_level[(i, levels[i])] = fm.LinePrimitive(
-                        type=fm.LinePrimitiveLineType.LineStrip, thickness=0.012, points=pts[i],
-                        color=ttc_color(levels[i] / COLOR_LEVELS * self.T_th, self.T_th))
+                        type=fm.LinePrimitiveLineType.LineStrip,
+                        thickness=0.012,
+                        points=pts[i],
+                        color=ttc_color(levels[i] / COLOR_LEVELS * self.T_th, self.T_th),
+                    )
                 lines.append(line)
         ent = fm.SceneEntity(timestamp=_ts(t), frame_id=BASE_FRAME, id="arcs", frame_locked=True, lines=lines)
         return fm.SceneUpdate(entities=[ent]).encode()
@@ -544,11 +755,26 @@ class Converter:
             reach = abs(o.v) * (min(m.ttc, self.T_th) if math.isfinite(m.ttc) else self.T_th)
             k = o.omega / o.v
             pts = arc_points(k, math.copysign(min(reach, 5.0), o.v), z=0.04)  # reversing: drawn backwards
-            lines.append(fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.02, points=pts,
-                                            color=_color(1.0, 0.85, 0.0, 1.0)))
+            lines.append(
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineStrip,
+                    thickness=0.02,
+                    points=pts,
+                    color=_color(1.0, 0.85, 0.0, 1.0),
+                )
+            )
         ttc_txt = "inf" if not math.isfinite(m.ttc) else f"{m.ttc:.1f} s"
-        texts.append(fm.TextPrimitive(pose=_pose(0.0, 0.0, 0.5), billboard=True, font_size=14.0, scale_invariant=True,
-                                        color=_color(1.0, 1.0, 1.0, 1.0),
-                                        text=f"{m.method} · case {m.case} · TTC {ttc_txt}" + ("" if m.state == "ok" else f" · {m.state}")))
-        ent = fm.SceneEntity(timestamp=_ts(t), frame_id=BASE_FRAME, id="motion", frame_locked=True, lines=lines, texts=texts)
+        texts.append(
+            fm.TextPrimitive(
+                pose=_pose(0.0, 0.0, 0.5),
+                billboard=True,
+                font_size=14.0,
+                scale_invariant=True,
+                color=_color(1.0, 1.0, 1.0, 1.0),
+                text=f"{m.method} · case {m.case} · TTC {ttc_txt}" + ("" if m.state == "ok" else f" · {m.state}"),
+            )
+        )
+        ent = fm.SceneEntity(
+            timestamp=_ts(t), frame_id=BASE_FRAME, id="motion", frame_locked=True, lines=lines, texts=texts
+        )
         return fm.SceneUpdate(entities=[ent]).encode()

@@ -42,12 +42,38 @@ VIEW_DX, VIEW_DY = 0.1, 0.2  # metres per column / row (terminal cells are about
 HOLD_OVERRIDES = ("operator.intent=hold", "operator.hold_v=0.0", "operator.hold_omega=0.0")
 
 KEYS = {
-    "\x1b[A": "up", "\x1bOA": "up", "w": "up", "W": "up", "k": "up",
-    "\x1b[B": "down", "\x1bOB": "down", "s": "down", "S": "down", "j": "down",
-    "\x1b[D": "left", "\x1bOD": "left", "a": "left", "A": "left", "h": "left",
-    "\x1b[C": "right", "\x1bOC": "right", "d": "right", "D": "right", "l": "right",
-    " ": "stop", "x": "stop", "X": "stop", "c": "straight", "C": "straight",
-    "m": "method", "M": "method", "q": "quit", "Q": "quit", "\x03": "quit", "\x1b": "quit", "\x04": "quit",
+    "\x1b[A": "up",
+    "\x1bOA": "up",
+    "w": "up",
+    "W": "up",
+    "k": "up",
+    "\x1b[B": "down",
+    "\x1bOB": "down",
+    "s": "down",
+    "S": "down",
+    "j": "down",
+    "\x1b[D": "left",
+    "\x1bOD": "left",
+    "a": "left",
+    "A": "left",
+    "h": "left",
+    "\x1b[C": "right",
+    "\x1bOC": "right",
+    "d": "right",
+    "D": "right",
+    "l": "right",
+    " ": "stop",
+    "x": "stop",
+    "X": "stop",
+    "c": "straight",
+    "C": "straight",
+    "m": "method",
+    "M": "method",
+    "q": "quit",
+    "Q": "quit",
+    "\x03": "quit",
+    "\x1b": "quit",
+    "\x04": "quit",
 }
 
 
@@ -64,7 +90,7 @@ def parse_keys(data: str) -> list[str]:
     out, i = [], 0
     while i < len(data):
         for n in (3, 1):
-            chunk = data[i:i + n]
+            chunk = data[i : i + n]
             if chunk in KEYS and (n == 3 or chunk != "\x1b" or i + 1 >= len(data) or data[i + 1] not in "[O"):
                 out.append(KEYS[chunk])
                 i += n
@@ -242,28 +268,37 @@ class Driver:
         L = float(c.device.L_max)
         d, f, o = self.latest.get("device/state"), self.latest.get("assist/force"), self.latest.get("robot/odom")
         ix1, ix2 = handle_targets(self.v, self.omega, c.robot.V_max, c.robot.Omega_max, L)
-        lines = [f"ttc-assist drive   {c.system.namespace}   assist: {self.method} (m: next)   q: quit",
-                 "keys: up/w faster  down/s slower  left/a left  right/d right  c straight  space stop",
-                 "",
-                 f"intent       v {self.v:+.2f} m/s        omega {self.omega:+.2f} rad/s"]
+        lines = [
+            f"ttc-assist drive   {c.system.namespace}   assist: {self.method} (m: next)   q: quit",
+            "keys: up/w faster  down/s slower  left/a left  right/d right  c straight  space stop",
+            "",
+            f"intent       v {self.v:+.2f} m/s        omega {self.omega:+.2f} rad/s",
+        ]
         for name, actual, intended in (("x1 (v)", d.x1 if d else None, ix1), ("x2 (omega)", d.x2 if d else None, ix2)):
-            lines.append(f"handle {name:<11}{_bar(actual, intended, L)} "
-                         f"{_num(actual, '+.4f')} m  intended {intended:+.4f} m")
+            lines.append(
+                f"handle {name:<11}{_bar(actual, intended, L)} {_num(actual, '+.4f')} m  intended {intended:+.4f} m"
+            )
         if d is not None:
             fv, fw = d.f_cmd_v, d.f_cmd_omega
-            lines.append(f"assist force f_v {fv:+.2f} N {_arrow(fv, c.device.f_max, '<', '>')}   "
-                         f"f_omega {fw:+.2f} N {_arrow(fw, c.device.f_max, 'R', 'L')}   {_push_words(fv, fw)}")
+            lines.append(
+                f"assist force f_v {fv:+.2f} N {_arrow(fv, c.device.f_max, '<', '>')}   "
+                f"f_omega {fw:+.2f} N {_arrow(fw, c.device.f_max, 'R', 'L')}   {_push_words(fv, fw)}"
+            )
         else:
             lines.append("assist force (waiting for the device)")
         if f is not None:
             ttc = "inf" if not math.isfinite(f.ttc) else f"{f.ttc:.1f} s"
-            lines.append(f"TTC          {ttc:<8} (T_th {c.proposed.T_th:g} s)   {_case_words(f.case)}"
-                         + ("" if f.state == "ok" else f"   [assist {f.state}]"))
+            lines.append(
+                f"TTC          {ttc:<8} (T_th {c.proposed.T_th:g} s)   {_case_words(f.case)}"
+                + ("" if f.state == "ok" else f"   [assist {f.state}]")
+            )
         else:
             lines.append("TTC          (waiting for the assist)")
         if o is not None:
-            lines.append(f"robot        ({o.x:5.2f}, {o.y:5.2f}) theta {o.theta:+.2f}   v {o.v:+.2f} m/s   "
-                         f"omega {o.omega:+.2f} rad/s   collisions {self.collisions}" + ("   IN CONTACT" if o.collided else ""))
+            lines.append(
+                f"robot        ({o.x:5.2f}, {o.y:5.2f}) theta {o.theta:+.2f}   v {o.v:+.2f} m/s   "
+                f"omega {o.omega:+.2f} rad/s   collisions {self.collisions}" + ("   IN CONTACT" if o.collided else "")
+            )
         else:
             lines.append("robot        (waiting for odometry)")
         lines.append((status + "   " if status else "") + self.message)
@@ -318,12 +353,15 @@ class Driver:
             for i in range(1, 16):
                 sl = 0.1 * i * (1 if o.v > 0 else -1)
                 lx, ly = (sl, 0.0) if abs(k) < 1e-6 else (math.sin(k * sl) / k, (1 - math.cos(k * sl)) / k)
-                put(o.x + math.cos(o.theta) * lx - math.sin(o.theta) * ly,
-                    o.y + math.sin(o.theta) * lx + math.cos(o.theta) * ly, ".")
+                put(
+                    o.x + math.cos(o.theta) * lx - math.sin(o.theta) * ly,
+                    o.y + math.sin(o.theta) * lx + math.cos(o.theta) * ly,
+                    ".",
+                )
         grid[cy][cx] = "→↗↑↖←↙↓↘"[int(round(o.theta / (math.pi / 4))) % 8]
         border = "+" + "-" * VIEW_W + "+"
         title = f" top view, {VIEW_DX:g} m per column, {VIEW_DY:g} m per row "
-        return [border[:2] + title + border[2 + len(title):]] + ["|" + "".join(r) + "|" for r in grid] + [border]
+        return [border[:2] + title + border[2 + len(title) :]] + ["|" + "".join(r) + "|" for r in grid] + [border]
 
 
 def _num(x, spec) -> str:
@@ -365,8 +403,11 @@ def _push_words(fv: float, fw: float, eps: float = 0.02) -> str:
 
 
 def _case_words(case: int) -> str:
-    return {0: "case 0: no assist (TTC above T_th)", 1: "case 1: a turn suffices (angular force only)",
-            2: "case 2: slow down and turn"}.get(case, f"case {case}")
+    return {
+        0: "case 0: no assist (TTC above T_th)",
+        1: "case 1: a turn suffices (angular force only)",
+        2: "case 2: slow down and turn",
+    }.get(case, f"case {case}")
 
 
 # --------------------------------------------------------------------------- the command
@@ -460,8 +501,10 @@ def run_drive(config, node_args: list[str], *, attach: bool = False, stdin=None,
         o = drv.latest.get("robot/odom")
         sp = drv.robot_speed
         if o is not None:
-            final = (f"ttc-assist drive: robot {'stopped' if sp is not None and sp < STOPPED_V else 'stopping'} "
-                     f"at ({o.x:.2f}, {o.y:.2f}), v {o.v:+.3f} m/s; collisions {drv.collisions}")
+            final = (
+                f"ttc-assist drive: robot {'stopped' if sp is not None and sp < STOPPED_V else 'stopping'} "
+                f"at ({o.x:.2f}, {o.y:.2f}), v {o.v:+.3f} m/s; collisions {drv.collisions}"
+            )
         else:
             final = "ttc-assist drive: no odometry was received"
     finally:

@@ -86,9 +86,14 @@ class LiveBridge:
         self.watcher = ParamWatcher(self.bus, config, period_s=1.0)
         self.ctx = foxglove.Context()
         try:
-            self.server = foxglove.start_server(name=f"ttc-assist {self.ns}", host=host, port=port,
-                                                capabilities=[Capability.Parameters],
-                                                server_listener=_listener_class()(self), context=self.ctx)
+            self.server = foxglove.start_server(
+                name=f"ttc-assist {self.ns}",
+                host=host,
+                port=port,
+                capabilities=[Capability.Parameters],
+                server_listener=_listener_class()(self),
+                context=self.ctx,
+            )
         except Exception as e:  # the SDK raises its own error type for bind failures
             self.bus.close()
             raise BridgeError(f"cannot serve Foxglove WebSocket on {host}:{port}: {e}") from None
@@ -165,8 +170,11 @@ class LiveBridge:
                     print(f"ttc-assist view: receiving from {self.ns}", file=self.out, flush=True)
             elif now - last_data > IDLE_WARN_S and receiving is not False:
                 receiving = False
-                print(f"ttc-assist view: no data from {self.ns} for {IDLE_WARN_S:g} s (is the system up?)",
-                      file=self.out, flush=True)
+                print(
+                    f"ttc-assist view: no data from {self.ns} for {IDLE_WARN_S:g} s (is the system up?)",
+                    file=self.out,
+                    flush=True,
+                )
             if self.watcher.version != seen_version and self.watcher.latest:
                 seen_version = self.watcher.version
                 doc = self.watcher.latest
@@ -190,15 +198,22 @@ class LiveBridge:
         self.bus.close()
 
 
-def serve(config, *, host: str, port: int, out=sys.stderr, parent_pid: int | None = None, layout: str | None = None) -> int:
+def serve(
+    config, *, host: str, port: int, out=sys.stderr, parent_pid: int | None = None, layout: str | None = None
+) -> int:
     """``ttc-assist view``: serve until SIGINT/SIGTERM (or the parent process dies)."""
     flag = {"stop": False}
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: flag.update(stop=True))
     bridge = LiveBridge(config, host=host, port=port, out=out)
-    print(f"ttc-assist view: Foxglove WebSocket server on {bridge.url} for {config.system.namespace} "
-          f"(Foxglove: Open connection -> Foxglove WebSocket -> {bridge.url}"
-          + (f"; layout: {layout}" if layout else "") + "); Ctrl-C stops", file=out, flush=True)
+    print(
+        f"ttc-assist view: Foxglove WebSocket server on {bridge.url} for {config.system.namespace} "
+        f"(Foxglove: Open connection -> Foxglove WebSocket -> {bridge.url}"
+        + (f"; layout: {layout}" if layout else "")
+        + "); Ctrl-C stops",
+        file=out,
+        flush=True,
+    )
 
     def stop() -> bool:
         return flag["stop"] or (parent_pid is not None and os.getppid() != parent_pid)

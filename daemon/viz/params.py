@@ -85,8 +85,9 @@ def set_param(bus, config, dotted: str, literal: str, timeout_s: float = QUERY_T
     as the node reports it.  Raises :class:`ParamError` with the node's reason when refused or
     when nobody answers; ``ValueError`` for a malformed name."""
     section, name = split_key(dotted)
-    replies = bus.get(f"{config.system.namespace}/*/config/{section}/{name}", payload=literal.encode(),
-                      timeout_s=timeout_s)
+    replies = bus.get(
+        f"{config.system.namespace}/*/config/{section}/{name}", payload=literal.encode(), timeout_s=timeout_s
+    )
     errors = [e.decode(errors="replace") for e in getattr(replies, "errors", [])]
     if errors:
         raise ParamError("; ".join(errors))

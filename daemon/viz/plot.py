@@ -75,24 +75,41 @@ def recording_to_trace(path):
             cols[dst] = vals[idx]
 
     pick("/robot/odom", {"x": "x", "y": "y", "theta": "theta", "v": "v", "omega": "omega", "collided": "collided"})
-    pick("/device/state", {"v_cmd": "v_cmd", "omega_cmd": "omega_cmd", "f_cmd_v": "f_cmd_v",
-                           "f_cmd_omega": "f_cmd_omega", "f_op_v": "f_op_v", "f_op_omega": "f_op_omega"})
+    pick(
+        "/device/state",
+        {
+            "v_cmd": "v_cmd",
+            "omega_cmd": "omega_cmd",
+            "f_cmd_v": "f_cmd_v",
+            "f_cmd_omega": "f_cmd_omega",
+            "f_op_v": "f_op_v",
+            "f_op_omega": "f_op_omega",
+        },
+    )
     pick("/assist/force", {"case": "case", "ttc": "ttc"}, default=math.inf)  # ttc null = +inf
     cols["case"] = cols["case"].astype(int)
     cols["collided"] = cols["collided"] > 0.5
     cols["f_hand_v"], cols["f_hand_omega"] = cols["f_op_v"], cols["f_op_omega"]
     cols["clearance"] = np.full(n, np.nan)
-    events = [{"t": (lt - t0) * 1e-9, "kind": d.get("kind"), "x": d.get("x"), "y": d.get("y")}
-              for lt, d in s["/robot/event"] if d.get("kind")]
+    events = [
+        {"t": (lt - t0) * 1e-9, "kind": d.get("kind"), "x": d.get("x"), "y": d.get("y")}
+        for lt, d in s["/robot/event"]
+        if d.get("kind")
+    ]
     methods = [d.get("method") for _lt, d in s["/assist/force"] if d.get("state") == "ok"]
     method = max(set(methods), key=methods.count) if methods else meta.get("method", "none")
     if method not in ("proposed", "conventional", "none"):
         method = "none"
     T_th = _t_th(meta, s)
-    trace_meta = {"subject": meta.get("subject") or ("live" if meta.get("source") == "real" else Path(path).stem),
-                  "method": method, "world": meta.get("world") or "course", "T_th": T_th,
-                  "seed": int(meta["seed"]) if str(meta.get("seed", "")).lstrip("-").isdigit() else 0,
-                  "source": meta.get("source", "?"), "recording": str(path)}
+    trace_meta = {
+        "subject": meta.get("subject") or ("live" if meta.get("source") == "real" else Path(path).stem),
+        "method": method,
+        "world": meta.get("world") or "course",
+        "T_th": T_th,
+        "seed": int(meta["seed"]) if str(meta.get("seed", "")).lstrip("-").isdigit() else 0,
+        "source": meta.get("source", "?"),
+        "recording": str(path),
+    }
     if meta.get("latency_ms"):
         try:
             trace_meta["latency_ms"] = float(meta["latency_ms"])

@@ -67,8 +67,17 @@ class McapRecorder:
     previous one is raised to it, so log times never decrease.
     """
 
-    def __init__(self, path, config, *, source: str, stamp_offset_ns: int = 0, metadata: dict | None = None,
-                 world=None, compression: str = "zstd"):
+    def __init__(
+        self,
+        path,
+        config,
+        *,
+        source: str,
+        stamp_offset_ns: int = 0,
+        metadata: dict | None = None,
+        world=None,
+        compression: str = "zstd",
+    ):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -91,10 +100,15 @@ class McapRecorder:
         self._last_log = 0
         self._last_flush: int | None = None  # log time of the last flush
         self._closed = False
-        meta = {"namespace": config.system.namespace, "world": str(config.robot.world),
-                "method": config.assist.method, "T_th": repr(float(config.proposed.T_th)), "source": source,
-                "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                "ttc_assist": _version()}
+        meta = {
+            "namespace": config.system.namespace,
+            "world": str(config.robot.world),
+            "method": config.assist.method,
+            "T_th": repr(float(config.proposed.T_th)),
+            "source": source,
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "ttc_assist": _version(),
+        }
         try:
             from daemon.config import to_toml
 
@@ -118,9 +132,12 @@ class McapRecorder:
             k = (spec.schema_name, spec.schema_encoding, spec.schema_data)
             sid = self._schemas.get(k)
             if sid is None:
-                sid = self._schemas[k] = self._w.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_data)
-        cid = self._channels[topic] = self._w.register_channel(topic, spec.message_encoding, sid,
-                                                               {"source": spec.source})
+                sid = self._schemas[k] = self._w.register_schema(
+                    spec.schema_name, spec.schema_encoding, spec.schema_data
+                )
+        cid = self._channels[topic] = self._w.register_channel(
+            topic, spec.message_encoding, sid, {"source": spec.source}
+        )
         return cid
 
     def write(self, outs: list[Out]) -> None:
@@ -173,8 +190,13 @@ class McapRecorder:
                 self._w.finish()
             finally:
                 self._fh.close()
-        return {"path": str(self.path), "messages": self.messages, "counts": dict(sorted(self.counts.items())),
-                "rejected": dict(self.converter.rejected), "bytes": self.path.stat().st_size if self.path.exists() else 0}
+        return {
+            "path": str(self.path),
+            "messages": self.messages,
+            "counts": dict(sorted(self.counts.items())),
+            "rejected": dict(self.converter.rejected),
+            "bytes": self.path.stat().st_size if self.path.exists() else 0,
+        }
 
     def __enter__(self):
         return self
@@ -204,8 +226,10 @@ def read_messages(path, topics) -> tuple[dict, list[tuple[str, str, int, bytes]]
         with open(path, "rb") as fh:
             reader = make_reader(fh)
             meta = next((dict(md.metadata) for md in reader.iter_metadata() if md.name == METADATA_NAME), {})
-            rows = [(ch.topic, ch.message_encoding, m.log_time, m.data)
-                    for _s, ch, m in reader.iter_messages(topics=sorted(want), log_time_order=True)]
+            rows = [
+                (ch.topic, ch.message_encoding, m.log_time, m.data)
+                for _s, ch, m in reader.iter_messages(topics=sorted(want), log_time_order=True)
+            ]
         return meta, rows, True
     except Exception as e:  # McapError kinds; a cut file gives struct/zstd/EOF errors
         if type(e).__name__ == "InvalidMagic":
@@ -250,8 +274,10 @@ def _fmt_bytes(n: float) -> str:
 
 
 def format_summary(summary: dict, duration_s: float) -> str:
-    lines = [f"ttc-assist record: wrote {summary['path']}: {summary['messages']} messages in {duration_s:.1f} s, "
-             f"{_fmt_bytes(summary['bytes'])}"]
+    lines = [
+        f"ttc-assist record: wrote {summary['path']}: {summary['messages']} messages in {duration_s:.1f} s, "
+        f"{_fmt_bytes(summary['bytes'])}"
+    ]
     for topic, n in summary["counts"].items():
         lines.append(f"  {topic:<18} {n:>7}")
     if summary.get("rejected"):
@@ -275,8 +301,10 @@ class _Progress:
             return
         self._last = elapsed
         c = rec.counts
-        what = (f"{rec.messages} msgs (scan {c.get('/scan', 0)}, odom {c.get('/robot/odom', 0)}, "
-                f"force {c.get('/assist/force', 0)}, device {c.get('/device/state', 0)})")
+        what = (
+            f"{rec.messages} msgs (scan {c.get('/scan', 0)}, odom {c.get('/robot/odom', 0)}, "
+            f"force {c.get('/assist/force', 0)}, device {c.get('/device/state', 0)})"
+        )
         if self.duration:
             frac = min(1.0, elapsed / self.duration)
             bar = "#" * int(24 * frac)
@@ -320,10 +348,13 @@ def record_live(config, path, *, duration_s: float | None = None, out=sys.stderr
         inbox = bus.inbox(f"{ns}/**", size=INBOX_SIZE)
         rec.start(time.time_ns())
         alive = sorted(k.rsplit("/", 1)[-1] for k in bus.liveliness_get(f"{ns}/alive/*", timeout_s=1.0))
-        print(f"ttc-assist record: recording {ns} into {rec.path}"
-              + (f" for {duration_s:g} s" if duration_s else " (Ctrl-C stops)")
-              + (f"; nodes up: {', '.join(alive)}" if alive else "; no node is up yet (recording anyway)"),
-              file=out, flush=True)
+        print(
+            f"ttc-assist record: recording {ns} into {rec.path}"
+            + (f" for {duration_s:g} s" if duration_s else " (Ctrl-C stops)")
+            + (f"; nodes up: {', '.join(alive)}" if alive else "; no node is up yet (recording anyway)"),
+            file=out,
+            flush=True,
+        )
         watcher = ParamWatcher(bus, config).start()
         seen_version = 0
         t0 = time.monotonic()
@@ -371,8 +402,14 @@ class VirtualRecording:
         self.system = system
         self.ns = cfg.system.namespace
         meta = {"seed": system.seed, **(metadata or {})}
-        self.recorder = McapRecorder(path, cfg, source="virtual", stamp_offset_ns=0, metadata=meta,
-                                     world=world if world is not None else _system_world(system))
+        self.recorder = McapRecorder(
+            path,
+            cfg,
+            source="virtual",
+            stamp_offset_ns=0,
+            metadata=meta,
+            world=world if world is not None else _system_world(system),
+        )
         self._bus = system.bus()
         self._inbox = self._bus.inbox(f"{self.ns}/**", size=INBOX_SIZE)
         now = system.now_ns
