@@ -77,19 +77,32 @@ def test_no_force_unless_moving_forward(v):
     assert out.f_v == 0.0 and out.case == 0
 
 
-def test_obstacle_behind_the_predicted_position_does_not_push():
-    # a point 0.5 m behind the predicted position (at x = 0.2), outside the +-alpha cone
-    out = ConventionalAssist().step(np.array([[0.2, 0.0]]), 0.4, 0.0, DT)
-    assert out.f_v == 0.0
+def test_obstacle_beside_and_behind_the_robot_does_not_push():
+    # left arc of radius 1 m: predicted position (sin 0.7, 1 - cos 0.7) = (0.644, 0.235); the
+    # point (-0.03, 0.3) is within D_p of it (0.677 m) but 95 deg off the robot's direction of
+    # travel (> alpha = 90 deg); mirrored to the front, (0.03, 0.3), it pushes
+    behind, ahead = np.array([[-0.03, 0.3]]), np.array([[0.03, 0.3]])
+    assert ConventionalAssist().step(behind, 0.4, 0.4, DT).f_v == 0.0
+    ds = math.hypot(0.03 - math.sin(0.7), 0.3 - (1 - math.cos(0.7)))
+    assert ConventionalAssist().step(ahead, 0.4, 0.4, DT).f_v == pytest.approx(-K_P * 0.7 * (0.7 - ds))
+
+
+def test_a_wall_the_predicted_position_has_passed_still_pushes():
+    # wall 0.5 m ahead of the centre, predicted position 0.7 m ahead: ds = 0.2 m beyond it
+    out = ConventionalAssist().step(scenes.scene(scenes.segment(0.5, -1, 0.5, 1)), 0.4, 0.0, DT)
+    assert out.f_v == pytest.approx(-K_P * 0.7 * (0.7 - 0.2))
 
 
 def test_prediction_follows_the_commanded_arc():
     x, y, heading = predicted_pose(0.4, 0.4, 0.7)  # radius 1 m, left
     assert (x, y, heading) == pytest.approx((math.sin(0.7), 1 - math.cos(0.7), 0.7))
-    # an obstacle at the predicted point of a left arc pushes; mirrored to the right, it does not
+    # an obstacle 0.1 m beyond the predicted point of a left arc: ds = 0.1; commanding the right
+    # arc instead, the predicted point is (x, -y) and ds is the distance to that
     pt = np.array([[x + 0.1 * math.cos(0.7), y + 0.1 * math.sin(0.7)]])
     assert ConventionalAssist().step(pt, 0.4, 0.4, DT).f_v == pytest.approx(-K_P * 0.7 * 0.6)
-    assert ConventionalAssist().step(pt * [1, -1], 0.4, 0.4, DT).f_v == 0.0
+    ds_right = math.hypot(pt[0, 0] - x, pt[0, 1] + y)
+    assert ds_right > 0.5
+    assert ConventionalAssist().step(pt, 0.4, -0.4, DT).f_v == pytest.approx(-K_P * 0.7 * (0.7 - ds_right))
 
 
 def test_force_saturates_at_device_limit():
@@ -103,13 +116,14 @@ def test_no_assist_reports_ttc_and_no_force():
 
 
 @pytest.mark.parametrize("bearing, pushes", [(1.2, True), (1.5, True), (1.65, False), (2.5, False)])
-def test_detection_angle_alpha_around_the_predicted_direction(bearing, pushes):
-    # going straight, the predicted position is (0.7, 0) heading 0; a point 0.3 m from it at
-    # bearing b pushes iff |b| <= alpha = pi/2, with f = K_p L_p (D_p - 0.3) (eq. 11)
+def test_detection_angle_alpha_around_the_robots_direction(bearing, pushes):
+    # L_p = 0.3: predicted position (0.3, 0); a point 0.3 m from the robot at bearing b is
+    # ds = 0.6 sin(b / 2) < D_p from it and pushes iff |b| <= alpha = pi/2 (eq. 11)
     for side in (1, -1):
-        pt = np.array([[0.7 + 0.3 * math.cos(bearing), side * 0.3 * math.sin(bearing)]])
-        f_v = ConventionalAssist().step(pt, 0.4, 0.0, DT).f_v
-        assert f_v == (pytest.approx(-K_P * 0.7 * 0.4) if pushes else 0.0)
+        pt = np.array([[0.3 * math.cos(bearing), side * 0.3 * math.sin(bearing)]])
+        f_v = ConventionalAssist(L_p=0.3).step(pt, 0.4, 0.0, DT).f_v
+        ds = 0.6 * math.sin(bearing / 2)
+        assert f_v == (pytest.approx(-K_P * 0.3 * (0.7 - ds)) if pushes else 0.0)
 
 
 def test_each_obstacle_counts_once_at_its_closest_point():

@@ -1,8 +1,8 @@
 """The conventional force assist (Kuiper et al.; paper section III, eq. 11-13).
 
 The robot's position is predicted L_p ahead along the currently commanded arc.  Every
-obstacle within D_p of that predicted position and within +-alpha of the predicted direction
-of travel pushes back with K_p * L_p * (D_p - ds_i) (eq. 11); the forces add up (eq. 12) and
+obstacle within D_p of that predicted position and within +-alpha of the robot's direction of
+travel pushes back with K_p * L_p * (D_p - ds_i) (eq. 11); the forces add up (eq. 12) and
 oppose forward motion; no angular force (eq. 13).
 
 Interpretations (docs/interpretation.md):
@@ -11,9 +11,10 @@ Interpretations (docs/interpretation.md):
   farther apart than ``cluster_gap``; ds_i is the distance from the predicted position to the
   closest point of cluster i.  Summing over raw points would make the force grow with the
   LRF's angular resolution.
-* theta_pp_i is the angle between the predicted direction of travel (the tangent of the arc
-  at the predicted position) and the direction from the predicted position to that closest
-  point: obstacles behind the predicted position do not push.
+* theta_pp_i is the angle, seen from the robot, between its direction of travel (x) and that
+  closest point ("when the obstacle is located within a detection angle alpha of the mobile
+  robot"): with alpha = pi/2 obstacles behind the robot do not push, and a wall the predicted
+  position has already passed still does.
 * Only while the commanded v > 0 ("only when the mobile robot tends to move toward
   obstacles"); reversing or turning on the spot gets no force.
 """
@@ -122,7 +123,7 @@ def obstacle_forces(points: np.ndarray, v: float, omega: float, p: ConventionalP
     """
     if not v > 0.0 or points.shape[0] == 0:
         return np.zeros(0)
-    px, py, heading = predicted_pose(v, omega, p.L_p)
+    px, py, _heading = predicted_pose(v, omega, p.L_p)
     rel = points - (px, py)
     ds = np.hypot(rel[:, 0], rel[:, 1])
     starts = cluster_starts(points, p.cluster_gap)
@@ -132,8 +133,7 @@ def obstacle_forces(points: np.ndarray, v: float, omega: float, p: ConventionalP
     is_closest = ds == ds_min[cluster_of]
     closest = np.zeros(starts.shape[0], dtype=int)
     closest[cluster_of[is_closest][::-1]] = np.flatnonzero(is_closest)[::-1]
-    bearing = np.arctan2(rel[closest, 1], rel[closest, 0]) - heading
-    theta_pp = np.abs(np.mod(bearing + math.pi, 2.0 * math.pi) - math.pi)
+    theta_pp = np.abs(np.arctan2(points[closest, 1], points[closest, 0]))  # from the robot's x axis
     active = (ds_min <= p.D_p) & (theta_pp <= p.alpha)  # eq. 11, its condition
     return np.where(active, p.K_p * p.L_p * (p.D_p - ds_min), 0.0)  # eq. 11
 
