@@ -28,6 +28,7 @@ RECORD_PERIOD_S = 0.01
 CLEARANCE_PERIOD_S = 0.1  # clearance is a full footprint-vs-world distance: sampled at 10 Hz
 TIME_LIMIT_S = 240.0
 SWEEP_LINKS = ("robot/scan", "assist/force")  # "one-way on the scan and force links"
+PAIRS = (("proposed", "conventional"), ("proposed", "none"), ("conventional", "none"))
 NOT_TESTED = ("n_samples", "duration_s", "t_start_s", "t_finish_s", "collision_events", "path_xy_m")
 
 
@@ -74,7 +75,9 @@ def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tupl
 
     cfg = config_mod.load(config_path, [*base_overrides, *spec.overrides()])
     system = VirtualSystem(cfg, seed=spec.seed)
-    rec = system.recorder(RECORD_PERIOD_S)
+    op = system.device.operator
+    rec = system.recorder(RECORD_PERIOD_S, extra={  # the subject's own counts (simulation truth)
+        "pullbacks": lambda s: float(op.backoffs), "stuck_pullbacks": lambda s: float(op.stuck_backoffs)})
     r = cfg.robot
     clear_t, clear_v = [], []
 
@@ -101,10 +104,11 @@ def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tupl
     clear[idx] = clear_v
     columns = {**data, "collided": data["in_contact"] > 0.5, "clearance": clear, "case": data["case"].astype(int)}
     meta = {"subject": spec.subject, "method": spec.method, "world": cfg.robot.world, "T_th": cfg.proposed.T_th,
-            "seed": spec.seed, "latency_ms": spec.latency_ms, "compensation": cfg.assist.latency_compensation
+            "seed": spec.seed, "latency_ms": spec.latency_ms, "time_limit_s": spec.time_limit_s, "compensation": cfg.assist.latency_compensation
             if hasattr(cfg.assist, "latency_compensation") else False,
             "sim_s": result.simulated_s, "wall_s": result.wall_s}
-    return RunTrace.from_columns(meta, columns, events_from(data))
+    extra = {k: data[k] for k in ("pullbacks", "stuck_pullbacks")}
+    return RunTrace.from_columns(meta, columns, events_from(data), extra)
 
 
 def _simulate_star(args):
@@ -158,17 +162,38 @@ def run_experiment(config, config_path, base_overrides, *, methods, subjects, ou
     written = [out_dir / "metrics.csv"]
     base_rows = [r for r, tr in zip(rows, traces) if tr.meta["latency_ms"] == delays[0] and not tr.meta["compensation"]]
     base_traces = [tr for tr in traces if tr.meta["latency_ms"] == delays[0] and not tr.meta["compensation"]]
-    tests = {}
-    if "proposed" in methods and "conventional" in methods:
-        tests = stats.paired_tests(base_rows, [k for k in METRIC_KEYS if k in base_rows[0] and k not in NOT_TESTED])
+    keys = [k for k in METRIC_KEYS if k in base_rows[0] and k not in NOT_TESTED]
+    pairs = [(a, b) for a, b in PAIRS if a in methods and b in methods]
+    all_tests = {f"{a} vs {b}": stats.paired_tests(base_rows, keys, a, b) for a, b in pairs}
+    tests = all_tests.get("proposed vs conventional", next(iter(all_tests.values()), {}))
     md = tables.summary_markdown(base_rows, tests or None)
+    md += "\n" + arms_markdown(base_rows, all_tests)
     if sweep:
         md += "\n\n" + sweep_markdown(rows)
         written.append(figures.plot_sweep(rows, out_dir / "sweep.png"))
     (out_dir / "summary.md").write_text(md)
     written.append(out_dir / "summary.md")
     written += figures.plot_experiment(base_rows, base_traces, world, tests or None, out_dir)
-    return {"rows": rows, "tests": tests, "written": written, "traces": traces}
+    return {"rows": rows, "tests": tests, "all_tests": all_tests, "written": written, "traces": traces}
+
+
+def arms_markdown(rows: list[dict], all_tests: dict) -> str:
+    """Per method: runs, completed, runs with a collision; then every further pair's tests and
+    what the population size can detect."""
+    from daemon.report import stats, tables
+
+    lines = ["## Arms", "", "| method | runs | completed | runs with a collision | collisions (total) |",
+             "| --- | --- | --- | --- | --- |"]
+    for m in tables.method_order(r["method"] for r in rows):
+        sel = [r for r in rows if r["method"] == m]
+        lines.append(f"| {m} | {len(sel)} | {sum(bool(r['completed']) for r in sel)} | "
+                     f"{sum(r['collisions'] > 0 for r in sel)} | {sum(r['collisions'] for r in sel)} |")
+    n = len({r["subject"] for r in rows})
+    lines += ["", f"Power: {stats.power_note(n)}.", ""]
+    for name, tests in all_tests.items():
+        if name != "proposed vs conventional":
+            lines += [f"## Paired tests: {name} (per subject)", "", tables.significance_table(tests), ""]
+    return "\n".join(lines)
 
 
 def sweep_markdown(rows: list[dict]) -> str:

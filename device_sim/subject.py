@@ -114,7 +114,8 @@ class SimulatedOperator:
         self.progress_mark = (0.0, 0.0)  # course progress and when it was last seen to grow
         self.back: list | None = None  # pull-back episode: [start s, turn start s, turn rad/s]
         self.last_ahead = (math.inf, 0)  # judged free distance ahead at the last look, its time
-        self.backoffs = 0
+        self.backoffs = 0  # pull-back episodes: scared by the view, or ...
+        self.stuck_backoffs = 0  # ... (of those) stuck: the robot did not get on
         self.surprises = 0
         self.done = False
 
@@ -197,8 +198,10 @@ class SimulatedOperator:
         p = self.params
         t = t_ns * 1e-9
         if self.back is None:
-            if not ((p.panic_dist > 0.0 and ahead < p.panic_dist) or self.stuck(t)):
+            scared = p.panic_dist > 0.0 and ahead < p.panic_dist
+            if not (scared or self.stuck(t)):
                 return None
+            self.stuck_backoffs += not scared
             left = float(np.mean(np.minimum(free[cands > 0], OPEN_M)))
             right = float(np.mean(np.minimum(free[cands < 0], OPEN_M)))
             side = course_dir if abs(course_dir) > STRAIGHT_RAD else left - right

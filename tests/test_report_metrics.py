@@ -133,3 +133,18 @@ def test_experiment_rows():
     rows = experiment_rows([hand_trace(), hand_trace(meta={"method": "conventional", "latency_ms": 50})])
     assert [r["method"] for r in rows] == ["proposed", "conventional"]
     assert rows[1]["latency_ms"] == 50
+
+
+def test_force_against_the_assist_censored_time_and_pullbacks():
+    m = run_metrics(hand_trace())
+    # f_v: hand +1 N against -2 N for 1 s; f_omega: hand -0.25 N against +1.5 N for 2 s, with -0.5 N for 1 s
+    assert m["against_assist_Ns"] == 1.0 + 0.5
+    assert m["time_censored_s"] == m["time_s"] == 7.25
+    assert math.isnan(m["pullbacks"]) and math.isnan(m["reversals_other"])  # no subject counts recorded
+    unfinished = [{"t": 1.0, "kind": "start_line", "x": 0.25, "y": 0}]
+    u = run_metrics(hand_trace(events=unfinished, meta={"time_limit_s": 60.0}))
+    assert not u["completed"] and math.isnan(u["time_s"]) and u["time_censored_s"] == 59.0
+    counts = {"pullbacks": np.where(np.arange(N) > 300, 1.0, 0.0), "stuck_pullbacks": np.zeros(N)}
+    tr = hand_trace()
+    p = run_metrics(RunTrace.from_columns(tr.meta, {k: getattr(tr, k) for k in ARRAY_FIELDS}, tr.events, counts))
+    assert (p["pullbacks"], p["stuck_pullbacks"], p["reversals_other"]) == (1.0, 0.0, 0.0)

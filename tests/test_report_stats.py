@@ -92,3 +92,23 @@ def test_nan_repeats_exclusion_and_direction():
     # other method names
     res = paired_tests(rows, ["time_s"], a="none", b="proposed")["time_s"]
     assert res["subjects"] == ["A"] and res["a"] == "none"
+
+
+def test_bootstrap_interval_effect_sizes_and_power():
+    from daemon.report.stats import bootstrap_ci, power_note, rank_biserial
+
+    rng = np.random.default_rng(3)
+    d = rng.normal(1.0, 1.0, 40)
+    lo, hi = bootstrap_ci(d)
+    assert lo < d.mean() < hi and (lo, hi) == bootstrap_ci(d)  # seeded: the same interval
+    se = d.std(ddof=1) / math.sqrt(d.size)
+    assert hi - lo == pytest.approx(2 * 1.96 * se, rel=0.15)  # close to the normal interval
+    assert math.isnan(bootstrap_ci(np.array([1.0]))[0])
+    assert rank_biserial(np.array([1.0, 2.0, 3.0])) == 1.0
+    assert rank_biserial(np.array([-1.0, 2.0, 0.0])) == pytest.approx((2 - 1) / 3)
+    rows = rows_from("time_s", [10, 12, 9, 11, 13], [11, 14, 10, 12, 16], subjects=list("ABCDE"))
+    r = paired_tests(rows, ["time_s"])["time_s"]
+    diffs = np.array([-1, -2, -1, -1, -3], float)
+    assert r["dz"] == pytest.approx(diffs.mean() / diffs.std(ddof=1))
+    assert r["rank_biserial"] == -1.0 and r["ci_high"] < 0
+    assert "|dz| >= 0.89" in power_note(10) and "|dz| >= 0.28" in power_note(100)

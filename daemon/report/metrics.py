@@ -28,6 +28,15 @@ duration is ``t_{n-1} - t_0``.
 - ``peak_abs_f_v`` / ``peak_abs_f_omega``: ``max |f_cmd_*|`` over all samples.
 - ``effort_Ns``: ``∫ (|f_hand_v| + |f_hand_omega|) dt`` (zero-order hold), N·s.
 - ``path_m``: ``∫ |v| dt`` (zero-order hold); ``path_xy_m``: polyline length of (x, y).
+- ``time_censored_s``: ``time_s`` when completed, else the run's time limit minus ``t_start_s``
+  (or the whole limit): a lower bound on the unfinished run's time (right-censored), so an
+  unfinished run counts as at least as slow as the limit instead of being dropped.
+- ``against_assist_Ns``: ``∫ Σ_axes max(0, −f_hand·sign(f_cmd)) dt``: the hand force the subject
+  spent against the assist's force (axis by axis, only while a force is commanded), N·s.
+- ``pullbacks`` / ``stuck_pullbacks``: the simulated subject's pull-back episodes and, of those,
+  the ones started because the robot was stuck (from the ``extra`` columns of the same names,
+  NaN when absent); ``reversals_other`` = ``reversals_cmd − pullbacks`` (clipped at 0): reversals
+  of the command the subject did not mean (e.g. the assist pushing the handle past zero).
 - ``n_samples``, ``duration_s``.
 
 NaN in a force or velocity sample propagates into its integral (it flags broken data).
@@ -53,6 +62,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "case1_s", "case2_s",
     "mean_abs_f_v", "peak_abs_f_v", "mean_abs_f_omega", "peak_abs_f_omega",
     "effort_Ns", "path_m", "path_xy_m",
+    "time_censored_s", "against_assist_Ns", "pullbacks", "stuck_pullbacks", "reversals_other",
     "n_samples", "duration_s",
 )
 #: Human-readable names with units (tables, axis labels).
@@ -67,6 +77,9 @@ METRIC_LABELS: dict[str, str] = {
     "mean_abs_f_omega": "mean |f_ω cmd| [N]", "peak_abs_f_omega": "peak |f_ω cmd| [N]",
     "effort_Ns": "hand effort [N·s]", "path_m": "path ∫|v|dt [m]", "path_xy_m": "path (x, y) [m]",
     "n_samples": "samples [-]", "duration_s": "duration [s]",
+    "time_censored_s": "time, unfinished = limit [s]", "against_assist_Ns": "force against the assist [N·s]",
+    "pullbacks": "pull-backs [-]", "stuck_pullbacks": "stuck pull-backs [-]",
+    "reversals_other": "other reversals of v_cmd [-]",
 }
 #: Metrics for which a larger value is better (all others: smaller is better).
 HIGHER_IS_BETTER: frozenset[str] = frozenset({"completed", "min_clearance_m", "min_ttc_s"})
@@ -164,10 +177,33 @@ def run_metrics(trace: RunTrace, *, reversal_eps: float = 0.01) -> dict:
         "effort_Ns": float(np.sum(w * (np.abs(trace.f_hand_v) + np.abs(trace.f_hand_omega)))),
         "path_m": float(np.sum(w * np.abs(trace.v))),
         "path_xy_m": float(np.sum(np.hypot(np.diff(trace.x), np.diff(trace.y)))),
+        "time_censored_s": float(t_finish - t_start) if completed else _censored(trace, t_start),
+        "against_assist_Ns": float(np.sum(w * (_against(trace.f_hand_v, trace.f_cmd_v)
+                                               + _against(trace.f_hand_omega, trace.f_cmd_omega)))),
+        "pullbacks": _last(trace.extra.get("pullbacks")),
+        "stuck_pullbacks": _last(trace.extra.get("stuck_pullbacks")),
         "n_samples": int(t.size),
         "duration_s": duration,
     })
+    out["reversals_other"] = (max(0.0, out["reversals_cmd"] - out["pullbacks"])
+                              if math.isfinite(out["pullbacks"]) else math.nan)
     return out
+
+
+def _against(f_hand: np.ndarray, f_cmd: np.ndarray) -> np.ndarray:
+    """Per sample, the hand force opposing the commanded force (0 where no force is commanded)."""
+    return np.maximum(0.0, -np.asarray(f_hand) * np.sign(f_cmd))
+
+
+def _last(col) -> float:
+    return float(col[-1]) if col is not None and len(col) else math.nan
+
+
+def _censored(trace: RunTrace, t_start: float) -> float:
+    limit = trace.meta.get("time_limit_s")
+    if limit is None:
+        return math.nan
+    return float(limit) - (t_start if math.isfinite(t_start) else 0.0)
 
 
 def experiment_rows(traces: Iterable[RunTrace], *, reversal_eps: float = 0.01) -> list[dict]:

@@ -17,7 +17,16 @@
   both p-values 1.0 by convention, no test run (note says so); constant non-zero differences
   (sd 0) → the t-test's p is what scipy returns (0.0) with a note;
 - ``p`` = the Wilcoxon p-value (the primary test: the metrics are counts and skewed times);
-  ``significant`` = ``p < alpha``.
+  ``significant`` = ``p < alpha``;
+- ``ci_low``/``ci_high``: percentile bootstrap 95 % interval of the mean paired difference
+  (``BOOTSTRAP_N`` resamples of the subjects with replacement, seeded: the same data give the
+  same interval); NaN for n < 2;
+- effect sizes: ``dz`` = mean(d)/sd(d) (Cohen's d for paired data; NaN when sd = 0) and
+  ``rank_biserial`` = (Σ ranks of positive d − Σ ranks of negative d)/Σ ranks, zeros dropped
+  (the matched-pairs rank-biserial correlation that goes with the Wilcoxon test, −1..1);
+- :func:`power_note`: the smallest standardised paired effect |dz| that a two-sided paired test
+  at ``alpha`` detects with 80 % power for this n (normal approximation,
+  ``(z_{1-α/2} + z_{0.8})/√n``): a statement of what the population size can show.
 """
 
 from __future__ import annotations
@@ -30,6 +39,37 @@ import numpy as np
 from scipy import stats as _st
 
 from .metrics import HIGHER_IS_BETTER
+
+BOOTSTRAP_N = 4000
+BOOTSTRAP_SEED = 15
+
+
+def bootstrap_ci(d: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of mean(d) over resampled subjects (seeded)."""
+    if d.size < 2:
+        return math.nan, math.nan
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    means = d[rng.integers(0, d.size, size=(BOOTSTRAP_N, d.size))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def rank_biserial(d: np.ndarray) -> float:
+    """Matched-pairs rank-biserial correlation of the differences (zeros dropped)."""
+    nz = d[d != 0]
+    if nz.size == 0:
+        return math.nan
+    ranks = _st.rankdata(np.abs(nz))
+    return float((ranks[nz > 0].sum() - ranks[nz < 0].sum()) / ranks.sum())
+
+
+def power_note(n: int, alpha: float = 0.05, power: float = 0.8) -> str:
+    """What a paired test on n subjects can detect (see the module doc)."""
+    if n < 2:
+        return f"n = {n}: no test"
+    dz = (_st.norm.ppf(1 - alpha / 2) + _st.norm.ppf(power)) / math.sqrt(n)
+    return (f"with n = {n} paired subjects a two-sided test at alpha = {alpha:g} has {power:.0%} power "
+            f"only for standardised effects |dz| >= {dz:.2f}")
 
 
 def _value(v) -> float:
@@ -103,6 +143,7 @@ def paired_test(a_vals: Mapping[str, float], b_vals: Mapping[str, float], *, met
             notes.append(f"Wilcoxon dropped {n_zero} zero difference(s)")
         notes += [f"wilcoxon: {m}" for m in w_msgs] + [f"t-test: {m}" for m in t_msgs]
     higher = metric in HIGHER_IS_BETTER
+    ci = bootstrap_ci(d)
     lt, eq, gt = int(np.sum(d < 0)), int(np.sum(d == 0)), int(np.sum(d > 0))
     return {
         "metric": metric, "a": a, "b": b, "n": n,
@@ -116,6 +157,9 @@ def paired_test(a_vals: Mapping[str, float], b_vals: Mapping[str, float], *, met
         "wilcoxon_stat": w_stat, "wilcoxon_p": w_p,
         "ttest_stat": t_stat, "ttest_p": t_p,
         "p": w_p, "alpha": alpha,
+        "ci_low": ci[0], "ci_high": ci[1],
+        "dz": mean_d / sd_d if n >= 2 and sd_d > 0 else math.nan,
+        "rank_biserial": rank_biserial(d),
         "significant": bool(math.isfinite(w_p) and w_p < alpha),
         "notes": notes,
     }

@@ -189,6 +189,7 @@ def significance_table(tests: Mapping[str, Mapping]) -> str:
     a, b = first.get("a", "proposed"), first.get("b", "conventional")
     alpha = first.get("alpha", 0.05)
     header = ["Metric", "n", f"{a} better / equal / worse", f"mean {a}", f"mean {b}",
+              f"mean {a} − {b} [95 % bootstrap CI]", "dz", "rank-biserial r",
               "Wilcoxon p", "t-test p", f"significant (p < {alpha:g})", "notes"]
     body = []
     for met, r in tests.items():
@@ -196,13 +197,15 @@ def significance_table(tests: Mapping[str, Mapping]) -> str:
             METRIC_LABELS.get(met, met), str(r["n"]),
             f"{r['a_better']} / {r['a_eq_b']} / {r['a_worse']}",
             fmt_pm(r["mean_a"], r["sd_a"]), fmt_pm(r["mean_b"], r["sd_b"]),
+            f"{fmt(r['mean_diff'])} [{fmt(r.get('ci_low', math.nan))}, {fmt(r.get('ci_high', math.nan))}]",
+            fmt(r.get("dz", math.nan)), fmt(r.get("rank_biserial", math.nan)),
             fmt_p(r["wilcoxon_p"]), fmt_p(r["ttest_p"]),
             "yes" if r["significant"] else "no",
             "; ".join(r.get("notes", [])) + (
                 f"{'; ' if r.get('notes') else ''}dropped (NaN): {', '.join(r['dropped'])}"
                 if r.get("dropped") else ""),
         ])
-    return _table(header, body, "lrrrrrrll")
+    return _table(header, body, "lrrrrrrrrrll")
 
 
 def summary_markdown(rows: Sequence[Mapping], tests: Mapping[str, Mapping] | None = None, *,
