@@ -372,7 +372,8 @@ class Scan(Message):
 
 @_message
 class AssistForce(Message):
-    """Assist force command (N), its case and TTC (s, may be +inf), computed from scan ``scan_t``."""
+    """Assist force command (N), its case and TTC (s, may be +inf), computed from the scan stamped
+    ``scan_t`` on the robot's clock ``scan_clock``."""
 
     f_v: float = wire("fv", FINITE)
     f_omega: float = wire("fw", FINITE)
@@ -381,6 +382,7 @@ class AssistForce(Message):
     state: str = wire("st", _str_kind(("ok", "stale", "off")))
     method: str = wire("m", _str_kind(("proposed", "conventional", "none")))
     scan_t: int = wire("sct", U63)
+    scan_clock: int = wire("sck", U63, default=CLOCK_DOMAIN, kw_only=True)  # the clock of scan_t
 
 
 @_message

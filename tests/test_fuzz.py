@@ -267,3 +267,16 @@ def test_more_beams_than_configured_are_accepted_and_used():
     assert h.node.out.ttc == pytest.approx(time_to_collision(pts, 0.4, 0.0, half_width=CFG.robot.D, omega_th=0.01,
                                                              length=CFG.robot.length), rel=1e-6)
     assert h.node.out.ttc < (1.15 - CFG.robot.length / 2) / 0.4  # the arc's sides are nearer than its middle
+
+
+def test_scan_to_force_is_measured_only_when_the_scan_stamp_is_on_the_device_clock():
+    """The device's end-to-end latency compares the robot's scan stamp with its own clock: only
+    when the force says the scan was stamped on that clock (``scan_clock``)."""
+    h = Harness("device")
+    pub = h.sender.publisher(h.node.key("assist/force"))
+    for k, clock in enumerate((CLOCK_DOMAIN ^ 1, CLOCK_DOMAIN)):
+        now = h.clock.now_ns()
+        pub.put(AssistForce(seq=k + 1, t=now, f_v=0.0, f_omega=0.1, case=1, ttc=3.0, state="ok", method="proposed",
+                            scan_t=now - 10**9, scan_clock=clock).to_bytes())
+        h.tick(2)
+        assert h.node.scan_to_force.count == k  # the foreign-clock scan is not counted, ours is

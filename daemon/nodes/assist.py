@@ -101,6 +101,7 @@ class AssistNode(Node):
                 state="ok",
                 method=self.method,
                 scan_t=scan.t,
+                scan_clock=scan.clock,
             ).to_bytes()
         )
         if out.arc_omega.size:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from daemon.messages import AssistForce, CmdVel, DeviceState, Odom
+from daemon.messages import CLOCK_DOMAIN, AssistForce, CmdVel, DeviceState, Odom
 from daemon.nodes.base import Node, SampleWindow, Task, json_float
 from daemon.runtime.simstate import count, finite
 from device_sim.device import HapticDevice
@@ -76,8 +76,8 @@ class DeviceNode(Node):
         if msg is not None:
             if msg.state == "ok":
                 self.f_target = (msg.f_v, msg.f_omega)
-                if msg.scan_t > 0:  # end to end: scan stamped by the robot -> this tick applies it
-                    self.scan_to_force.add(t_ns - msg.scan_t)
+                if msg.scan_t > 0 and msg.scan_clock == CLOCK_DOMAIN:  # stamps of one clock only
+                    self.scan_to_force.add(t_ns - msg.scan_t)  # end to end: robot's scan -> this tick
             else:
                 self.f_target = (0.0, 0.0)
         # Staleness on arrival: the force is ramped linearly to zero over the last force_ramp
