@@ -52,10 +52,11 @@ def test_at_most_k_status_queries_per_tick_the_rest_wait_or_are_refused_and_coun
     accepted = [p for p in pending if not p.done()]  # the inbox took these; a refused one is done at once
     assert len(accepted) == inbox
     answered = []
-    for tick in range(1, 4):
+    ticks = -(-inbox // base.QUERIES_PER_SERVICE) + 1
+    for tick in range(1, ticks + 1):
         serve(robot, T0 + tick * 50_000_000)
         answered.append(sum(p.done() for p in accepted))
-    assert answered == [base.QUERIES_PER_SERVICE, 2 * base.QUERIES_PER_SERVICE, inbox]
+    assert answered == [min(inbox, tick * base.QUERIES_PER_SERVICE) for tick in range(1, ticks + 1)]
     doc = json.loads(accepted[-1].result()[0][1])
     assert doc["queries"]["refused_full"] == 30 - inbox
 
@@ -72,7 +73,7 @@ def test_status_is_answered_from_a_snapshot_rebuilt_at_a_bounded_rate(net, monke
         robot.service(T0 + k * step, base.SERVICE_PERIOD_S)
     refresh = int(base.STATUS_REFRESH_S * 1e9)
     assert built == [T0 + k * step for k in range(8) if (k * step) % refresh == 0]
-    assert len(built) == 4
+    assert len(built) == 8 * step // refresh < 8
 
 
 def test_an_exception_while_answering_is_caught_counted_and_answered(net, monkeypatch):
@@ -159,3 +160,14 @@ def test_status_text_never_shows_none_for_missing_numbers():
     assert "None" not in text, text
     assert "no status: not running" in text and "nothing received yet" in text
     assert "stamped on another clock: 5 messages" in text
+
+
+def test_a_changed_parameter_shows_in_the_next_status_at_once(net):
+    network, _, nodes = net
+    robot = {"robot": nodes["robot"]}
+    assert ask(network, robot, T0, "robot/status")[0][0]["cmd_timeouts"] == 0  # the snapshot is built
+    ask(network, robot, T0 + 1, "robot/config/timeouts/cmd_vel", b"0.3")
+    nodes["robot"].cmd_timeouts = 7  # changed state, within the refresh period: not shown ...
+    assert ask(network, robot, T0 + 2, "robot/status")[0][0]["cmd_timeouts"] == 7  # ... unless config changed
+    nodes["robot"].cmd_timeouts = 8
+    assert ask(network, robot, T0 + 3, "robot/status")[0][0]["cmd_timeouts"] == 7  # the snapshot again

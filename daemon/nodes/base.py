@@ -34,9 +34,11 @@ from daemon.nodes.subscription import LATENCY_WINDOW, SampleWindow, Subscription
 log = logging.getLogger("ttc_assist")
 
 SERVICE_PERIOD_S = 0.05  # status queries, config changes, watchdog: 20 Hz
-QUERIES_PER_SERVICE = 8  # status (and, separately, config) queries answered per service tick: <= 160/s
+QUERIES_PER_SERVICE = 4  # status (and, separately, config) queries answered per service tick: <= 80/s each
 QUERY_INBOX = 16  # pending queries of each kind; more are refused (unanswered) and counted
-STATUS_REFRESH_S = 0.1  # the status snapshot is rebuilt at most this often (10 Hz)
+STATUS_REFRESH_S = (
+    0.2  # the status snapshot is rebuilt at most this often (5 Hz; ~2 ms a rebuild), and after a config change
+)
 REJECT_LOG_INTERVAL_NS = 1_000_000_000  # log a rejected payload at most once a second per key
 
 
@@ -111,7 +113,10 @@ class Node:
     def service(self, t_ns: int, dt: float) -> None:
         """Answer pending queries (a bounded number) and run hooks (e.g. the watchdog)."""
         self._answer(self._status_q, self._answer_status, t_ns)
+        config = self.config
         self._answer(self._config_q, lambda q, _t: answer_config(self, q), t_ns)
+        if self.config is not config:
+            self._snapshot = None  # a changed parameter shows in the next status at once
         for hook in self.service_hooks:
             hook(t_ns)
 
