@@ -52,7 +52,10 @@ def test_render_substitutes_placeholders():
         assert "@BINDIR@" not in text and "@CONFIG@" not in text, name
     for node in ("device", "robot", "assist"):
         d = directives(units[f"ttc-assist-{node}.service"])
-        assert d["ExecStart"] == [f"/opt/ttc/bin/ttc-assist run {node} --config /etc/ttc-assist/config.toml"]
+        assert d["ExecStart"] == [
+            f"/opt/ttc/bin/ttc-assist run {node} --config /etc/ttc-assist/config.toml --set zenoh.local=tcp"
+        ]
+        assert d["RuntimeDirectory"] == [f"ttc-assist-{node}"] and d["RuntimeDirectoryPreserve"] == ["restart"]
     with pytest.raises(ValueError):
         render_units("relative/bin", "/etc/x.toml")
     with pytest.raises(ValueError):

@@ -118,3 +118,13 @@ def test_the_runtime_dir_must_be_private(tmp_path):
     assert keeper.load() == {"x": 1.0} and keeper.writes == 1
     keeper.clear()
     assert keeper.load() is None and not os.listdir(own / "ns")
+
+
+def test_systemds_runtime_directory_may_be_a_symlink_to_the_private_one(tmp_path):
+    """With DynamicUser=, systemd's $RUNTIME_DIRECTORY is a symlink into /run/private/."""
+    real = tmp_path / "private" / "ttc-assist-robot"
+    real.mkdir(parents=True, mode=0o700)
+    real.chmod(0o700)
+    link = tmp_path / "ttc-assist-robot"
+    link.symlink_to(real)
+    assert simstate.runtime_dir({"RUNTIME_DIRECTORY": str(link)}) == real

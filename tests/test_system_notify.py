@@ -101,7 +101,7 @@ def test_units_cli_prints_and_installs_units_for_this_installation(tmp_path):
     exe = Path(sys.executable).parent / "ttc-assist"
     assert inst.bindir == str(exe.parent) and exe.exists()
     text = (units / "ttc-assist-device.service").read_text()
-    assert f"ExecStart={exe} run device --config {conf}\n" in text and "Type=notify" in text
+    assert f"ExecStart={exe} run device --config {conf} --set zenoh.local=tcp\n" in text and "Type=notify" in text
     assert f"ProtectHome={inst.protect_home}\n" in text
     assert (f"User={inst.user}\n" in text) if inst.user else ("DynamicUser=yes\n" in text)
     conf.write_text('[system]\nnamespace = "kept"\n')  # an existing config is never overwritten

@@ -45,7 +45,8 @@ def runtime_dir(env=None) -> Path:
     """This user's private runtime directory (created 0700; ``OSError`` if it is not private)."""
     env = os.environ if env is None else env
     if env.get("RUNTIME_DIRECTORY"):
-        d = Path(env["RUNTIME_DIRECTORY"].split(":")[0])
+        # systemd's: with DynamicUser= a symlink into /run/private, so the real directory is checked
+        d = Path(env["RUNTIME_DIRECTORY"].split(":")[0]).resolve()
     elif env.get("XDG_RUNTIME_DIR"):
         d = Path(env["XDG_RUNTIME_DIR"]) / "ttc-assist"
     else:
