@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 SEARCH_WINDOW_M = 3.0  # the subject looks for itself this far ahead along the centreline
+BACKSLIDE_M = 1.0  # ... and this far behind its progress (a robot that turned back or slid)
 
 
 class CourseTracker:
@@ -35,16 +36,17 @@ class CourseTracker:
         best_s, best_d = self.progress, math.inf
         for i, ((ax, ay), length) in enumerate(zip(self._pts[:-1], self._len)):
             s_a = self._s0[i]
-            if s_a > self.progress + SEARCH_WINDOW_M or s_a + length < self.progress or length == 0.0:
+            if (s_a > self.progress + SEARCH_WINDOW_M or s_a + length < self.progress - BACKSLIDE_M
+                    or length == 0.0):
                 continue
             bx, by = self._pts[i + 1]
             u = min(max(((x - ax) * (bx - ax) + (y - ay) * (by - ay)) / (length * length), 0.0), 1.0)
             d = math.hypot(ax + u * (bx - ax) - x, ay + u * (by - ay) - y)
             s = s_a + u * length
-            if d < best_d and s >= self.progress:
+            if d < best_d and s >= self.progress - BACKSLIDE_M:
                 best_s, best_d = s, d
-        self.progress = best_s
-        return best_s
+        self.progress = max(self.progress, best_s)  # (a robot that backs a little stays where it was)
+        return self.progress
 
     def at_end(self) -> bool:
         return self.progress >= self.total - 1e-6

@@ -118,3 +118,16 @@ def test_a_wall_too_close_makes_the_subject_pull_back():
     op = subject(wall, surprise_delay=0.3)  # (once the freeze is over it acts on the newest look)
     v, _ = look(op, (0.0, 0.0, 0.0), 0.7)
     assert v < 0.0
+
+
+def test_course_progress_does_not_jump_to_another_corridor():
+    """A robot that backs a little in the right corridor of the loop stays in it (the bottom
+    corridor is closer in arc length than in space)."""
+    from device_sim.operator import CourseTracker
+
+    trk = CourseTracker([[1.0, 5.1], [7.1, 5.1], [7.1, 0.9], [0.9, 0.9]])
+    for x, y in ((3.0, 5.1), (5.5, 5.1), (7.0, 4.9)):
+        trk.update(x, y)
+    assert trk.update(6.77, 3.80) == pytest.approx(7.4)
+    assert trk.update(6.77, 3.82) == pytest.approx(7.4)  # slid back 2 cm: progress kept
+    assert trk.update(6.9, 2.0) == pytest.approx(6.1 + 3.1)
