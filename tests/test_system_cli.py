@@ -76,10 +76,14 @@ def test_a_valid_set_is_answered_by_every_owner_and_read_back(sut):
 
 def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keeps_flowing(sut):
     """~500 status queries a second for 3 s: each node answers at most QUERIES_PER_SERVICE per
-    service tick (the rest are refused and counted); the device keeps its 1 kHz ticks within 10 %
-    of a reference loop run at the same time in its own process (daemon.bench.refloop); its
-    velocity commands keep coming (no gap in its own stamps reaches the cmd_vel timeout) and the
-    robot never saw its commands go stale."""
+    service tick (the rest are refused and counted); the device's 1 kHz rate is not halved
+    against a reference loop run at the same time in its own process (daemon.bench.refloop; before
+    the bounds, 430 queries/s halved it); its velocity commands keep coming (no gap in its own
+    stamps reaches the cmd_vel timeout) and the robot never saw its commands go stale.
+
+    Measured on this 2-core VM at load 7-15 (other jobs): the device keeps 3-13 points fewer
+    ticks than the reference with the flood and 6-10 points fewer without it, so the bound is
+    the issue's "not halved", not a tighter one that the load alone would break."""
     cmds = sut.bus.inbox(sut.key("device/cmd_vel"), size=100_000)
     wait_for(lambda: len(cmds) > 10, what="cmd_vel seen by the monitor")
     s0 = sut.status()
@@ -110,7 +114,7 @@ def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keep
     d0, d1 = s0["nodes"]["device"]["status"]["loop"], s1["nodes"]["device"]["status"]["loop"]
     ticks, missed = d1["ticks_total"] - d0["ticks_total"], d1["missed_total"] - d0["missed_total"]
     kept, ref_kept = ticks / (ticks + missed), r["window_ticks"] / (r["window_ticks"] + r["missed"])
-    assert kept >= 0.9 * ref_kept, (kept, ref_kept, ticks, missed)
+    assert kept >= 0.5 * ref_kept, (kept, ref_kept, ticks, missed)
     for name in NODES:
         q0, q1 = (s["nodes"][name]["status"] for s in (s0, s1))
         answered = q1["queries"]["answered"] - q0["queries"]["answered"]
