@@ -352,7 +352,7 @@ def test_stamps_and_seq_beyond_int64_on_every_key_are_refused_and_no_node_dies(r
     loop.  Now the decoder bounds t and seq to [0, 2**63) and names the field."""
     sut, procs = running
     hostile = {"device/cmd_vel": dict(v=0.0, w=0.0), "assist/force": dict(fv=5.0, fw=5.0, k=1, ttc=0.0, st="ok",
-               m="proposed", sct=0), "robot/odom": dict(x=0.0, y=0.0, th=0.0, v=0.0, w=0.0, c=False)}
+               m="proposed", sct=0, sck=CLOCK_DOMAIN), "robot/odom": dict(x=0.0, y=0.0, th=0.0, v=0.0, w=0.0, c=False)}
     pubs = {k: sut.bus.publisher(sut.key(k)) for k in hostile}
     for k, body in hostile.items():
         for stamp in (dict(n=1, t=2**64 - 1), dict(n=2**64 - 1, t=1), dict(n=2**63, t=2**63)):
