@@ -1,4 +1,5 @@
-"""Simulated 2-D laser range finder: a ray caster vectorised over beams x obstacles.
+"""Simulated 2-D laser range finder: a ray caster vectorised over the (beam, obstacle) pairs
+that can meet (segments culled by their angular extent, :func:`candidate_pairs`).
 
 The sensor pose is the robot pose composed with the mount offset (``LrfParams.mount_*``).  Beam
 angles are in the sensor frame, evenly spaced over the FOV centred on the sensor's x axis,
@@ -87,15 +88,68 @@ def sensor_pose(pose, params: LrfParams) -> tuple[float, float, float]:
             th + params.mount_yaw)
 
 
+# Angular slack of the culling (rad): far above the rounding of a hit test near a segment's end
+# (~1e-16 rad), far below a beam step (4.4e-3 rad), so culling never drops a pair that hits.
+CULL_MARGIN = 1e-6
+
+
+def candidate_pairs(origin, directions: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ray, segment) pairs that can meet: the ray's direction lies within the segment's angular
+    extent as seen from the origin, widened by :data:`CULL_MARGIN`.
+
+    A segment seen from a point not on its line subtends less than pi: from the end-point
+    bearings ``phi_a``, ``phi_b`` its extent is the shorter arc between them.  The rays are
+    sorted by bearing once and each segment's arc (and its copies shifted by +-2 pi) is cut out
+    of them with a binary search, so the dense test of :func:`ray_ranges` runs on about K x
+    (walls behind one another) pairs instead of K x S.  A segment whose arc is near pi (the
+    origin on or almost on it) keeps every ray.
+
+    Parameters
+    ----------
+    origin : sequence of float
+        Ray origin (x, y), m.
+    directions : numpy.ndarray
+        (K,) global ray directions, rad, in any order.
+    segments : numpy.ndarray
+        (S, 4) rows [ax, ay, bx, by], m.
+
+    Returns
+    -------
+    rays, segs : numpy.ndarray
+        (P,) ray and segment indices (int) of the candidate pairs; a pair may repeat.
+    """
+    two_pi = 2.0 * math.pi
+    ox, oy = float(origin[0]), float(origin[1])
+    ref = float(directions[0])
+    rel = np.mod(directions - ref, two_pi)                       # bearings in [0, 2 pi)
+    order = np.argsort(rel, kind="stable")
+    rel = rel[order]
+    phi_a = np.arctan2(segments[:, 1] - oy, segments[:, 0] - ox)
+    phi_b = np.arctan2(segments[:, 3] - oy, segments[:, 2] - ox)
+    span = np.mod(phi_b - phi_a, two_pi)                          # arc a -> b, CCW
+    start = np.mod(np.where(span <= math.pi, phi_a, phi_b) - ref, two_pi)
+    width = np.minimum(span, two_pi - span)                       # the shorter arc
+    everything = width > math.pi - CULL_MARGIN
+    lo = np.where(everything, -1.0, start - CULL_MARGIN)
+    hi = np.where(everything, two_pi + 1.0, start + width + CULL_MARGIN)
+    shift = np.array([-two_pi, 0.0, two_pi])[:, None]            # arcs across the 0 / 2 pi seam
+    first = np.searchsorted(rel, (lo + shift).ravel(), side="left")
+    count = np.searchsorted(rel, (hi + shift).ravel(), side="right") - first
+    segs = np.repeat(np.tile(np.arange(segments.shape[0]), 3), count)
+    within = np.arange(segs.size) - np.repeat(np.cumsum(count) - count, count)
+    return order[np.repeat(first, count) + within], segs
+
+
 def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
                circles: np.ndarray) -> np.ndarray:
     """Distance along each ray to the first hit; inf if none.
 
-    Vectorised over all K rays x S segments and K rays x C circles.  Hits at distance 0 (the
-    origin on an obstacle) are not counted; a ray starting inside a circle hits its far side.
-    A ray ``o + t·d`` meets the segment ``a + u·(b − a)`` at ``t = (w × e)/(d × e)``,
-    ``u = (w × d)/(d × e)`` with ``w = a − o``, ``e = b − a`` (a hit: t > 0, 0 <= u <= 1); a
-    circle at the smaller positive root of ``t² + 2(d·w')t + |w'|² − r² = 0``, ``w' = o − c``.
+    Segments: the pairs of :func:`candidate_pairs` (the others cannot meet); circles: all K x C
+    pairs.  Hits at distance 0 (the origin on an obstacle) are not counted; a ray starting
+    inside a circle hits its far side.  A ray ``o + t·d`` meets the segment ``a + u·(b − a)`` at
+    ``t = (w × e)/(d × e)``, ``u = (w × d)/(d × e)`` with ``w = a − o``, ``e = b − a`` (a hit:
+    t > 0, 0 <= u <= 1); a circle at the smaller positive root of
+    ``t² + 2(d·w')t + |w'|² − r² = 0``, ``w' = o − c``.
 
     Parameters
     ----------
@@ -114,27 +168,29 @@ def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
         (K,) distances, m (inf: no hit).
     """
     ox, oy = float(origin[0]), float(origin[1])
-    dx = np.cos(directions)[:, None]
-    dy = np.sin(directions)[:, None]
+    dx = np.cos(directions)
+    dy = np.sin(directions)
     best = np.full(directions.shape[0], np.inf)
-    if segments.shape[0]:
+    if segments.shape[0] and directions.shape[0]:
+        k, j = candidate_pairs(origin, directions, segments)
         wx = segments[:, 0] - ox
         wy = segments[:, 1] - oy
         ex = segments[:, 2] - segments[:, 0]
         ey = segments[:, 3] - segments[:, 1]
-        denom = dx * ey - dy * ex                      # d x e           (K, S)
-        num_t = wx * ey - wy * ex                      # w x e           (S,)
-        num_u = wx * dy - wy * dx                      # w x d           (K, S)
+        num_t = (wx * ey - wy * ex)[j]                 # w x e           (P,)
+        dxk, dyk, wx, wy, ex, ey = dx[k], dy[k], wx[j], wy[j], ex[j], ey[j]
+        denom = dxk * ey - dyk * ex                    # d x e           (P,)
+        num_u = wx * dyk - wy * dxk                    # w x d           (P,)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = num_t / denom
             u = num_u / denom
         hit = (denom != 0.0) & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
-        best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+        np.minimum.at(best, k[hit], t[hit])
     if circles.shape[0]:
         wx = ox - circles[:, 0]
         wy = oy - circles[:, 1]
         c = wx * wx + wy * wy - circles[:, 2] ** 2     # (C,)
-        b = dx * wx + dy * wy                          # d . w           (K, C)
+        b = dx[:, None] * wx + dy[:, None] * wy        # d . w           (K, C)
         disc = b * b - c
         with np.errstate(invalid="ignore"):
             sq = np.sqrt(disc)

@@ -288,3 +288,21 @@ def test_the_compiled_switch_chooses_the_kernel_and_changes_nothing():
     a = cast(world, pose, LrfParams(compiled=False), np.random.default_rng(5))
     b = cast(world, pose, LrfParams(compiled=True), np.random.default_rng(5))
     assert np.array_equal(a.ranges, b.ranges) and np.array_equal(a.index, b.index) and len(a) > 1000
+
+
+def test_culling_keeps_every_hit_pair_and_drops_most_others():
+    from robot_sim import lrf_numba  # the dense caster: every pair tested
+    from robot_sim.lrf import candidate_pairs
+
+    world = load_world("course")
+    rng = np.random.default_rng(3)
+    segs = world.segments
+    for _ in range(20):
+        o = rng.uniform(world.bounds()[:2], world.bounds()[2:])
+        d = rng.uniform(-4, 4) + beam_angles(EXACT)
+        k, j = candidate_pairs(o, d, segs)
+        kept = set(zip(k.tolist(), j.tolist()))
+        for jj, (ax, ay, bx, by) in enumerate(segs):  # every pair that meets is a candidate
+            r = lrf_numba.ray_ranges(o, d, segs[jj:jj + 1], np.zeros((0, 3)))
+            assert all((kk, jj) in kept for kk in np.flatnonzero(np.isfinite(r)).tolist())
+        assert len(kept) < d.size * segs.shape[0] / 4  # walls behind one another, not all of them
