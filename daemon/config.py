@@ -242,6 +242,17 @@ def nesting_depth(text: str) -> int:
     return deepest
 
 
+def value_depth(value: Any) -> int:
+    """Deepest nesting of lists and tables in a parsed value (iterative: any depth is safe)."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, (list, dict)):
+            deepest = max(deepest, d + 1)
+            stack.extend((x, d + 1) for x in (v.values() if isinstance(v, dict) else v))
+    return deepest
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """``section.key=value`` (value in TOML syntax; bare words are strings), the value at most
     MAX_VALUE_CHARS long and MAX_VALUE_DEPTH deep."""
@@ -259,6 +270,8 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         value = tomllib.loads(f"v = {value_text}")["v"]
     except tomllib.TOMLDecodeError:
         value = value_text
+    if value_depth(value) > MAX_VALUE_DEPTH:  # dotted keys ({a.b.c = 1}) nest without brackets
+        raise ConfigError("--set", dotted, f"value nested deeper than {MAX_VALUE_DEPTH} levels")
     return path, value
 
 
@@ -292,6 +305,8 @@ def load(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
             raise ConfigError(source, "", "file not found") from None
         except tomllib.TOMLDecodeError as err:
             raise ConfigError(source, "", f"not valid TOML: {err}") from None
+        except RecursionError:
+            raise ConfigError(source, "", "nested too deeply to be a configuration") from None
         except OSError as err:
             raise ConfigError(source, "", f"cannot read: {err.strerror}") from None
     for text in overrides:

@@ -107,6 +107,20 @@ def test_a_value_too_long_or_too_deep_is_refused_before_the_toml_parser(monkeypa
     assert err.value.key == "timeouts.cmd_vel" and words in err.value.message
 
 
+@pytest.mark.parametrize("value", ["{" + ".".join(["a"] * 1500) + " = 1}", "[{a.b.c.d.e.f.g.h = 1}]"])
+def test_a_value_nested_by_dotted_keys_is_refused_after_parsing_without_recursion(value):
+    with pytest.raises(config.ConfigError) as err:
+        config.load(None, [f"timeouts.cmd_vel={value}"])
+    assert err.value.key == "timeouts.cmd_vel" and "nested deeper than 8" in err.value.message
+
+
+def test_a_config_file_nested_too_deeply_is_one_error_naming_the_file(tmp_path):
+    path = tmp_path / "deep.toml"
+    path.write_text("[timeouts]\ncmd_vel = " + "[" * 3000 + "]" * 3000 + "\n")
+    with pytest.raises(config.ConfigError, match="deep.toml: nested too deeply"):
+        config.load(path)
+
+
 def test_values_within_the_limits_still_parse():
     assert config.parse_override("proposed.T_th=5") == (["proposed", "T_th"], 5)
     assert config.parse_override("x.y=" + "[" * 8 + "]" * 8)[1] == [[[[[[[[]]]]]]]]

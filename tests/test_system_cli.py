@@ -54,8 +54,19 @@ def same_nodes_healthy(sut) -> None:
         ("timeouts.force", "inf", "timeouts.force: refused: must be finite"),
         ("timeouts.cmd_vel", "[" * 3000, "timeouts.cmd_vel: refused: value nested deeper than 8 levels"),
         ("timeouts.scan", "1" * 100_000, "timeouts.scan: refused: value too long"),
+        ("timeouts.scan", "{" + ".".join(["a"] * 1500) + " = 1}", "timeouts.scan: refused: value nested deeper"),
     ],
-    ids=["bad-value", "unknown-key", "not-runtime", "startup-only", "unsafe-timeout", "inf", "nested", "huge"],
+    ids=[
+        "bad-value",
+        "unknown-key",
+        "not-runtime",
+        "startup-only",
+        "unsafe-timeout",
+        "inf",
+        "nested",
+        "huge",
+        "dotted",
+    ],
 )
 def test_a_refused_set_is_one_line_naming_the_key_with_exit_2(sut, key, value, words):
     line = one_line_error(sut.cli("set", key, value))
