@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from daemon import config
 
@@ -131,3 +132,14 @@ def test_every_timeout_is_bounded_by_the_safe_limit_and_says_why():
     for row in config.describe(config.TimeoutParams):
         if row["name"] != "force_ramp":
             assert row["hi"] == config.SAFE_TIMEOUT_S and "safety" in row["doc"], row
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(alphabet='[]{}.a=,1 "', max_size=3000), st.sampled_from([1, 7, 8, 9, 100, 1500]))
+def test_no_value_text_raises_anything_but_a_config_error(text, dots):
+    """Brackets, inline tables, dotted keys and strings in any mix: parsed or one ConfigError."""
+    for value in (text, "{" + ".".join(["a"] * dots) + " = 1}", "[" + text[:50] + "]"):
+        try:
+            config.load(None, [f"timeouts.cmd_vel={value}"])  # parsed and validated
+        except config.ConfigError as err:
+            assert err.key == "timeouts.cmd_vel"
