@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from daemon.assist import arcs_time_to_collision, time_to_collision, ttc_numba
+from daemon.assist import arcs_time_to_collision, time_to_collision, ttc, ttc_numba
 
 D = 0.19
 
@@ -126,3 +126,17 @@ def test_compiled_kernel_matches_the_readable_one_on_random_scenes():
         assert ttc_numba.time_to_collision(pts, v, omegas[2]) == pytest.approx(
             time_to_collision(pts, v, omegas[2]), rel=1e-12
         )
+
+
+@pytest.mark.parametrize("pairs", [1, 50, 997])
+def test_arcs_in_chunks_give_the_same_lengths_as_all_at_once(monkeypatch, pairs):
+    """The chunk size bounds the temporaries only: any chunking gives bit-identical lengths."""
+    rng = np.random.default_rng(13)
+    pts = rng.uniform(-4, 4, size=(300, 2))
+    radii = 1.0 / rng.uniform(-3, 3, size=41)
+    radii[:3] = [0.1, -0.15, 50.0]  # the disc case |r| < D, and a near-straight arc
+    monkeypatch.setattr(ttc, "PAIRS_PER_CHUNK", 10**9)
+    whole = ttc.arc_path_lengths(pts, radii, D)
+    assert np.isfinite(whole).sum() > 30  # most arcs hit a point: the comparison means something
+    monkeypatch.setattr(ttc, "PAIRS_PER_CHUNK", pairs)
+    np.testing.assert_array_equal(ttc.arc_path_lengths(pts, radii, D), whole)

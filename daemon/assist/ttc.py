@@ -27,6 +27,7 @@ __all__ = [
     "footprint_touched",
     "straight_path_length",
     "arc_path_lengths",
+    "swept_angle_min",
     "arcs_time_to_collision",
     "time_to_collision",
 ]
@@ -101,6 +102,9 @@ def straight_path_length(points: np.ndarray, half_width: float) -> float:
     return float(np.min(x, where=in_band, initial=math.inf))  # eq. 16: l = x_min
 
 
+PAIRS_PER_CHUNK = 32768  # (arc, point) pairs evaluated at once: temporaries of <= 256 KiB stay in cache
+
+
 def arc_path_lengths(points: np.ndarray, radii, half_width: float) -> np.ndarray:
     """Centre-path lengths to the first point hit along N arcs (eq. 17-20).
 
@@ -120,27 +124,60 @@ def arc_path_lengths(points: np.ndarray, radii, half_width: float) -> np.ndarray
 
     Notes
     -----
+    The arcs are taken in chunks of at most ``PAIRS_PER_CHUNK`` (arc, point) pairs, so that the
+    (arcs, points) temporaries stay small whatever N and M (the result does not depend on it).
+    """
+    r = np.asarray(radii, dtype=float)
+    theta_min = np.full(r.shape, math.inf)
+    per_chunk = max(PAIRS_PER_CHUNK // max(points.shape[0], 1), 1)
+    for start in range(0, r.shape[0], per_chunk):
+        chunk = slice(start, start + per_chunk)
+        theta_min[chunk] = swept_angle_min(points, r[chunk], half_width)
+    return np.abs(r) * theta_min  # eq. 20: l = |r| theta_min
+
+
+def swept_angle_min(points: np.ndarray, radii: np.ndarray, half_width: float) -> np.ndarray:
+    """Smallest angle, around each arc's centre, from the robot to a point its width sweeps (eq. 18-20).
+
+    Parameters
+    ----------
+    points : numpy.ndarray, shape (M, 2)
+        Obstacle points in the robot frame, m.
+    radii : numpy.ndarray, shape (N,)
+        Signed turning radii r, m (r > 0 turns left), none zero.
+    half_width : float
+        Half width D of the robot, m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        theta_min in [0, 2 pi), rad; ``inf`` for an arc that sweeps no point.
+
+    Notes
+    -----
     A point is swept when it lies in the annulus covered by the robot's width (eq. 18-19),
     (|r| - D)^2 < x^2 + (y - r)^2 < (|r| + D)^2, with inner radius 0 when |r| < D.  Its angle
     around the centre, from the robot to the point in the direction of motion, is
     theta = (sign(r) atan2(y - r, x) + pi/2) mod 2 pi in [0, 2 pi): seen from the centre the
-    robot sits at angle -sign(r) pi/2 and moves CCW for r > 0, CW for r < 0.  Eq. 20 with |r|,
-    so that l >= 0 for right turns too.
+    robot sits at angle -sign(r) pi/2 and moves CCW for r > 0, CW for r < 0.
     """
-    r = np.asarray(radii, dtype=float)[:, None]  # (N, 1) against the (M,) point columns
     x, y = points[:, 0], points[:, 1]
-    dist2 = x * x + (y - r) ** 2  # (N, M): squared distance from the arc's centre (0, r)
+    r = radii[:, None]  # (N, 1) against the (M,) point columns
+    dy = y - r  # (N, M)
+    dist2 = dy * dy
+    dist2 += x * x  # squared distance from the arc's centre (0, r)
     inner = np.maximum(np.abs(r) - half_width, 0.0)
     outer = np.abs(r) + half_width
     swept = (dist2 > inner * inner) & (dist2 < outer * outer)  # eq. 18, eq. 19
-    # the angle only for the swept (arc, point) pairs (~5x less work than on all pairs); the flat
-    # index and divmod give what np.nonzero(swept) gives, several times faster on (N, M)
-    arc, point = np.divmod(np.flatnonzero(swept), swept.shape[1])
-    r_arc = r[arc, 0]
-    theta = np.mod(np.sign(r_arc) * np.arctan2(y[point] - r_arc, x[point]) + 0.5 * math.pi, 2.0 * math.pi)
-    theta_min = np.full(r.shape[0], math.inf)
+    # the angle only for the swept (arc, point) pairs (~10x fewer than all pairs); the flat index
+    # and divmod give what np.nonzero(swept) gives, several times faster
+    pair = np.flatnonzero(swept)
+    arc, point = np.divmod(pair, swept.shape[1])
+    theta = np.sign(radii)[arc] * np.arctan2(np.take(dy, pair), x[point]) + 0.5 * math.pi
+    theta[theta < 0.0] += 2.0 * math.pi  # mod 2 pi: the sum lies in [-pi/2, 3 pi/2]
+    theta_min = np.full(radii.shape, math.inf)
     np.minimum.at(theta_min, arc, theta)  # theta_min of every arc
-    return np.abs(r[:, 0]) * theta_min  # eq. 20: l = |r| theta_min
+    return theta_min
 
 
 def arcs_time_to_collision(
@@ -178,8 +215,10 @@ def arcs_time_to_collision(
         return np.zeros(omegas.shape)
     straight = np.abs(omegas) < omega_th  # Fig. 5, Step 1-1
     lengths = np.full(omegas.shape, math.inf)
-    lengths[straight] = straight_path_length(pts, half_width)  # Step 1-2A
-    lengths[~straight] = arc_path_lengths(pts, v / omegas[~straight], half_width)  # Step 1-2B, eq. 17
+    if straight.any():
+        lengths[straight] = straight_path_length(pts, half_width)  # Step 1-2A
+    if not straight.all():
+        lengths[~straight] = arc_path_lengths(pts, v / omegas[~straight], half_width)  # Step 1-2B, eq. 17
     return np.maximum(lengths - 0.5 * length, 0.0) / v  # eq. 21, from the front edge
 
 
