@@ -82,23 +82,24 @@ def _segments_box_distance(seg_local: np.ndarray, hx: float, hy: float) -> np.nd
     """Distance (S,) from each local-frame segment to the box [-hx, hx] x [-hy, hy]."""
     px, py, qx, qy = seg_local[:, 0], seg_local[:, 1], seg_local[:, 2], seg_local[:, 3]
     # Liang-Barsky clip of p + t (q - p), t in [0, 1], against the box: does it touch the box?
-    t0 = np.zeros(px.shape)
-    t1 = np.ones(px.shape)
-    out = np.zeros(px.shape, dtype=bool)
-    for p, d, h in ((px, qx - px, hx), (py, qy - py, hy)):
-        par = d == 0.0
-        out |= par & (np.abs(p) > h)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ta = (-h - p) / d
-            tb = (h - p) / d
-        t0 = np.where(par, t0, np.maximum(t0, np.minimum(ta, tb)))
-        t1 = np.where(par, t1, np.minimum(t1, np.maximum(ta, tb)))
+    # Both axes at once: rows x and y of (2, S) arrays; an axis the segment parallels clips nothing.
+    p, d, h = seg_local[:, :2].T, (seg_local[:, 2:] - seg_local[:, :2]).T, np.array([[hx], [hy]])
+    par = d == 0.0
+    out = np.any(par & (np.abs(p) > h), axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta = (-h - p) / d
+        tb = (h - p) / d
+    t0 = np.maximum(0.0, np.where(par, -np.inf, np.minimum(ta, tb)).max(axis=0))
+    t1 = np.minimum(1.0, np.where(par, np.inf, np.maximum(ta, tb)).min(axis=0))
     touching = ~out & (t0 <= t1)
     # otherwise the closest pair involves an end point of the segment or a corner of the box
     dist = np.minimum(_point_box_distance(px, py, hx, hy), _point_box_distance(qx, qy, hx, hy))
-    for cx, cy in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)):
-        dist = np.minimum(dist, point_segment_distance(cx, cy, seg_local))
-    return np.where(touching, 0.0, dist)
+    corners = point_segment_distance(_CORNER_X[:, None] * hx, _CORNER_Y[:, None] * hy, seg_local)  # (4, S)
+    return np.where(touching, 0.0, np.minimum(dist, corners.min(axis=0)))
+
+
+_CORNER_X = np.array([1.0, -1.0, -1.0, 1.0])  # the box's corners (±hx, ±hy), CCW from front-left
+_CORNER_Y = np.array([1.0, 1.0, -1.0, -1.0])
 
 
 def obstacle_distances(world: World, pose, D: float, length: float) -> tuple[np.ndarray, np.ndarray]:
