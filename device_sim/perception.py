@@ -10,10 +10,12 @@ person's distance judgement:
 * a range limit ``view_range``: nothing is seen beyond it (distance reported as ``inf``);
 * video latency: a frame captured at ``t`` is on the monitor from ``t + latency`` on;
 * distance judgement: ``d_seen = d·(1 + bias + noise·z)``: the error grows with the distance
-  (bias and noise are fractions of it), ``z`` is standard normal, drawn per frame as a mix of
-  one error common to the whole frame and one per line of sight (``FRAME_SHARE`` of the
-  variance is common: a person misjudges a whole scene's scale more than single points), so the
-  marginal standard deviation of ``d_seen/d - 1 - bias`` is exactly ``noise``.
+  (bias and noise are fractions of it), ``z`` is standard normal, a mix of one error common to
+  the whole view and one per line of sight and frame (``FRAME_SHARE`` of the variance is common:
+  a person misjudges a whole scene's scale more than single points).  The common error drifts
+  slowly (first-order Gauss-Markov, time constant ``SCALE_TAU_S``: a misjudged scale does not
+  flicker from frame to frame); the marginal standard deviation of ``d_seen/d - 1 - bias`` is
+  exactly ``noise``.
 
 The decision logic (device_sim.subject) gets only :class:`View` objects: directions relative to
 the robot's heading and judged distances.  No pose, no exact rays.  The camera itself renders
@@ -31,6 +33,7 @@ import numpy as np
 from robot_sim.lrf import ray_ranges
 
 FRAME_SHARE = 0.8  # share of the judgement variance common to all lines of sight of a frame
+SCALE_TAU_S = 2.0  # time constant of the drift of that common error
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,8 @@ class Camera:
         self.mount_x = float(mount_x)
         self.frame_ns = int(round(frame_period_s * 1e9))
         self.rng = rng
+        self._rho = math.exp(-frame_period_s / SCALE_TAU_S)
+        self._z_scale = float(rng.standard_normal())  # the common error, stationary from the start
         self._last_ns: int | None = None
         self._frames: collections.deque[View] = collections.deque()
 
@@ -79,8 +84,10 @@ class Camera:
         return np.where(d <= self.view_range, d, np.inf)
 
     def judge(self, d: np.ndarray) -> np.ndarray:
-        """Judged distances: ``d·(1 + bias + noise·z)``, z ~ N(0, 1) mixed frame/line (module doc)."""
-        z = (math.sqrt(FRAME_SHARE) * self.rng.standard_normal()
+        """Judged distances of one frame: ``d·(1 + bias + noise·z)``, z ~ N(0, 1) (module doc)."""
+        rho = self._rho
+        self._z_scale = rho * self._z_scale + math.sqrt(1.0 - rho * rho) * self.rng.standard_normal()
+        z = (math.sqrt(FRAME_SHARE) * self._z_scale
              + math.sqrt(1.0 - FRAME_SHARE) * self.rng.standard_normal(d.shape))
         seen = d * np.maximum(0.05, 1.0 + self.bias + self.noise * z)
         return np.where(np.isfinite(d), seen, np.inf)

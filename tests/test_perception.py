@@ -65,11 +65,14 @@ def test_distance_judgement_statistics(bias, noise):
     in metres grows in proportion to the distance."""
     cam = camera(bias=bias, noise=noise, rng=np.random.default_rng(7))
     for d in (0.5, 2.0, 4.0):
-        seen = np.concatenate([cam.judge(np.full(61, d)) for _ in range(2000)])
-        rel = seen / d - 1.0
+        frames = np.array([cam.judge(np.full(61, d)) for _ in range(20000)])  # 1000 s of video
+        rel = frames / d - 1.0
         assert rel.mean() == pytest.approx(bias, abs=0.01)
         assert rel.std() == pytest.approx(noise, rel=0.05)
-        assert np.std(seen - d) == pytest.approx(noise * d, rel=0.05)
+        assert np.std(frames - d) == pytest.approx(noise * d, rel=0.05)
+        # the scene's scale drifts slowly: consecutive frames share most of their error
+        common = rel.mean(axis=1)
+        assert np.corrcoef(common[:-1], common[1:])[0, 1] > 0.9
 
 
 def test_nothing_in_range_stays_unseen_and_the_corridor_query():
