@@ -6,8 +6,11 @@ runs (the suite, other systems).  The 60 s version is ``python -m daemon.underlo
 system must become healthy (within the harness's generous deadline) and then stay healthy at
 every status sample, with not one watchdog kill, start-up timeout or restart."""
 
+import math
 import os
 import signal
+
+import pytest
 
 from daemon.underload import run, start_hogs
 from daemon.runtime.proc import stop_process_groups
@@ -48,3 +51,34 @@ def test_a_starved_device_loop_stops_the_robot_and_is_restarted(make_system):
             os.kill(pid, signal.SIGCONT)
     wait_for(lambda: (s := sut.status())["healthy"] and node_pids(s)["device"] != pid, what="a new device")
     wait_for(lambda: sut.node("robot")["v"] > 0.25, what="robot driving again on the new device's commands")
+
+
+def test_a_starved_robot_loop_never_jumps():
+    """A motion step after a 1.5 s stall of the robot's loop, with a fresh command waiting: it
+    covers at most MAX_STEP_PERIODS motion periods (a 1.5 s step at 0.3 m/s would carry the
+    robot 0.45 m, through a wall between two collision checks).  The robot node itself, on the
+    in-memory bus and a manual clock (the stall's order of events made exact)."""
+    from daemon import config as config_mod
+    from daemon.messages import CmdVel
+    from daemon.nodes.robot import MAX_STEP_PERIODS, RobotNode
+    from daemon.runtime.bus.memory import InMemoryNetwork
+    from daemon.runtime.clock import ManualClock
+
+    cfg = config_mod.load(None, ["system.namespace=t/stall"])
+    clock = ManualClock()
+    net = InMemoryNetwork(clock)
+    robot = RobotNode(cfg, net.bus(), clock)
+    cmd = net.bus().publisher("t/stall/device/cmd_vel")
+    period_ns = round(1e9 / cfg.robot.motion_rate_hz)
+    for k in range(1, 101):  # 1 s at 0.3 m/s
+        clock.advance(period_ns)
+        cmd.put(CmdVel(seq=k, t=clock.now_ns(), v=0.3, omega=0.0).to_bytes())
+        robot.move(clock.now_ns(), period_ns * 1e-9)
+    before = robot.state_xy
+    clock.advance(1_500_000_000)  # the stall; a command arrives the moment the loop resumes
+    cmd.put(CmdVel(seq=101, t=clock.now_ns(), v=0.3, omega=0.0).to_bytes())
+    robot.move(clock.now_ns(), 1.5)
+    after = robot.state_xy
+    assert before.v == pytest.approx(0.3)
+    jump = math.hypot(after.x - before.x, after.y - before.y)
+    assert jump <= 0.3 * MAX_STEP_PERIODS / cfg.robot.motion_rate_hz + 1e-9, jump

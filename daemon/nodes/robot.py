@@ -23,6 +23,10 @@ from robot_sim.world import load_world
 
 
 CONTACT_RELEASE_M = 0.01  # a contact ends once the footprint is 1 cm clear (no recount of one push)
+# A starved motion loop (a loaded machine, SIGSTOP) does not integrate the time it missed in one
+# step, which could carry the footprint through a wall between two collision checks: a step
+# covers at most this many motion periods, and the simulated world waits for its simulator.
+MAX_STEP_PERIODS = 2
 
 
 class RobotNode(Node):
@@ -63,6 +67,7 @@ class RobotNode(Node):
 
     # ---- tasks -------------------------------------------------------------------------------
     def move(self, t_ns: int, dt: float) -> None:
+        dt = min(dt, MAX_STEP_PERIODS / self.config.robot.motion_rate_hz)
         if self.state != "active":
             self.activate(t_ns)
         msg = self.cmd_in.poll()
