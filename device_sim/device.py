@@ -231,7 +231,8 @@ class HapticDevice:
 
     def measure(self) -> tuple[float, float]:
         """Current encoder readings ``(x1, x2)`` (m)."""
-        return tuple(self.encoder.measure(axis.plant.x) for axis in self.axes)
+        x1, x2 = (self.encoder.measure(axis.plant.x) for axis in self.axes)
+        return x1, x2
 
     def _seed(self, x1: float, x2: float) -> None:
         for axis, x in zip(self.axes, (x1, x2)):

@@ -314,7 +314,7 @@ import msgpack  # noqa: E402
 import numpy as np  # noqa: E402
 
 from daemon.messages import CLOCK_DOMAIN, CmdVel, Scan  # noqa: E402
-from system import System, pid_alive  # noqa: E402
+from system import System  # noqa: E402
 from system import wait_for as wait_until  # noqa: E402  (fails the test at its deadline)
 
 TOP = 2**63 - 1

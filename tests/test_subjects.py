@@ -1,8 +1,6 @@
 """Simulated subjects: the hand's admittance against its closed form, the response to the
 assist force, the population draw, and the decision model's reactions."""
 
-import math
-
 import numpy as np
 import pytest
 
