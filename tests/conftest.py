@@ -1,6 +1,6 @@
 import pytest
 
-from system import System
+from system import System, wait_for
 
 
 @pytest.hookimpl(wrapper=True, tryfirst=True)
@@ -32,3 +32,16 @@ def make_system():
     yield make
     for sut in made:
         sut.close()
+
+
+@pytest.fixture(scope="session")
+def running_system():
+    """One system of the three node processes (``run`` each, healthy), shared by the tests that
+    only read it or send it input it must reject; under pytest-xdist, one per worker that runs
+    such a test.  A test that changes the system (parameters, kills, injection) takes
+    ``make_system`` instead."""
+    sut = System()
+    sut.run_nodes()
+    wait_for(lambda: sut.status()["healthy"], what="the shared system healthy")
+    yield sut
+    sut.close()
