@@ -181,6 +181,36 @@ class System:
             self._bus.close()
 
 
+class ReferenceLoop:
+    """A reference 1 kHz loop (``daemon.bench.refloop``: the project's LoopRunner and clock with
+    an empty step) in its own process for ``duration_s``.  The share of its ticks it keeps is what
+    the machine alone lets a loop keep over that window: the bound for a node's loop measured
+    meanwhile (a loaded VM costs every loop ticks, whatever it does)."""
+
+    def __init__(self, duration_s: float, spin_us: int):
+        command = ["-m", "daemon.bench.refloop", "--duration", str(duration_s), "--spin-us", str(spin_us)]
+        self.proc = subprocess.Popen([sys.executable, *command], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def result(self) -> dict:
+        """Its statistics once it has ended, with ``kept`` = ticks / (ticks + missed deadlines)."""
+        try:
+            r = json.loads(self.proc.communicate(timeout=30)[0])
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+        return {**r, "kept": r["window_ticks"] / (r["window_ticks"] + r["missed"])}
+
+
+def ticks_kept(before: dict, after: dict) -> tuple[float, int, int]:
+    """(share kept, ticks, missed deadlines) of a loop between two of its status ``loop`` documents."""
+    ticks, missed = after["ticks_total"] - before["ticks_total"], after["missed_total"] - before["missed_total"]
+    return ticks / (ticks + missed), ticks, missed
+
+
 def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

@@ -164,13 +164,9 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
     clock with an empty step, daemon.bench.refloop) runs in its own process over the same window,
     and the device must keep 99 % of its ticks, or be within one point of the reference when the
     machine itself kept fewer."""
-    import json
-    import subprocess
-    import sys
-
     import msgpack
     import numpy as np
-    from system import ROOT
+    from system import ReferenceLoop, ticks_kept
 
     sut = make_system("operator.intent=hold", "operator.hold_v=0.2")
     sut.run_nodes()
@@ -193,33 +189,14 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
             p.put(hostile[rng.integers(len(hostile))] if rng.random() < 0.7 else rng.bytes(int(rng.integers(1, 80))))
         time.sleep(0.02)  # pacing: 20 payloads per 20 ms = ~1 kHz of hostile traffic (not a wait)
 
-    ref = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "daemon.bench.refloop",
-            "--duration",
-            "4",
-            "--spin-us",
-            str(sut.config.system.loop_spin_us),
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        d0 = sut.node("device")["loop"]
-        while ref.poll() is None:
-            blast()
-        d1 = sut.node("device")["loop"]
-        r = json.loads(ref.communicate(timeout=30)[0])
-    finally:
-        if ref.poll() is None:
-            ref.kill()
-            ref.wait()
-    ticks, missed = d1["ticks_total"] - d0["ticks_total"], d1["missed_total"] - d0["missed_total"]
-    kept = ticks / (ticks + missed)
-    ref_kept = r["window_ticks"] / (r["window_ticks"] + r["missed"])
+    ref = ReferenceLoop(4, sut.config.system.loop_spin_us)
+    d0 = sut.node("device")["loop"]
+    while ref.running():
+        blast()
+    d1 = sut.node("device")["loop"]
+    r = ref.result()
+    kept, ticks, missed = ticks_kept(d0, d1)
+    ref_kept = r["kept"]
     assert ticks > 2000, (ticks, missed)
     assert kept >= min(0.99, ref_kept - 0.01), (kept, ref_kept, missed, r["missed"])
     dev = sut.node("device")
