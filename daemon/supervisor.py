@@ -15,7 +15,9 @@ killed and restarted with back-off.
 
 Before anything starts, the endpoints the nodes will listen on are tried: when another system
 (a second ``up`` on the same ports) holds any of them, ``up`` prints one line naming them and
-exits with status 2, instead of restarting children that cannot bind, forever.
+exits with status 2, instead of restarting children that cannot bind, forever.  Should another
+system take them between that check and a child's bind, the child dies before READY=1 with its
+endpoint held by someone else: ``up`` names it, stops the others and exits 2 all the same.
 """
 
 from __future__ import annotations
@@ -109,6 +111,7 @@ class Supervisor:
         self.tmp = tempfile.TemporaryDirectory(prefix="ttc-assist-up-")
         self.children = {n: Child(n, str(Path(self.tmp.name) / f"{n}.notify")) for n in nodes}
         self.stop = threading.Event()
+        self.result = 0  # run()'s exit status: EXIT_HELD when a clash is found after the start
 
     @classmethod
     def from_config(cls, config, node_args: list[str], **kw) -> "Supervisor":
@@ -117,6 +120,10 @@ class Supervisor:
 
         listen = {n: zenoh_settings(config, n)["listen"] for n in kw.get("nodes", NODE_NAMES)}
         return cls(node_args, start_timeout_s=config.system.start_timeout_s, listen=listen, **kw)
+
+    @staticmethod
+    def _held_line(held: list[str]) -> str:
+        return f"another system holds {', '.join(held)}: stop it, or give this one another zenoh.port_base (or zenoh.listen)"
 
     def held_endpoints(self) -> list[str]:
         return [e for n in self.children for e in self.listen.get(n, ()) if endpoint_held(e)]
@@ -182,6 +189,14 @@ class Supervisor:
             c.proc.kill()
             c.proc.wait()
             code = c.proc.returncode
+        held = [] if c.ready else [e for e in self.listen.get(c.name, ()) if endpoint_held(e)]
+        if held:  # it died before READY=1 and its endpoint is taken: not ours, a clash (a race
+            # with the check at the start); retrying would only fail again
+            self.say(self._held_line(held))
+            c.proc = None
+            self.result = EXIT_HELD
+            self.stop.set()
+            return
         self.say(f"{c.name} exited with status {code}; restarting in {c.backoff:.1f} s")
         c.proc, c.ready = None, False
         c.restart_at = now + c.backoff
@@ -193,10 +208,7 @@ class Supervisor:
         2 at once, with one line, when another system holds the listen endpoints."""
         held = self.held_endpoints()
         if held:
-            self.say(
-                f"another system holds {', '.join(held)}: stop it, or give this one another "
-                "zenoh.port_base (or zenoh.listen)"
-            )
+            self.say(self._held_line(held))
             self.tmp.cleanup()
             return EXIT_HELD
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -205,7 +217,7 @@ class Supervisor:
             self.start()
             while not self.stop.wait(0.05):
                 self.poll()
-            return 0
+            return self.result
         finally:
             self.shutdown()
 

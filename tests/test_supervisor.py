@@ -86,3 +86,17 @@ def test_up_names_only_the_port_that_is_taken(make_system):
     assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
     assert f"tcp/127.0.0.1:{sut.port_base + 1}" in out.stderr
     assert f"tcp/127.0.0.1:{sut.port_base}," not in out.stderr and f":{sut.port_base + 2}" not in out.stderr
+
+
+def test_a_clash_after_the_start_check_also_ends_up_with_status_2(make_system, tmp_path):
+    """Another system takes the endpoints between up's check and its children's bind (here: up's
+    children spend 4 s in start-up while plain `run` nodes on the same endpoints start at once).
+    The children die before READY=1 with their endpoints held: no restart loop, status 2."""
+    sut = make_system()
+    up = sut.start("up", env=slow_start_env(tmp_path, 4.0))
+    out = sut.outputs[up.pid]
+    wait_for(lambda: out.text().count(" started (pid ") == 3, what="up's children started")
+    sut.run_nodes()  # the other system, on the same endpoints
+    assert up.wait(60) == 2, out.text()
+    assert "another system holds" in out.text() and "restarting in" not in out.text(), out.text()
+    assert sut.status()["healthy"]  # the other system is untouched
