@@ -215,12 +215,30 @@ def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL
     reach = math.hypot(0.5 * length, D)
     if not inside_box(world, x, y) and centre_distance(world, x, y) - reach > tol + _ROUNDING_M:
         return False  # False too for a non-finite pose: NaN > ... is False
-    exact = clearance
+    return exact_clearance(compiled)(world, pose, D, length) <= tol
+
+
+def exact_clearance(compiled: bool):
+    """The clearance :func:`collides` computes near an obstacle: the numba twin
+    :func:`robot_sim.collision_numba.clearance` when ``compiled`` and numba imports, else
+    :func:`clearance` (the same signature and answer).
+
+    Parameters
+    ----------
+    compiled : bool
+        Prefer the compiled kernel.
+
+    Returns
+    -------
+    callable
+        ``(world, pose, D, length) -> float``.
+    """
     if compiled:
         from . import collision_numba  # imports this module: not at the top
 
-        exact = collision_numba.clearance if collision_numba.available() else clearance
-    return exact(world, pose, D, length) <= tol
+        if collision_numba.available():
+            return collision_numba.clearance
+    return clearance
 
 
 _ROUNDING_M = 1e-6  # m; the float error of the distances is ~1e-15 m

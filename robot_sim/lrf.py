@@ -226,12 +226,7 @@ def cast(world: World, pose_xytheta, params: LrfParams,
     """
     angles = beam_angles(params)
     sx, sy, sth = sensor_pose(pose_xytheta, params)
-    caster = ray_ranges
-    if params.compiled:
-        from . import lrf_numba  # imports this module: not at the top
-
-        caster = lrf_numba.ray_ranges if lrf_numba.available() else ray_ranges
-    ranges = caster((sx, sy), sth + angles, world.segments, world.circles)
+    ranges = caster(params)((sx, sy), sth + angles, world.segments, world.circles)
     if params.noise_sigma > 0.0:
         if rng is None:
             raise ValueError("cast: an rng is required when noise_sigma > 0")
@@ -240,6 +235,28 @@ def cast(world: World, pose_xytheta, params: LrfParams,
     valid &= ranges <= params.range_max
     keep = np.flatnonzero(valid)
     return Scan(angles=angles[keep], ranges=ranges[keep], index=keep)
+
+
+def caster(params: LrfParams):
+    """The ray caster :func:`cast` uses: :func:`robot_sim.lrf_numba.ray_ranges` when
+    ``params.compiled`` and numba imports, else :func:`ray_ranges` (the same signature).
+
+    Parameters
+    ----------
+    params : LrfParams
+        ``compiled`` is used.
+
+    Returns
+    -------
+    callable
+        ``(origin, directions, segments, circles) -> (K,) ranges``.
+    """
+    if params.compiled:
+        from . import lrf_numba  # imports this module: not at the top
+
+        if lrf_numba.available():
+            return lrf_numba.ray_ranges
+    return ray_ranges
 
 
 def make_rng(params: LrfParams) -> np.random.Generator:

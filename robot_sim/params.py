@@ -34,8 +34,8 @@ class RobotParams:
                           doc="footprint length along x, centred on the robot centre (collision only)")
     motion_rate_hz: float = param(100.0, unit="Hz", lo=0.0, lo_open=True, hi=10000.0,
                                   doc="rate of the motion (kinematics) loop")
-    compiled: bool = param(False, doc="footprint clearance by the numba kernel (robot_sim/collision_numba.py) "
-                                      "when numba imports; else the numpy one (the same answer)")
+    compiled: bool = param(True, doc="footprint clearance by the numba kernel (robot_sim/collision_numba.py) "
+                                     "when numba imports; else (or false) the numpy one (the same answer)")
     world: str = param("course", doc="world file: a shipped world's name (robot_sim/worlds/NAME.toml) "
                                      "or a path to a .toml world file")
 
@@ -73,8 +73,8 @@ class LrfParams:
                            doc="sensor position in the robot frame, left of the robot centre")
     mount_yaw: float = param(0.0, unit="rad", lo=-math.pi, hi=math.pi,
                              doc="sensor yaw in the robot frame (CCW positive)")
-    compiled: bool = param(False, doc="cast the rays with the numba kernel (robot_sim/lrf_numba.py) when "
-                                      "numba imports; else the numpy one (bit-identical ranges)")
+    compiled: bool = param(True, doc="cast the rays with the numba kernel (robot_sim/lrf_numba.py) when "
+                                     "numba imports; else (or false) the numpy one (bit-identical ranges)")
 
     def validate(self) -> None:
         """Cross-field check: range_min < range_max; :class:`ParamError` otherwise."""

@@ -72,8 +72,8 @@ class ProposedParams:
         0.1, unit="", lo=0.0, hi=1.0, doc="relative band above T_th before a case is left (anti-chatter)"
     )
     compiled: bool = param(
-        False,
-        doc="evaluate the TTC with the numba kernel (daemon/assist/ttc_numba.py) when numba imports; else the numpy one",
+        True,
+        doc="evaluate the TTC with the numba kernel (daemon/assist/ttc_numba.py) when numba imports; else (or false) the numpy one",
     )
 
     def validate(self) -> None:

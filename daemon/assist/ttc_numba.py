@@ -81,10 +81,10 @@ def _arcs_ttc(xs, ys, v, omegas, half_width, omega_th, length, out):
 
 
 if numba is not None:
-    _touched = numba.njit(cache=False)(_touched)
-    _straight_length = numba.njit(cache=False)(_straight_length)
-    _arc_length = numba.njit(cache=False)(_arc_length)
-    _arcs_ttc = numba.njit(cache=False)(_arcs_ttc)
+    _touched = numba.njit(cache=True)(_touched)
+    _straight_length = numba.njit(cache=True)(_straight_length)
+    _arc_length = numba.njit(cache=True)(_arc_length)
+    _arcs_ttc = numba.njit(cache=True)(_arcs_ttc)
 
 
 def arcs_time_to_collision(

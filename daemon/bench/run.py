@@ -15,7 +15,7 @@ VIRTUAL_GOALS = {"readable": 20.0, "compiled": 50.0}  # simulated seconds per CP
 def virtual_section(quick: bool, overrides=(), echo=None) -> Section:
     """Simulated seconds per CPU second of the full closed loop (1 kHz device physics included),
     readable numpy code alone and with the compiled kernels, interleaved in one run."""
-    from daemon.bench.virtual import COMPILED, compare_kernels, compare_parts
+    from daemon.bench.virtual import COMPILED, READABLE, compare_kernels, compare_parts
 
     sim_s, repeats = (3.0, 1) if quick else (30.0, 5)
     r = compare_kernels(sim_s, repeats, overrides, echo=echo)
@@ -30,7 +30,7 @@ def virtual_section(quick: bool, overrides=(), echo=None) -> Section:
         s.add(f"{part}, compiled", t["compiled_us"], "us", "readable", t["readable_us"])
     s.details = r
     s.notes.append(f"{repeats} rounds of one readable and one compiled fresh system x {sim_s:.0f} simulated s, "
-                   f"default config; compiled = {', '.join(COMPILED)}; same final pose: {r['same_pose']}; "
+                   f"default config; readable = {', '.join(READABLE)}; compiled (the default) = {', '.join(COMPILED)}; same final pose: {r['same_pose']}; "
                    f"load average {r['loadavg_before'][0]:.2f} before, {r['loadavg_after'][0]:.2f} after")
     return s
 

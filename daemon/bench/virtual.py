@@ -1,7 +1,8 @@
 """Virtual-time speed: simulated seconds per wall (and CPU) second of the full closed loop.
 
-The same default configuration runs with the readable numpy code alone and with every compiled
-(numba) kernel switched on (``[lrf] compiled``, ``[robot] compiled``, ``[proposed] compiled``),
+The same default configuration runs with every compiled (numba) kernel switched off (the readable
+numpy code alone, the fallback) and on (``[lrf] compiled``, ``[robot] compiled``, ``[proposed]
+compiled``, the default),
 the two interleaved run by run in this process, so both see the same machine load; the ratio
 compiled / readable is the figure that means something on a shared VM.  The compiled kernels
 are warmed up (compiled or loaded from numba's cache) by a short run before the measured ones.
@@ -15,9 +16,10 @@ import os
 import statistics
 from typing import Callable, Iterable
 
-__all__ = ["COMPILED", "benchmark_virtual", "compare_kernels", "compare_parts"]
+__all__ = ["COMPILED", "READABLE", "benchmark_virtual", "compare_kernels", "compare_parts"]
 
-COMPILED = ("lrf.compiled=true", "robot.compiled=true", "proposed.compiled=true")
+COMPILED = ("lrf.compiled=true", "robot.compiled=true", "proposed.compiled=true")  # the default
+READABLE = ("lrf.compiled=false", "robot.compiled=false", "proposed.compiled=false")  # the fallback
 
 
 def _one_run(cfg, sim_s: float, seed: int):
@@ -91,7 +93,7 @@ def compare_kernels(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable[s
     """
     from daemon import config as cfgmod
 
-    cfgs = {"readable": cfgmod.load(None, list(overrides)),
+    cfgs = {"readable": cfgmod.load(None, [*READABLE, *overrides]),
             "compiled": cfgmod.load(None, [*COMPILED, *overrides])}
     _one_run(cfgs["compiled"], min(1.0, sim_s), seed)  # warm-up: numba compiles or loads its cache
     runs: dict[str, list] = {k: [] for k in cfgs}

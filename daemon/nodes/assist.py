@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from daemon.assist.compensation import compensation_horizon, propagate_points
 from daemon.laws import make_assist
 from daemon.messages import AssistDebug, AssistForce, CmdVel, Odom, Scan
@@ -32,6 +34,8 @@ class AssistNode(Node):
         self.force_out = self.publisher("assist/force")
         self.debug_out = self.publisher("assist/debug")
         self.law = make_assist(config)
+        # a throwaway law loads the compiled TTC (when on) before READY=1 (numba: ~1 s first call)
+        make_assist(config, "proposed").step(np.ones((1, 2)), 0.0, 0.0, 0.0)
         self.method = config.assist.method
         self.out = None
         self.assist_state = "stale"

@@ -17,8 +17,8 @@ from daemon.messages import CmdVel, Odom, RobotEvent, Scan
 from daemon.nodes.base import Node, Task
 from daemon.runtime.simstate import count, finite
 from robot_sim import kinematics
-from robot_sim.collision import clearance, collides
-from robot_sim.lrf import cast, make_rng
+from robot_sim.collision import clearance, collides, exact_clearance
+from robot_sim.lrf import beam_angles, cast, caster, make_rng
 from robot_sim.world import load_world
 
 
@@ -50,6 +50,10 @@ class RobotNode(Node):
         self.distance_m = 0.0
         self.crossed = {"start_line": 0, "finish_line": 0}
         self.seq = {"odom": 0, "scan": 0, "event": 0}
+        # load the compiled kernels (when on) before READY=1: numba's first call takes ~1 s
+        p, r = self.world.start_pose, config.robot
+        caster(config.lrf)(p[:2], beam_angles(config.lrf), self.world.segments, self.world.circles)
+        exact_clearance(r.compiled)(self.world, p, r.D, r.length)
 
     def tasks(self) -> list[Task]:
         return [
