@@ -19,6 +19,7 @@ import uuid
 from pathlib import Path
 
 from daemon import config as config_mod
+from daemon.net import local
 from daemon.remote import collect_status
 from daemon.runtime.bus import ZenohBus
 from daemon.runtime.host import zenoh_settings
@@ -56,6 +57,11 @@ def free_port_base(count: int = PORTS_PER_SYSTEM) -> int:
 
 
 def _all_free(base: int, count: int) -> bool:
+    """No TCP listener on the ports, and no live node on the Unix sockets they name (the default
+    single-host mesh: ``mesh-{port}.sock`` in this user's runtime dir)."""
+    sockets = local.socket_dir()
+    if any(local.unix_endpoint_held(local.unix_endpoint(port, sockets)) for port in range(base, base + count)):
+        return False
     socks = []
     try:
         for port in range(base, base + count):
