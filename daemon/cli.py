@@ -245,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("run", help=cmd_run.__doc__)
-    p.add_argument("node", choices=("device", "robot", "assist"), help="which node this process runs")
+    p.add_argument("node", choices=("device", "robot", "assist", "ros2"), help="which node this process runs (ros2: the ROS 2 bridge, [ros2])")
     _common(p)
     p.set_defaults(func=cmd_run)
 

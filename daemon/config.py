@@ -21,6 +21,7 @@ from daemon.assist import ConventionalParams, ProposedParams
 from daemon.params import ParamError, build, describe, param
 from daemon.config_zenoh import ZenohSettings as ZenohParams
 from daemon.runtime.shaping import LinkLatency
+from daemon.ros2.params import Ros2Params
 from device_sim.params import DeviceParams, OperatorParams
 from robot_sim.params import LrfParams, RobotParams
 
@@ -164,6 +165,7 @@ SECTIONS: dict[str, type] = {
     "conventional": ConventionalParams,
     "zenoh": ZenohParams,
     "timeouts": TimeoutParams,
+    "ros2": Ros2Params,
 }
 
 
@@ -179,6 +181,7 @@ class Config:
     conventional: ConventionalParams
     zenoh: ZenohParams
     timeouts: TimeoutParams
+    ros2: Ros2Params
     latency: LatencyParams
     source: str = "defaults"
 

@@ -47,8 +47,9 @@ def node_class(name: str):
     from daemon.nodes.assist import AssistNode
     from daemon.nodes.device import DeviceNode
     from daemon.nodes.robot import RobotNode
+    from daemon.nodes.ros2 import Ros2Node
 
-    return {"device": DeviceNode, "robot": RobotNode, "assist": AssistNode}[name]
+    return {"device": DeviceNode, "robot": RobotNode, "assist": AssistNode, "ros2": Ros2Node}[name]
 
 
 def zenoh_settings(config, node: str | None) -> dict:
@@ -62,6 +63,8 @@ def zenoh_settings(config, node: str | None) -> dict:
         settings.update(listen=mesh["listen"], connect=mesh["connect"])
     elif node is None:
         settings["listen"] = []
+    if node == "ros2":  # the ROS 2 side: e.g. rmw_zenohd or zenoh-bridge-ros2dds
+        settings["connect"] = [*settings["connect"], *config.ros2.connect]
     return settings
 
 
