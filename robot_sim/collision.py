@@ -194,7 +194,8 @@ def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL
     every obstacle is provably farther: the footprint lies in the disc of radius
     ``hypot(length/2, D)`` around its centre, so (triangle inequality) no obstacle whose
     distance from the centre exceeds that radius plus ``tol`` (plus 1 µm for rounding) can touch
-    it, unless the centre is inside a box.
+    it, unless the centre is inside a box.  The compiled clearance (~12 us) is cheaper than that
+    test, so it is always computed.
 
     Parameters
     ----------
@@ -211,11 +212,13 @@ def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL
     bool
         True when the footprint touches an obstacle.
     """
-    x, y = float(pose[0]), float(pose[1])
-    reach = math.hypot(0.5 * length, D)
-    if not inside_box(world, x, y) and centre_distance(world, x, y) - reach > tol + _ROUNDING_M:
-        return False  # False too for a non-finite pose: NaN > ... is False
-    return exact_clearance(compiled)(world, pose, D, length) <= tol
+    exact = exact_clearance(compiled)
+    if exact is clearance:  # the prefilter (~50 us of numpy) pays only against the numpy clearance
+        x, y = float(pose[0]), float(pose[1])
+        reach = math.hypot(0.5 * length, D)
+        if not inside_box(world, x, y) and centre_distance(world, x, y) - reach > tol + _ROUNDING_M:
+            return False  # (a non-finite pose goes on: NaN > ... is False)
+    return exact(world, pose, D, length) <= tol
 
 
 def exact_clearance(compiled: bool):

@@ -92,7 +92,7 @@ class RobotNode(Node):
             self.in_contact = True
             self.contact_s += dt
             after = kinematics.RobotState(before.x, before.y, before.theta, 0.0, 0.0)
-        elif self.in_contact and clearance(self.world, after.pose, r.D, r.length) < CONTACT_RELEASE_M:
+        elif self.in_contact and exact_clearance(r.compiled)(self.world, after.pose, r.D, r.length) < CONTACT_RELEASE_M:
             self.contact_s += dt  # still pressed against it: the same contact, not a new one
             self.distance_m += abs(after.v) * dt
         else:
