@@ -111,7 +111,11 @@ def cmd_up(args, cfg) -> int:
     from daemon.supervisor import Supervisor
 
     node_args = ([f"--config={args.config}"] if args.config else []) + [f"--set={o}" for o in args.overrides]
-    return Supervisor.from_config(cfg, node_args).run()
+    if not args.ros2:
+        return Supervisor.from_config(cfg, node_args).run()
+    # --ros2: the ros2 bridge too; a ROS 2 robot (ros2.source = "ros2") replaces the simulated one
+    robot = ("robot",) if cfg.ros2.source == "sim" else ()
+    return Supervisor.from_config(cfg, node_args, nodes=("device", *robot, "assist", "ros2")).run()
 
 
 def cmd_demo(args, cfg) -> int:
@@ -251,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("up", help=cmd_up.__doc__)
     _common(p)
+    p.add_argument("--ros2", action="store_true", help="also run the ros2 bridge ([ros2]); without the simulated robot when ros2.source = ros2")
     p.set_defaults(func=cmd_up)
 
     p = sub.add_parser("demo", help=cmd_demo.__doc__)

@@ -94,25 +94,46 @@ def test_a_ros2_robot_is_driven_and_its_scan_moves_the_assist(make_system, mode)
     try:
         for name in ("device", "assist", "ros2"):  # no simulated robot: the ROS 2 robot is the plant
             sut.start("run", name)
-        # the device drives the ROS robot: a forward Twist arrives on cmd_vel
-        wait_for(lambda: any(t.linear.x > 0.05 for t, _ in robot.got["cmd_vel"]), 2 * DEADLINE_S,
-                 what="a forward Twist on cmd_vel")
-        # open space: the assist runs on the ROS scan and applies no force
-        wait_for(lambda: (c := robot.case()) is not None and c[0] == 0, 2 * DEADLINE_S, what="assist ok on the ROS scan, case 0 in open space")
-        assert robot.case()[1:] == (0.0, 0.0)
-        f = robot.got["force"][-1][0].wrench.force
-        assert (f.x, f.y) == (0.0, 0.0)
-        # a wall appears in the ROS scan: the assist engages and a force is applied
-        robot.ranges = NEAR
-        c = wait_for(lambda: (c := robot.case()) is not None and c[0] in (1, 2) and c, DEADLINE_S,
-                     what="the assist engaged by the wall in the ROS scan")
-        assert abs(c[1]) + abs(c[2]) > 0
-        wait_for(lambda: any(abs(w.wrench.force.x) + abs(w.wrench.force.y) > 0 for w, _ in robot.got["force"]),
-                 DEADLINE_S, what="a non-zero WrenchStamped")
+        drive_and_engage(robot)
         if mode == "rmw_zenoh":
             check_rmw_zenoh_graph(robot)
     finally:
         robot.close()
+
+
+def test_up_ros2_runs_the_bridge_instead_of_the_simulated_robot(make_system):
+    port = free_port_base(1)
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", f'ros2.connect=["tcp/127.0.0.1:{port}"]')
+    robot = RosRobot(sut.config, port, "bridge")
+    try:
+        up = sut.start("up", "--ros2")
+        wait_for(lambda: "all nodes ready" in sut.outputs[up.pid].text(), 2 * DEADLINE_S, what="up --ros2: all nodes ready")
+        nodes = sut.status()["nodes"]
+        assert nodes["device"]["alive"] and nodes["assist"]["alive"] and not nodes["robot"]["alive"]
+        drive_and_engage(robot)
+    finally:
+        robot.close()
+
+
+def drive_and_engage(robot):
+    """The device drives the ROS robot; the assist works on its scan: no force in open space, a
+    force once a wall is in the scan."""
+    # the device drives the ROS robot: a forward Twist arrives on cmd_vel
+    wait_for(lambda: any(t.linear.x > 0.05 for t, _ in robot.got["cmd_vel"]), 2 * DEADLINE_S,
+             what="a forward Twist on cmd_vel")
+    # open space: the assist runs on the ROS scan and applies no force
+    wait_for(lambda: (c := robot.case()) is not None and c[0] == 0, 2 * DEADLINE_S,
+             what="assist ok on the ROS scan, case 0 in open space")
+    assert robot.case()[1:] == (0.0, 0.0)
+    f = robot.got["force"][-1][0].wrench.force
+    assert (f.x, f.y) == (0.0, 0.0)
+    # a wall appears in the ROS scan: the assist engages and a force is applied
+    robot.ranges = NEAR
+    c = wait_for(lambda: (c := robot.case()) is not None and c[0] in (1, 2) and c, DEADLINE_S,
+                 what="the assist engaged by the wall in the ROS scan")
+    assert abs(c[1]) + abs(c[2]) > 0
+    wait_for(lambda: any(abs(w.wrench.force.x) + abs(w.wrench.force.y) > 0 for w, _ in robot.got["force"]),
+             DEADLINE_S, what="a non-zero WrenchStamped")
 
 
 def check_rmw_zenoh_graph(robot):
