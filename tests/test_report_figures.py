@@ -104,3 +104,11 @@ def test_plot_sweep(tmp_path):
     rows.append(dict(rows[0], latency_ms=None))  # missing latency counts as 0 ms
     p = F.plot_sweep(rows, tmp_path / "sweep.png")
     check_png(p)
+
+
+def test_no_significance_bracket_where_no_test_ran():
+    from daemon.report.figures import test_ran
+
+    assert not test_ran({"n": 1, "diffs": [3.0]})
+    assert not test_ran({"n": 5, "diffs": [0.0] * 5})  # p = 1 by convention: no test
+    assert test_ran({"n": 3, "diffs": [0.0, 1.0, -2.0]})

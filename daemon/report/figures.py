@@ -302,6 +302,12 @@ def _mean_sd(vals: Iterable[float]) -> tuple[float, float, int]:
     return float(f.mean()), (float(f.std(ddof=1)) if f.size > 1 else 0.0), int(f.size)
 
 
+def test_ran(res: Mapping) -> bool:
+    """Whether a paired test was run (a bracket is drawn only then): n >= 2 and not every
+    difference zero (p = 1 by convention is no test)."""
+    return res["n"] >= 2 and any(d != 0 for d in res["diffs"])
+
+
 def plot_per_subject(rows: Sequence[Mapping], metric: str, path: str | Path, ylabel: str | None = None,
                      *, tests: Mapping[str, Mapping] | None = None, methods: Sequence[str] | None = None,
                      a: str = "proposed", b: str = "conventional", title: str | None = None,
@@ -341,7 +347,7 @@ def plot_per_subject(rows: Sequence[Mapping], metric: str, path: str | Path, yla
     ax.set_xticks(x, subjects)
     ax.set_xlabel("Subject")
     ax.set_ylabel(ylabel)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(methods), frameon=False)  # above the data
     ax.grid(True, axis="y", lw=0.4, alpha=0.5)
 
     top = 0.0
@@ -358,7 +364,7 @@ def plot_per_subject(rows: Sequence[Mapping], metric: str, path: str | Path, yla
     axm.set_title("mean ± sd", fontsize=9)
     axm.tick_params(labelleft=False)
     axm.grid(True, axis="y", lw=0.4, alpha=0.5)
-    if a in methods and b in methods:
+    if a in methods and b in methods and test_ran(res):
         i, jj = methods.index(a), methods.index(b)
         h = top * 1.08 if top > 0 else 1.0
         axm.plot([i, i, jj, jj], [h * 0.97, h, h, h * 0.97], color="black", lw=1)
