@@ -36,13 +36,32 @@ def net(request, tmp_path):
     users = ["ros2", "ros2_robot", "monitor"]
     pw = {u: secrets.token_urlsafe(12) for u in users}
     (tmp_path / "users.txt").write_text("".join(f"{u}:{pw[u]}\n" for u in users))
-    section = ros_acl.extend(acl.access_control(NS, {"monitor": {"usernames": ["monitor"]}}), NS, r,
-                             {"ros2": {"usernames": ["ros2"]}, "ros2_robot": {"usernames": ["ros2_robot"]}})
-    router = _open({"mode": "router", "listen/endpoints": [f"tcp/127.0.0.1:{port}"], "connect/endpoints": [],
-                    "transport/auth/usrpwd/dictionary_file": str(tmp_path / "users.txt"), "access_control": section})
-    sessions = {name: _open({"mode": "client", "connect/endpoints": [f"tcp/127.0.0.1:{port}"],
-                             "transport/auth/usrpwd/user": u, "transport/auth/usrpwd/password": pw[u]})
-                for name, u in [(u, u) for u in users] + [("ros2_robot_b", "ros2_robot")]}
+    section = ros_acl.extend(
+        acl.access_control(NS, {"monitor": {"usernames": ["monitor"]}}),
+        NS,
+        r,
+        {"ros2": {"usernames": ["ros2"]}, "ros2_robot": {"usernames": ["ros2_robot"]}},
+    )
+    router = _open(
+        {
+            "mode": "router",
+            "listen/endpoints": [f"tcp/127.0.0.1:{port}"],
+            "connect/endpoints": [],
+            "transport/auth/usrpwd/dictionary_file": str(tmp_path / "users.txt"),
+            "access_control": section,
+        }
+    )
+    sessions = {
+        name: _open(
+            {
+                "mode": "client",
+                "connect/endpoints": [f"tcp/127.0.0.1:{port}"],
+                "transport/auth/usrpwd/user": u,
+                "transport/auth/usrpwd/password": pw[u],
+            }
+        )
+        for name, u in [(u, u) for u in users] + [("ros2_robot_b", "ros2_robot")]
+    }
     yield r, sessions
     for s in sessions.values():
         s.close()
@@ -88,7 +107,9 @@ def test_only_the_bridge_sends_cmd_vel(net):
 
 def test_another_robot_session_cannot_forge_a_command(net):
     r, s = net  # a second session with the robot's identity (e.g. a compromised ROS node)
-    _only_legit_arrives(s["ros2_robot"], _key(r, r.cmd_vel_topic, cdr.TWIST), legit=s["ros2"], foreign=s["ros2_robot_b"])
+    _only_legit_arrives(
+        s["ros2_robot"], _key(r, r.cmd_vel_topic, cdr.TWIST), legit=s["ros2"], foreign=s["ros2_robot_b"]
+    )
 
 
 def test_only_the_robot_feeds_the_scan(net):
@@ -113,7 +134,11 @@ def test_rmw_zenoh_graph_tokens_pass_for_the_roles_only(net):
     stranger = s["monitor"].liveliness().declare_token(f"@ros2_lv/{r.domain_id}/ffff/0/0/NN/%/%/intruder")
 
     def seen():
-        return [str(x.ok.key_expr) for x in s["ros2_robot"].liveliness().get(f"@ros2_lv/{r.domain_id}/**", timeout=2.0) if x.ok]
+        return [
+            str(x.ok.key_expr)
+            for x in s["ros2_robot"].liveliness().get(f"@ros2_lv/{r.domain_id}/**", timeout=2.0)
+            if x.ok
+        ]
 
     wait_for(lambda: keys.node_token(info) in seen(), what="the bridge's node token at the ROS side")
     assert not [t for t in seen() if t.endswith("/intruder")]

@@ -39,9 +39,17 @@ def test_laserscan_round_trip_places_beams_on_the_grid():
 
 def test_laserscan_inbound_keeps_only_valid_returns():
     msg = TYPESTORE.types[cdr.LASER_SCAN](
-        header=cdr.header(0, "laser"), angle_min=-1.0, angle_max=1.0, angle_increment=0.5, time_increment=0.0,
-        scan_time=0.1, range_min=0.1, range_max=10.0,
-        ranges=np.array([np.nan, 0.05, 1.0, np.inf, 20.0], np.float32), intensities=np.zeros(0, np.float32))
+        header=cdr.header(0, "laser"),
+        angle_min=-1.0,
+        angle_max=1.0,
+        angle_increment=0.5,
+        time_increment=0.0,
+        scan_time=0.1,
+        range_min=0.1,
+        range_max=10.0,
+        ranges=np.array([np.nan, 0.05, 1.0, np.inf, 20.0], np.float32),
+        intensities=np.zeros(0, np.float32),
+    )
     a, r = cdr.cdr_to_scan(bytes(TYPESTORE.serialize_cdr(msg, cdr.LASER_SCAN)))
     np.testing.assert_array_equal(a, [0.0])
     np.testing.assert_array_equal(r, [1.0])
@@ -71,8 +79,10 @@ def test_twist_round_trip():
 def test_wrench_and_diagnostics():
     w = rosbags(cdr.wrench_to_cdr(-3.0, 1.5, T_NS, "base_link"), cdr.WRENCH_STAMPED)
     assert (w.wrench.force.x, w.wrench.force.y, w.wrench.torque.z) == (-3.0, 1.5, 0.0)
-    d = rosbags(cdr.diagnostics_to_cdr(2, 1.25, "stale", "proposed", -3.0, 1.5, T_NS, "ttc_assist/assist", "r0"),
-                cdr.DIAGNOSTIC_ARRAY)
+    d = rosbags(
+        cdr.diagnostics_to_cdr(2, 1.25, "stale", "proposed", -3.0, 1.5, T_NS, "ttc_assist/assist", "r0"),
+        cdr.DIAGNOSTIC_ARRAY,
+    )
     s = d.status[0]
     assert s.level == cdr.DIAG.STALE and s.name == "ttc_assist/assist"
     assert {kv.key: kv.value for kv in s.values}["case"] == "2"
@@ -85,11 +95,14 @@ def _twist(**kw):
     return bytes(TYPESTORE.serialize_cdr(TYPESTORE.types[cdr.TWIST](linear=lin, angular=ang), cdr.TWIST))
 
 
-@pytest.mark.parametrize(("data", "field"), [
-    (_twist(lx=math.nan), "linear.x"),
-    (_twist(az=math.inf), "angular.z"),
-    (_twist(ly=0.2), "linear.y"),  # a planar robot cannot follow it: refused, not ignored
-])
+@pytest.mark.parametrize(
+    ("data", "field"),
+    [
+        (_twist(lx=math.nan), "linear.x"),
+        (_twist(az=math.inf), "angular.z"),
+        (_twist(ly=0.2), "linear.y"),  # a planar robot cannot follow it: refused, not ignored
+    ],
+)
 def test_twist_bad_fields_are_named(data, field):
     with pytest.raises(Ros2DecodeError) as e:
         cdr.cdr_to_twist(data)
@@ -117,10 +130,12 @@ def test_laserscan_bad_fields_are_named():
 def test_malformed_payloads_give_one_error():
     good = cdr.scan_to_cdr([0.0], [1.0], 0, "laser", -1.0, 0.5, 5, 0.1, 10.0, 0.1)
     cases = [good[:k] for k in range(len(good))]  # every truncation
-    cases += [b"\x00\x00\x00\x00" + good[4:],  # big-endian header
-              good[:12] + b"\xff\xff\xff\x7f" + good[16:],  # a frame id claiming 2 GB
-              b"\x00\x01\x00\x00" + b"\xff" * (cdr.MAX_CDR_BYTES[cdr.LASER_SCAN]),  # over the bound
-              "not bytes"]
+    cases += [
+        b"\x00\x00\x00\x00" + good[4:],  # big-endian header
+        good[:12] + b"\xff\xff\xff\x7f" + good[16:],  # a frame id claiming 2 GB
+        b"\x00\x01\x00\x00" + b"\xff" * (cdr.MAX_CDR_BYTES[cdr.LASER_SCAN]),  # over the bound
+        "not bytes",
+    ]
     for data in cases:
         with pytest.raises(Ros2DecodeError):
             cdr.cdr_to_scan(data)
@@ -129,8 +144,17 @@ def test_malformed_payloads_give_one_error():
 def test_too_many_beams_are_refused():
     n = MAX_ARRAY_LEN + 1
     msg = TYPESTORE.types[cdr.LASER_SCAN](
-        header=cdr.header(0, "l"), angle_min=0.0, angle_max=1.0, angle_increment=1e-6, time_increment=0.0,
-        scan_time=0.1, range_min=0.1, range_max=10.0, ranges=np.ones(n, np.float32), intensities=np.zeros(0, np.float32))
+        header=cdr.header(0, "l"),
+        angle_min=0.0,
+        angle_max=1.0,
+        angle_increment=1e-6,
+        time_increment=0.0,
+        scan_time=0.1,
+        range_min=0.1,
+        range_max=10.0,
+        ranges=np.ones(n, np.float32),
+        intensities=np.zeros(0, np.float32),
+    )
     with pytest.raises(Ros2DecodeError, match="ranges"):
         cdr.cdr_to_scan(bytes(TYPESTORE.serialize_cdr(msg, cdr.LASER_SCAN)))
 

@@ -28,20 +28,36 @@ def test_bridge_keys():
 
 
 def test_rmw_zenoh_topic_keys():
-    assert keys.topic_key(0, "/scan", "sensor_msgs/msg/LaserScan") == f"0/scan/sensor_msgs::msg::dds_::LaserScan_/{LASER_HASH}"
+    assert (
+        keys.topic_key(0, "/scan", "sensor_msgs/msg/LaserScan")
+        == f"0/scan/sensor_msgs::msg::dds_::LaserScan_/{LASER_HASH}"
+    )
     assert keys.topic_key(42, "/robot1/cmd_vel", "geometry_msgs/msg/Twist") == (
-        f"42/robot1/cmd_vel/geometry_msgs::msg::dds_::Twist_/{TWIST_HASH}")
+        f"42/robot1/cmd_vel/geometry_msgs::msg::dds_::Twist_/{TWIST_HASH}"
+    )
 
 
 def test_liveliness_tokens():
     n = NodeInfo(domain=0, zid=ZID, name="ttc_assist")
     assert keys.node_token(n) == f"@ros2_lv/0/{ZID}/0/0/NN/%/%/ttc_assist"
-    sub = keys.entity_token(n, 12, keys.SUBSCRIBER, "/scan", "sensor_msgs/msg/LaserScan",
-                            QoS(reliability=keys.BEST_EFFORT, durability=keys.VOLATILE, depth=5))
-    assert sub == f"@ros2_lv/0/{ZID}/0/12/MS/%/%/ttc_assist/%scan/sensor_msgs::msg::dds_::LaserScan_/{LASER_HASH}/2:2:,5:,:,:,,"
+    sub = keys.entity_token(
+        n,
+        12,
+        keys.SUBSCRIBER,
+        "/scan",
+        "sensor_msgs/msg/LaserScan",
+        QoS(reliability=keys.BEST_EFFORT, durability=keys.VOLATILE, depth=5),
+    )
+    assert (
+        sub
+        == f"@ros2_lv/0/{ZID}/0/12/MS/%/%/ttc_assist/%scan/sensor_msgs::msg::dds_::LaserScan_/{LASER_HASH}/2:2:,5:,:,:,,"
+    )
     ns = NodeInfo(domain=3, zid="1f", name="bridge", namespace="/lab/r1", node_id=4)
     pub = keys.entity_token(ns, 5, keys.PUBLISHER, "/lab/r1/cmd_vel", "geometry_msgs/msg/Twist")
-    assert pub == f"@ros2_lv/3/1f/4/5/MP/%/%lab%r1/bridge/%lab%r1%cmd_vel/geometry_msgs::msg::dds_::Twist_/{TWIST_HASH}/:2:,10:,:,:,,"
+    assert (
+        pub
+        == f"@ros2_lv/3/1f/4/5/MP/%/%lab%r1/bridge/%lab%r1%cmd_vel/geometry_msgs::msg::dds_::Twist_/{TWIST_HASH}/:2:,10:,:,:,,"
+    )
 
 
 def test_qos_strings():
@@ -72,15 +88,18 @@ def test_bad_attachments_are_one_error(bad):
         keys.parse_attachment(bad)
 
 
-@pytest.mark.parametrize("call", [
-    lambda: keys.bridge_key("/sc an"),
-    lambda: keys.bridge_key("//scan"),
-    lambda: keys.topic_key(233, "/scan", "sensor_msgs/msg/LaserScan"),
-    lambda: keys.topic_key(0, "/scan/*", "sensor_msgs/msg/LaserScan"),
-    lambda: keys.dds_type_name("LaserScan"),
-    lambda: keys.node_token(NodeInfo(0, "XYZ", "n")),
-    lambda: keys.entity_token(NodeInfo(0, ZID, "n"), 1, "SS", "/scan", "sensor_msgs/msg/LaserScan"),
-])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: keys.bridge_key("/sc an"),
+        lambda: keys.bridge_key("//scan"),
+        lambda: keys.topic_key(233, "/scan", "sensor_msgs/msg/LaserScan"),
+        lambda: keys.topic_key(0, "/scan/*", "sensor_msgs/msg/LaserScan"),
+        lambda: keys.dds_type_name("LaserScan"),
+        lambda: keys.node_token(NodeInfo(0, "XYZ", "n")),
+        lambda: keys.entity_token(NodeInfo(0, ZID, "n"), 1, "SS", "/scan", "sensor_msgs/msg/LaserScan"),
+    ],
+)
 def test_bad_names_are_refused(call):
     with pytest.raises(KeyFormatError):
         call()

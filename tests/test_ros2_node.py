@@ -30,9 +30,17 @@ def make(*overrides):
 
 def ros_scan(ranges, angle_min=-1.0, inc=0.5):
     m = TYPESTORE.types[cdr.LASER_SCAN](
-        header=cdr.header(5, "laser"), angle_min=angle_min, angle_max=angle_min + inc * (len(ranges) - 1),
-        angle_increment=inc, time_increment=0.0, scan_time=0.025, range_min=0.02, range_max=30.0,
-        ranges=np.asarray(ranges, np.float32), intensities=np.zeros(0, np.float32))
+        header=cdr.header(5, "laser"),
+        angle_min=angle_min,
+        angle_max=angle_min + inc * (len(ranges) - 1),
+        angle_increment=inc,
+        time_increment=0.0,
+        scan_time=0.025,
+        range_min=0.02,
+        range_max=30.0,
+        ranges=np.asarray(ranges, np.float32),
+        intensities=np.zeros(0, np.float32),
+    )
     return bytes(TYPESTORE.serialize_cdr(m, cdr.LASER_SCAN))
 
 
@@ -92,8 +100,12 @@ def test_assist_force_as_wrench_and_diagnostics():
     robot, clock, node, _ = make()
     wrench = robot.latest("ttc_assist/force", admit=lambda p: TYPESTORE.deserialize_cdr(p, cdr.WRENCH_STAMPED))
     diag = robot.latest("diagnostics", admit=lambda p: TYPESTORE.deserialize_cdr(p, cdr.DIAGNOSTIC_ARRAY))
-    robot.put(f"{NS}/assist/force", AssistForce(seq=1, t=clock.now_ns(), f_v=-2.0, f_omega=0.5, case=1, ttc=1.5,
-                                                state="ok", method="proposed", scan_t=0).to_bytes())
+    robot.put(
+        f"{NS}/assist/force",
+        AssistForce(
+            seq=1, t=clock.now_ns(), f_v=-2.0, f_omega=0.5, case=1, ttc=1.5, state="ok", method="proposed", scan_t=0
+        ).to_bytes(),
+    )
     node.relay(clock.now_ns(), 0.005)
     w = wrench.take()[0].wrench
     assert (w.force.x, w.force.y) == (-2.0, 0.5)
@@ -105,9 +117,13 @@ def test_sim_source_publishes_scan_odometry_and_tf():
     robot, clock, node, cfg = make("ros2.source=sim", "ros2.bridge_namespace=lab")
     got = {k: robot.latest(f"lab/{k}") for k in ("scan", "odom", "tf")}
     angles = [-0.5 * math.radians(cfg.lrf.fov_deg), 0.0]  # the first beam and the middle one (1081 beams)
-    robot.put(f"{NS}/robot/scan", Scan(seq=1, t=T0, angles=angles, ranges=[1.5, 2.5], mount_x=0.15, mount_y=0.0,
-                                       mount_yaw=0.0).to_bytes())
-    robot.put(f"{NS}/robot/odom", Odom(seq=1, t=T0, x=1.0, y=2.0, theta=0.3, v=0.2, omega=0.0, collided=False).to_bytes())
+    robot.put(
+        f"{NS}/robot/scan",
+        Scan(seq=1, t=T0, angles=angles, ranges=[1.5, 2.5], mount_x=0.15, mount_y=0.0, mount_yaw=0.0).to_bytes(),
+    )
+    robot.put(
+        f"{NS}/robot/odom", Odom(seq=1, t=T0, x=1.0, y=2.0, theta=0.3, v=0.2, omega=0.0, collided=False).to_bytes()
+    )
     node.relay(clock.now_ns(), 0.005)
     m = TYPESTORE.deserialize_cdr(got["scan"].take()[0], cdr.LASER_SCAN)
     assert len(m.ranges) == cfg.lrf.beams and m.ranges[0] == 1.5 and m.ranges[(cfg.lrf.beams - 1) // 2] == 2.5
@@ -116,12 +132,15 @@ def test_sim_source_publishes_scan_odometry_and_tf():
     assert TYPESTORE.deserialize_cdr(got["tf"].take()[0], cdr.TF_MESSAGE).transforms[0].child_frame_id == "base_link"
 
 
-@pytest.mark.parametrize(("key", "value", "named"), [
-    ("ros2.scan_topic", "scan topic", "ros2.scan_topic"),
-    ("ros2.mode", "dds", "ros2.mode"),
-    ("ros2.domain_id", "233", "ros2.domain_id"),
-    ("ros2.cmd_rate_hz", "0", "ros2.cmd_rate_hz"),
-])
+@pytest.mark.parametrize(
+    ("key", "value", "named"),
+    [
+        ("ros2.scan_topic", "scan topic", "ros2.scan_topic"),
+        ("ros2.mode", "dds", "ros2.mode"),
+        ("ros2.domain_id", "233", "ros2.domain_id"),
+        ("ros2.cmd_rate_hz", "0", "ros2.cmd_rate_hz"),
+    ],
+)
 def test_bad_ros2_settings_are_one_config_error(key, value, named):
     with pytest.raises(config_mod.ConfigError) as e:
         config_mod.load(None, [f"{key}={value}"])

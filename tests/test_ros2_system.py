@@ -38,8 +38,11 @@ class RosRobot:
         self.gid = keys.gid(keys.entity_token(self.info, 1, keys.PUBLISHER, "/scan", cdr.LASER_SCAN))
         self.ranges, self.seq = FAR, 0
         self.got = {k: collections.deque(maxlen=50) for k in ("cmd_vel", "force", "diag")}
-        for name, topic, typ in (("cmd_vel", "/cmd_vel", cdr.TWIST), ("force", "/ttc_assist/force", cdr.WRENCH_STAMPED),
-                                 ("diag", "/diagnostics", cdr.DIAGNOSTIC_ARRAY)):
+        for name, topic, typ in (
+            ("cmd_vel", "/cmd_vel", cdr.TWIST),
+            ("force", "/ttc_assist/force", cdr.WRENCH_STAMPED),
+            ("diag", "/diagnostics", cdr.DIAGNOSTIC_ARRAY),
+        ):
             self.s.declare_subscriber(self.key(topic, typ), self._store(name, typ))
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -51,8 +54,10 @@ class RosRobot:
     def _store(self, name, typ):
         def on_sample(sample):  # store only: (rosbags' reading, attachment bytes or None)
             att = sample.attachment
-            self.got[name].append((TYPESTORE.deserialize_cdr(sample.payload.to_bytes(), typ),
-                                   None if att is None else att.to_bytes()))
+            self.got[name].append(
+                (TYPESTORE.deserialize_cdr(sample.payload.to_bytes(), typ), None if att is None else att.to_bytes())
+            )
+
         return on_sample
 
     def put(self, topic, typ, payload):
@@ -63,9 +68,17 @@ class RosRobot:
     def _run(self):
         while not self.stop.wait(0.025):
             m = TYPESTORE.types[cdr.LASER_SCAN](
-                header=cdr.header(self.seq, "laser"), angle_min=float(ANGLES[0]), angle_max=float(ANGLES[-1]),
-                angle_increment=INC, time_increment=0.0, scan_time=0.025, range_min=0.02, range_max=30.0,
-                ranges=self.ranges, intensities=np.zeros(0, np.float32))
+                header=cdr.header(self.seq, "laser"),
+                angle_min=float(ANGLES[0]),
+                angle_max=float(ANGLES[-1]),
+                angle_increment=INC,
+                time_increment=0.0,
+                scan_time=0.025,
+                range_min=0.02,
+                range_max=30.0,
+                ranges=self.ranges,
+                intensities=np.zeros(0, np.float32),
+            )
             self.put("/scan", cdr.LASER_SCAN, bytes(TYPESTORE.serialize_cdr(m, cdr.LASER_SCAN)))
             self.put("/odom", cdr.ODOMETRY, cdr.odom_to_cdr(0.0, 0.0, 0.0, 0.25, 0.0, 0, "odom", "base_link"))
 
@@ -88,8 +101,13 @@ class RosRobot:
 @pytest.mark.parametrize("mode", ["bridge", "rmw_zenoh"])
 def test_a_ros2_robot_is_driven_and_its_scan_moves_the_assist(make_system, mode):
     port = free_port_base(1)
-    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0",
-                      f"ros2.mode={mode}", f'ros2.connect=["tcp/127.0.0.1:{port}"]')
+    sut = make_system(
+        "operator.intent=hold",
+        "operator.hold_v=0.25",
+        "operator.hold_omega=0.0",
+        f"ros2.mode={mode}",
+        f'ros2.connect=["tcp/127.0.0.1:{port}"]',
+    )
     robot = RosRobot(sut.config, port, mode)
     try:
         for name in ("device", "assist", "ros2"):  # no simulated robot: the ROS 2 robot is the plant
@@ -107,7 +125,9 @@ def test_up_ros2_runs_the_bridge_instead_of_the_simulated_robot(make_system):
     robot = RosRobot(sut.config, port, "bridge")
     try:
         up = sut.start("up", "--ros2")
-        wait_for(lambda: "all nodes ready" in sut.outputs[up.pid].text(), 2 * DEADLINE_S, what="up --ros2: all nodes ready")
+        wait_for(
+            lambda: "all nodes ready" in sut.outputs[up.pid].text(), 2 * DEADLINE_S, what="up --ros2: all nodes ready"
+        )
         nodes = sut.status()["nodes"]
         assert nodes["device"]["alive"] and nodes["assist"]["alive"] and not nodes["robot"]["alive"]
         drive_and_engage(robot)
@@ -119,21 +139,33 @@ def drive_and_engage(robot):
     """The device drives the ROS robot; the assist works on its scan: no force in open space, a
     force once a wall is in the scan."""
     # the device drives the ROS robot: a forward Twist arrives on cmd_vel
-    wait_for(lambda: any(t.linear.x > 0.05 for t, _ in robot.got["cmd_vel"]), 2 * DEADLINE_S,
-             what="a forward Twist on cmd_vel")
+    wait_for(
+        lambda: any(t.linear.x > 0.05 for t, _ in robot.got["cmd_vel"]),
+        2 * DEADLINE_S,
+        what="a forward Twist on cmd_vel",
+    )
     # open space: the assist runs on the ROS scan and applies no force
-    wait_for(lambda: (c := robot.case()) is not None and c[0] == 0, 2 * DEADLINE_S,
-             what="assist ok on the ROS scan, case 0 in open space")
+    wait_for(
+        lambda: (c := robot.case()) is not None and c[0] == 0,
+        2 * DEADLINE_S,
+        what="assist ok on the ROS scan, case 0 in open space",
+    )
     assert robot.case()[1:] == (0.0, 0.0)
     f = robot.got["force"][-1][0].wrench.force
     assert (f.x, f.y) == (0.0, 0.0)
     # a wall appears in the ROS scan: the assist engages and a force is applied
     robot.ranges = NEAR
-    c = wait_for(lambda: (c := robot.case()) is not None and c[0] in (1, 2) and c, DEADLINE_S,
-                 what="the assist engaged by the wall in the ROS scan")
+    c = wait_for(
+        lambda: (c := robot.case()) is not None and c[0] in (1, 2) and c,
+        DEADLINE_S,
+        what="the assist engaged by the wall in the ROS scan",
+    )
     assert abs(c[1]) + abs(c[2]) > 0
-    wait_for(lambda: any(abs(w.wrench.force.x) + abs(w.wrench.force.y) > 0 for w, _ in robot.got["force"]),
-             DEADLINE_S, what="a non-zero WrenchStamped")
+    wait_for(
+        lambda: any(abs(w.wrench.force.x) + abs(w.wrench.force.y) > 0 for w, _ in robot.got["force"]),
+        DEADLINE_S,
+        what="a non-zero WrenchStamped",
+    )
 
 
 def check_rmw_zenoh_graph(robot):

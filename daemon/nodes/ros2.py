@@ -156,8 +156,12 @@ class Ros2Node(Node):
             self.relayed["force"] += 1
             w = self.wall(t_ns)
             self.force_ros.put(cdr.wrench_to_cdr(f.f_v, f.f_omega, w, self.r.base_frame), w)
-            self.diag_ros.put(cdr.diagnostics_to_cdr(f.case, f.ttc, f.state, f.method, f.f_v, f.f_omega, w,
-                                                     f"{self.r.node_name}/assist", self.ns), w)
+            self.diag_ros.put(
+                cdr.diagnostics_to_cdr(
+                    f.case, f.ttc, f.state, f.method, f.f_v, f.f_omega, w, f"{self.r.node_name}/assist", self.ns
+                ),
+                w,
+            )
         self.log_rejections(t_ns)
 
     def relay_inbound(self, t_ns: int) -> None:
@@ -168,15 +172,25 @@ class Ros2Node(Node):
             (angles, ranges), _ = got
             self.seq["scan"] += 1
             self.relayed["scan"] += 1
-            self.scan_out.put(Scan(seq=self.seq["scan"], t=t_ns, angles=angles, ranges=ranges,
-                                   mount_x=lrf.mount_x, mount_y=lrf.mount_y, mount_yaw=lrf.mount_yaw).to_bytes())
+            self.scan_out.put(
+                Scan(
+                    seq=self.seq["scan"],
+                    t=t_ns,
+                    angles=angles,
+                    ranges=ranges,
+                    mount_x=lrf.mount_x,
+                    mount_y=lrf.mount_y,
+                    mount_yaw=lrf.mount_yaw,
+                ).to_bytes()
+            )
         got = self.inbound["odom"].take()
         if got is not None:
             (x, y, theta, v, omega), _ = got
             self.seq["odom"] += 1
             self.relayed["odom"] += 1
-            self.odom_out.put(Odom(seq=self.seq["odom"], t=t_ns, x=x, y=y, theta=theta, v=v, omega=omega,
-                                   collided=False).to_bytes())
+            self.odom_out.put(
+                Odom(seq=self.seq["odom"], t=t_ns, x=x, y=y, theta=theta, v=v, omega=omega, collided=False).to_bytes()
+            )
 
     def relay_sim(self, t_ns: int) -> None:
         """Simulated robot -> ROS 2: LaserScan on the LRF's grid, Odometry and TF."""
@@ -184,8 +198,12 @@ class Ros2Node(Node):
         s = self.scan_in.poll()
         if s is not None:
             self.relayed["scan"] += 1
-            self.scan_ros.put(cdr.scan_to_cdr(s.angles, s.ranges, w, r.laser_frame, *self.grid, lrf.range_min,
-                                              lrf.range_max, 1.0 / lrf.rate_hz), w)
+            self.scan_ros.put(
+                cdr.scan_to_cdr(
+                    s.angles, s.ranges, w, r.laser_frame, *self.grid, lrf.range_min, lrf.range_max, 1.0 / lrf.rate_hz
+                ),
+                w,
+            )
         o = self.odom_in.poll()
         if o is not None:
             self.relayed["odom"] += 1
@@ -216,10 +234,15 @@ class Ros2Node(Node):
                 log.warning("ros2 %s: %d payloads refused, last: %s", k, i.rejected, i.last_error)
 
     def node_status(self, now_ns: int) -> dict:
-        return {"ros2": {
-            "mode": self.r.mode, "source": self.r.source, "relayed": dict(self.relayed),
-            "rejected": {k: {"count": i.rejected, "last_error": i.last_error} for k, i in self.inbound.items()},
-            "tokens": len(self.wire.tokens)}}
+        return {
+            "ros2": {
+                "mode": self.r.mode,
+                "source": self.r.source,
+                "relayed": dict(self.relayed),
+                "rejected": {k: {"count": i.rejected, "last_error": i.last_error} for k, i in self.inbound.items()},
+                "tokens": len(self.wire.tokens),
+            }
+        }
 
     def summary(self) -> str:
         return f"{self.state}: {self.r.mode}, source {self.r.source}, scans {self.relayed['scan']}"

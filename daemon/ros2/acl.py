@@ -39,8 +39,11 @@ def ros_keys(r) -> dict[str, list[str]]:
         return keys.topic_key(r.domain_id, topic, ros_type).rsplit("/", 1)[0] + "/*"
 
     sensors = [key(r.scan_topic, cdr.LASER_SCAN), key(r.odom_topic, cdr.ODOMETRY)]
-    out = [key(r.cmd_vel_topic, cdr.TWIST), key(r.force_topic, cdr.WRENCH_STAMPED),
-           key(r.diagnostics_topic, cdr.DIAGNOSTIC_ARRAY)]
+    out = [
+        key(r.cmd_vel_topic, cdr.TWIST),
+        key(r.force_topic, cdr.WRENCH_STAMPED),
+        key(r.diagnostics_topic, cdr.DIAGNOSTIC_ARRAY),
+    ]
     if r.source == "sim":
         return {"to_robot": [*out, *sensors, key(r.tf_topic, cdr.TF_MESSAGE)], "from_robot": []}
     return {"to_robot": out, "from_robot": sensors}
@@ -61,9 +64,16 @@ def extend(section: dict, ns: str, r, subjects: dict[str, dict[str, list[str]]])
     lv = [f"@ros2_lv/{r.domain_id}/**"] if r.mode == "rmw_zenoh" else []
     rules = [
         _rule("ros2-put", ["put"], k["to_robot"] + ([] if sim else [f"{ns}/{s}" for s in own])),
-        _rule("ros2-subscribe", ["declare_subscriber"],
-              k["from_robot"] + [f"{ns}/{s}" for s in ([*own] if sim else []) + ["device/cmd_vel", "assist/force"]]),
-        _rule("ros2-serve", ["declare_queryable"], [f"{ns}/ros2/status", f"{ns}/ros2/config/**", f"{ns}/ros2/{NET_SUFFIX}"]),
+        _rule(
+            "ros2-subscribe",
+            ["declare_subscriber"],
+            k["from_robot"] + [f"{ns}/{s}" for s in ([*own] if sim else []) + ["device/cmd_vel", "assist/force"]],
+        ),
+        _rule(
+            "ros2-serve",
+            ["declare_queryable"],
+            [f"{ns}/ros2/status", f"{ns}/ros2/config/**", f"{ns}/ros2/{NET_SUFFIX}"],
+        ),
         _rule("ros2-reply", ["reply"], [f"{ns}/ros2/**"]),
         _rule("ros2-alive", ["liveliness_token"], [f"{ns}/alive/ros2", *lv]),
         _rule("ros2_robot-put", ["put"], k["from_robot"]),
@@ -75,7 +85,9 @@ def extend(section: dict, ns: str, r, subjects: dict[str, dict[str, list[str]]])
     ids = {x["id"] for x in rules}
     out = copy.deepcopy(section)
     out["rules"] += rules
-    out["subjects"] += [{"id": role, **{kind: list(v) for kind, v in subjects[role].items()}} for role in ROS2_ROLES if role in subjects]
+    out["subjects"] += [
+        {"id": role, **{kind: list(v) for kind, v in subjects[role].items()}} for role in ROS2_ROLES if role in subjects
+    ]
     for role in ROS2_ROLES:
         if role in subjects:
             mine = [x for x in ids if x.startswith(f"{role}-")]

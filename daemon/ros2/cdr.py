@@ -97,11 +97,17 @@ def decode(data, ros_type: str):
     if len(data) > bound:
         raise Ros2DecodeError(ros_type, "<payload>", f"{len(data)} bytes exceeds the bound of {bound}")
     if data[:4] != CDR_LE:
-        raise Ros2DecodeError(ros_type, "<payload>", f"encapsulation header {data[:4].hex() or 'missing'}, expected {CDR_LE.hex()} (CDR little endian)")
+        raise Ros2DecodeError(
+            ros_type,
+            "<payload>",
+            f"encapsulation header {data[:4].hex() or 'missing'}, expected {CDR_LE.hex()} (CDR little endian)",
+        )
     try:
         return TYPESTORE.deserialize_cdr(data, ros_type)
     except Exception as e:  # noqa: BLE001 - the parser raises many types on bad input: one error
-        raise Ros2DecodeError(ros_type, "<payload>", f"not a valid CDR {ros_type} ({type(e).__name__}: {e})"[:300]) from None
+        raise Ros2DecodeError(
+            ros_type, "<payload>", f"not a valid CDR {ros_type} ({type(e).__name__}: {e})"[:300]
+        ) from None
 
 
 def _finite(ros_type: str, field: str, v: float) -> float:
@@ -112,8 +118,18 @@ def _finite(ros_type: str, field: str, v: float) -> float:
 
 
 # --------------------------------------------------------------------------- LaserScan
-def scan_to_cdr(angles, ranges, t_ns: int, frame_id: str, angle_min: float, angle_increment: float,
-                beams: int, range_min: float, range_max: float, scan_time: float) -> bytes:
+def scan_to_cdr(
+    angles,
+    ranges,
+    t_ns: int,
+    frame_id: str,
+    angle_min: float,
+    angle_increment: float,
+    beams: int,
+    range_min: float,
+    range_max: float,
+    scan_time: float,
+) -> bytes:
     """A LaserScan on the grid ``angle_min + i * angle_increment`` (i < beams) holding the
     returned beams (``angles``, ``ranges``); the other beams are +inf (no return)."""
     out = np.full(beams, np.inf, np.float32)
@@ -121,10 +137,17 @@ def scan_to_cdr(angles, ranges, t_ns: int, frame_id: str, angle_min: float, angl
     ok = (idx >= 0) & (idx < beams)
     out[idx[ok]] = np.asarray(ranges, np.float32)[ok]
     msg = T[LASER_SCAN](
-        header=header(t_ns, frame_id), angle_min=float(angle_min),
-        angle_max=float(angle_min + (beams - 1) * angle_increment), angle_increment=float(angle_increment),
-        time_increment=0.0, scan_time=float(scan_time), range_min=float(range_min), range_max=float(range_max),
-        ranges=out, intensities=np.zeros(0, np.float32))
+        header=header(t_ns, frame_id),
+        angle_min=float(angle_min),
+        angle_max=float(angle_min + (beams - 1) * angle_increment),
+        angle_increment=float(angle_increment),
+        time_increment=0.0,
+        scan_time=float(scan_time),
+        range_min=float(range_min),
+        range_max=float(range_max),
+        ranges=out,
+        intensities=np.zeros(0, np.float32),
+    )
     return _encode(msg, LASER_SCAN)
 
 
@@ -141,7 +164,9 @@ def cdr_to_scan(data) -> tuple[np.ndarray, np.ndarray]:
     if n > MAX_ARRAY_LEN:
         raise Ros2DecodeError(LASER_SCAN, "ranges", f"length {n} exceeds {MAX_ARRAY_LEN}")
     if n > 1 and not (inc != 0.0 and abs(inc) * (n - 1) <= 2 * math.pi + 1e-6):
-        raise Ros2DecodeError(LASER_SCAN, "angle_increment", f"{inc} rad over {n} beams is not a scan of at most one turn")
+        raise Ros2DecodeError(
+            LASER_SCAN, "angle_increment", f"{inc} rad over {n} beams is not a scan of at most one turn"
+        )
     if not math.isfinite(a0 + inc * max(n - 1, 0)):
         raise Ros2DecodeError(LASER_SCAN, "angle_min", "beam angles must be finite")
     r = np.asarray(m.ranges, np.float32)
@@ -152,16 +177,22 @@ def cdr_to_scan(data) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --------------------------------------------------------------------------- Odometry, TF
-def odom_to_cdr(x: float, y: float, theta: float, v: float, omega: float, t_ns: int,
-                odom_frame: str, base_frame: str) -> bytes:
+def odom_to_cdr(
+    x: float, y: float, theta: float, v: float, omega: float, t_ns: int, odom_frame: str, base_frame: str
+) -> bytes:
     msg = T[ODOMETRY](
-        header=header(t_ns, odom_frame), child_frame_id=base_frame,
+        header=header(t_ns, odom_frame),
+        child_frame_id=base_frame,
         pose=T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
-                                             orientation=yaw_quaternion(theta)),
-            covariance=np.zeros(36)),
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0), orientation=yaw_quaternion(theta)
+            ),
+            covariance=np.zeros(36),
+        ),
         twist=T["geometry_msgs/msg/TwistWithCovariance"](
-            twist=T[TWIST](linear=_vec(v), angular=_vec(z=omega)), covariance=np.zeros(36)))
+            twist=T[TWIST](linear=_vec(v), angular=_vec(z=omega)), covariance=np.zeros(36)
+        ),
+    )
     return _encode(msg, ODOMETRY)
 
 
@@ -182,8 +213,10 @@ def cdr_to_odom(data) -> tuple[float, float, float, float, float]:
 def tf_to_cdr(x: float, y: float, theta: float, t_ns: int, odom_frame: str, base_frame: str) -> bytes:
     """A TFMessage with the one transform odom_frame -> base_frame."""
     tf = T["geometry_msgs/msg/TransformStamped"](
-        header=header(t_ns, odom_frame), child_frame_id=base_frame,
-        transform=T["geometry_msgs/msg/Transform"](translation=_vec(x, y), rotation=yaw_quaternion(theta)))
+        header=header(t_ns, odom_frame),
+        child_frame_id=base_frame,
+        transform=T["geometry_msgs/msg/Transform"](translation=_vec(x, y), rotation=yaw_quaternion(theta)),
+    )
     return _encode(T[TF_MESSAGE](transforms=[tf]), TF_MESSAGE)
 
 
@@ -206,8 +239,9 @@ def cdr_to_twist(data) -> tuple[float, float]:
 # --------------------------------------------------------------------------- assist force
 def wrench_to_cdr(f_v: float, f_omega: float, t_ns: int, frame_id: str) -> bytes:
     """force.x = f_v, force.y = f_omega (N, the device's two axes); torque zero."""
-    msg = T[WRENCH_STAMPED](header=header(t_ns, frame_id),
-                            wrench=T["geometry_msgs/msg/Wrench"](force=_vec(f_v, f_omega), torque=_vec()))
+    msg = T[WRENCH_STAMPED](
+        header=header(t_ns, frame_id), wrench=T["geometry_msgs/msg/Wrench"](force=_vec(f_v, f_omega), torque=_vec())
+    )
     return _encode(msg, WRENCH_STAMPED)
 
 
@@ -215,13 +249,23 @@ DIAG = T["diagnostic_msgs/msg/DiagnosticStatus"]
 LEVELS = {"ok": DIAG.OK, "stale": DIAG.STALE, "off": DIAG.WARN}
 
 
-def diagnostics_to_cdr(case: int, ttc: float, state: str, method: str, f_v: float, f_omega: float,
-                       t_ns: int, name: str, hardware_id: str) -> bytes:
+def diagnostics_to_cdr(
+    case: int, ttc: float, state: str, method: str, f_v: float, f_omega: float, t_ns: int, name: str, hardware_id: str
+) -> bytes:
     """One DiagnosticStatus: level from the assist's state, its case, TTC and force as values."""
     kv = T["diagnostic_msgs/msg/KeyValue"]
-    values = [kv(key="case", value=str(int(case))), kv(key="ttc_s", value=repr(float(ttc))),
-              kv(key="method", value=method), kv(key="f_v_N", value=repr(float(f_v))),
-              kv(key="f_omega_N", value=repr(float(f_omega)))]
-    status = DIAG(level=LEVELS[state], name=name, message=f"assist {state}, case {int(case)}",
-                  hardware_id=hardware_id, values=values)
+    values = [
+        kv(key="case", value=str(int(case))),
+        kv(key="ttc_s", value=repr(float(ttc))),
+        kv(key="method", value=method),
+        kv(key="f_v_N", value=repr(float(f_v))),
+        kv(key="f_omega_N", value=repr(float(f_omega))),
+    ]
+    status = DIAG(
+        level=LEVELS[state],
+        name=name,
+        message=f"assist {state}, case {int(case)}",
+        hardware_id=hardware_id,
+        values=values,
+    )
     return _encode(T[DIAGNOSTIC_ARRAY](header=header(t_ns, ""), status=[status]), DIAGNOSTIC_ARRAY)

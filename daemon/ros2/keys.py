@@ -108,8 +108,10 @@ def qos_key(q: QoS) -> str:
     def part(v, default):
         return "" if v == default else str(v)
 
-    return (f"{part(q.reliability, d.reliability)}:{part(q.durability, d.durability)}:"
-            f"{part(q.history, d.history)},{part(q.depth, d.depth)}:,:,:,,")
+    return (
+        f"{part(q.reliability, d.reliability)}:{part(q.durability, d.durability)}:"
+        f"{part(q.history, d.history)},{part(q.depth, d.depth)}:,:,:,,"
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,8 +140,17 @@ def entity_token(n: NodeInfo, entity_id: int, kind: str, topic: str, ros_type: s
 def _token(n: NodeInfo, entity_id: int, kind: str) -> str:
     if not re.fullmatch(r"[0-9a-f]{1,32}", n.zid):
         raise KeyFormatError(f"zenoh id {n.zid!r} is not 1 to 32 lower-case hex digits")
-    parts = (ADMIN_SPACE, str(n.domain), n.zid, str(n.node_id), str(entity_id), kind,
-             mangle(n.enclave), mangle(n.namespace), mangle(check_name(n.name, "node")))
+    parts = (
+        ADMIN_SPACE,
+        str(n.domain),
+        n.zid,
+        str(n.node_id),
+        str(entity_id),
+        kind,
+        mangle(n.enclave),
+        mangle(n.namespace),
+        mangle(check_name(n.name, "node")),
+    )
     return "/".join(parts)
 
 
@@ -167,4 +178,4 @@ def parse_attachment(data) -> tuple[int, int, bytes]:
     seq, ts, n = ATTACHMENT.unpack_from(data)
     if n != GID_LEN:
         raise KeyFormatError(f"attachment GID length byte is {n}, expected {GID_LEN}")
-    return seq, ts, data[ATTACHMENT.size:]
+    return seq, ts, data[ATTACHMENT.size :]
