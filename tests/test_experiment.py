@@ -152,3 +152,45 @@ def test_latency_compensation_at_400_ms_makes_the_dead_end_contact_later_and_slo
         system.run(30.0)
         results[comp] = impact(system, rec.data())
     assert results[True][0] > results[False][0] and results[True][1] < results[False][1]
+
+
+CORNER = """
+name = "corner"
+description = "an L-shaped 1.2 m corridor, east then south, a pillar just past the corner on the outer side"
+start_pose = [0.6, 3.0, 0.0]
+start_line = [[1.0, 2.4], [1.0, 3.6]]
+finish_line = [[3.0, 0.0], [4.2, 0.0]]
+centreline = [[0.6, 3.0], [3.6, 3.0], [3.6, -0.5]]
+[[polylines]]
+points = [[0.0, 3.6], [4.2, 3.6], [4.2, -1.0]]
+[[polylines]]
+points = [[0.0, 2.4], [3.0, 2.4], [3.0, -1.0]]
+[[segments]]
+a = [0.0, 2.4]
+b = [0.0, 3.6]
+[[circles]]
+center = [3.95, 2.0]
+radius = 0.2
+"""
+
+
+def test_a_camera_subject_collides_at_a_corner_without_assist_and_not_with_the_proposed_one(tmp_path):
+    """Scripted scene: subject A of the population drives a 1.2 m corridor toward a right-angle
+    corner.  Without assist it swings into the wall within 15 s; with the proposed assist (the
+    LRF sees what the camera does not) it does not touch anything in those 15 s.  This is one
+    subject and one scene, a regression of the current models, not a population result (the
+    README has those; e.g. subject B in the same scene collides only with the assist)."""
+    from robot_sim.course import load_course
+
+    world = tmp_path / "corner.toml"
+    world.write_text(CORNER)
+    load_course(world)
+    from device_sim.subjects import subject_overrides
+
+    out = {}
+    for method in ("none", "proposed"):
+        cfg = config.load(None, [*subject_overrides("A"), f"robot.world={world}", f"assist.method={method}"])
+        system = VirtualSystem(cfg, seed=0)
+        system.run(15.0, stop=lambda s: s.robot.collisions > 0)
+        out[method] = system.robot.collisions
+    assert out == {"none": 1, "proposed": 0}
