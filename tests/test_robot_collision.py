@@ -186,3 +186,13 @@ def test_collides_is_the_clearance_test_on_both_kernels():
     for cx, cy, *_ in world.boxes:  # a centre inside a box is a collision however far the edges
         assert collides(world, (cx, cy, 0.0), D, L) and collides(world, (cx, cy, 0.0), D, L, compiled=True)
     assert 50 < hits < len(poses) - 500
+
+
+def test_the_switch_names_the_clearance_and_compiled_is_the_default():
+    from robot_sim import collision_numba
+    from robot_sim.collision import clearance, exact_clearance
+    from robot_sim.params import RobotParams
+
+    assert RobotParams().compiled  # the kernel by default; the numpy clearance is the fallback
+    assert exact_clearance(True) is collision_numba.clearance  # numba is a test dependency
+    assert exact_clearance(False) is clearance

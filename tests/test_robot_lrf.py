@@ -306,3 +306,12 @@ def test_culling_keeps_every_hit_pair_and_drops_most_others():
             r = lrf_numba.ray_ranges(o, d, segs[jj:jj + 1], np.zeros((0, 3)))
             assert all((kk, jj) in kept for kk in np.flatnonzero(np.isfinite(r)).tolist())
         assert len(kept) < d.size * segs.shape[0] / 4  # walls behind one another, not all of them
+
+
+def test_the_switch_names_the_caster_and_compiled_is_the_default():
+    from robot_sim import lrf_numba
+    from robot_sim.lrf import caster
+
+    assert LrfParams().compiled  # the kernel by default; the numpy caster is the fallback
+    assert caster(LrfParams(compiled=True)) is lrf_numba.ray_ranges  # numba is a test dependency
+    assert caster(LrfParams(compiled=False)) is ray_ranges
