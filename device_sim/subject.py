@@ -56,6 +56,7 @@ MIN_SPEED_FRACTION = 0.3  # a narrow passage is crept through, not stopped in
 SURPRISE_DROP_M = 0.6  # the free distance ahead fell by this much more than the motion explains
 SURPRISE_NEAR_M = 1.2  # ... and is now this close: a surprise
 TURN_AWAY_RAD_S = 0.6  # turn rate while pulling back
+MOVE_TAU_S = 0.1  # a hand movement toward a new intent: ~0.3 s to 95 % (submovement durations)
 COURSE_DIR_NOISE_RAD = math.radians(8.0)  # error of the subject's sense of where the course goes
 SEED_STREAM = 1  # the camera's RNG stream (the course-direction error draws from stream 2)
 
@@ -118,6 +119,8 @@ class SimulatedOperator:
         self.stuck_backoffs = 0  # ... (of those) stuck: the robot did not get on
         self.surprises = 0
         self.done = False
+        self._moved = [0.0, 0.0]  # where the hand's movement toward the intent has got (m)
+        self._move_t_ns: int | None = None
 
     def see(self, t_ns: int, pose) -> None:
         self.camera.capture(t_ns, self.world, pose)
@@ -243,6 +246,15 @@ class SimulatedOperator:
 
     # ---- hand ------------------------------------------------------------------------------
     def hand_targets(self, t_ns: int, intended: tuple[float, float], felt: tuple[float, float]) -> tuple[float, float]:
-        """The intended handle positions plus the voluntary answer to the felt assist force."""
+        """The intended handle positions, reached by a smooth movement (first-order, time constant
+        ``MOVE_TAU_S``: a correction is a submovement, not a step), plus the voluntary answer to
+        the felt assist force."""
+        if self._move_t_ns is None:
+            self._moved = list(intended)
+        else:
+            a = 1.0 - math.exp(-(t_ns - self._move_t_ns) * 1e-9 / MOVE_TAU_S)
+            for i in range(2):
+                self._moved[i] += a * (intended[i] - self._moved[i])
+        self._move_t_ns = t_ns
         d1, d2 = self.force.offsets(t_ns, felt)
-        return intended[0] + d1, intended[1] + d2
+        return self._moved[0] + d1, self._moved[1] + d2

@@ -112,3 +112,15 @@ def test_no_significance_bracket_where_no_test_ran():
     assert not test_ran({"n": 1, "diffs": [3.0]})
     assert not test_ran({"n": 5, "diffs": [0.0] * 5})  # p = 1 by convention: no test
     assert test_ran({"n": 3, "diffs": [0.0, 1.0, -2.0]})
+
+
+def test_the_start_up_transient_and_single_spikes_do_not_set_the_force_axis():
+    from daemon.report.figures import force_limits
+
+    t = np.arange(0.0, 10.0, 0.01)
+    cmd = np.where((t > 3) & (t < 6), 2.0, 0.0)
+    op = 0.5 * np.sin(t)
+    op[20] = 9.0  # start-up transient at 0.2 s
+    op[500] = -50.0  # one spike
+    lo, hi = force_limits(t, cmd, op)
+    assert lo == -hi and 2.0 < hi < 3.0

@@ -85,6 +85,9 @@ def _case_handles() -> list:
             Patch(color=CASE_COLORS[2], alpha=CASE_ALPHA + 0.1, label="Case 2")]
 
 
+STARTUP_S = 1.0  # the device's start-up transient (force fade-in, observers settling)
+
+
 def _legend(ax, shaded: bool, **kw) -> None:
     h, lab = ax.get_legend_handles_labels()
     if shaded:
@@ -92,7 +95,8 @@ def _legend(ax, shaded: bool, **kw) -> None:
         h += extra
         lab += [p.get_label() for p in extra]
     if h:
-        ax.legend(h, lab, fontsize=8, **{"loc": "upper right", **kw})
+        ax.legend(h, lab, fontsize=8, **{"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "ncol": len(h),
+                                         "frameon": False, **kw})  # above the axes, never over the data
 
 
 def _run_title(trace: RunTrace, what: str) -> str:
@@ -128,6 +132,7 @@ def plot_forces(trace: RunTrace, path: str | Path, *, show_hand: bool = False) -
         if show_hand:
             ax.plot(trace.t, hand, color="tab:green", lw=0.8, alpha=0.7, label=f"hand $f_{name}^{{hand}}$")
         ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.set_ylim(*force_limits(trace.t, cmd, op))
     a1.set_ylabel("Translational force $f_v$ [N]")
     a2.set_ylabel("Angular force $f_\\omega$ [N]")
     _legend(a1, sh)
@@ -135,21 +140,39 @@ def plot_forces(trace: RunTrace, path: str | Path, *, show_hand: bool = False) -
     return _save(fig, path)
 
 
+def force_limits(t: np.ndarray, cmd: np.ndarray, op: np.ndarray, *, skip_s: float = STARTUP_S) -> tuple[float, float]:
+    """Force axis limits from the command and the 99th percentile of |response| after the first
+    ``skip_s`` seconds (the device's start-up transient and single spikes do not set the axis;
+    what lies beyond is clipped by the axes)."""
+    late = np.asarray(t) >= (t[0] + skip_s if len(t) else 0.0)
+    vals = [np.abs(cmd[np.isfinite(cmd)])]
+    resp = np.abs(op[late & np.isfinite(op)])
+    if resp.size:
+        vals.append(np.array([np.percentile(resp, 99.0)]))
+    top = max([1.0, *(float(v.max()) for v in vals if v.size)]) * 1.15
+    return -top, top
+
+
 def plot_ttc(trace: RunTrace, path: str | Path, *, ttc_max: float = TTC_MAX_S) -> Path:
-    """Fig. 10(b): TTC vs time; values above ``ttc_max`` (14 s, incl. +inf) are not drawn, as in
-    the paper; dashed line at T_th; Case 1/2 shading."""
+    """Fig. 10(b): TTC vs time; values above ``ttc_max`` (14 s), +inf included (no collision
+    predicted), are drawn as a band at the top of the axis labelled "∞", not left out as a gap;
+    dashed line at T_th; Case 1/2 shading."""
     fig, (ax,) = _time_axes(trace, 1, 3.4)
     ax.set_title(_run_title(trace, "Time to collision"), fontsize=10)
     sh = _shade_cases(ax, trace)
     ttc = np.array(trace.ttc, dtype=float)
-    ttc[~np.isfinite(ttc) | (ttc > ttc_max)] = np.nan
-    ax.plot(trace.t, ttc, color="black", lw=1.0, label="$t_{ttc}^{res}$")
+    beyond = (ttc > ttc_max) | np.isposinf(ttc)
+    finite = np.where(beyond, np.nan, ttc)
+    ax.plot(trace.t, finite, color="black", lw=1.0, label="$t_{ttc}^{res}$")
+    top = np.where(beyond, ttc_max * 0.97, np.nan)
+    ax.plot(trace.t, top, color="0.45", lw=3.0, solid_capstyle="butt",
+            label=f"∞ or > {ttc_max:g} s (no collision predicted)")
     if trace.meta.get("T_th") is not None:
         ax.axhline(float(trace.meta["T_th"]), color="tab:red", ls="--", lw=1.0,
                    label=f"$T_{{th}}$ = {float(trace.meta['T_th']):g} s")
     ax.set_ylim(0.0, ttc_max)
     ax.set_ylabel("TTC [s]")
-    _legend(ax, sh, loc="lower right")
+    _legend(ax, sh)
     return _save(fig, path)
 
 
