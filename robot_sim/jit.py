@@ -26,7 +26,12 @@ def available() -> bool:
 
 
 def njit(fn: Callable) -> Callable:
-    """``fn`` compiled by ``numba.njit`` (cached on disk, GIL released), or ``fn`` itself.
+    """``fn`` compiled by ``numba.njit`` (GIL released), or ``fn`` itself without numba.
+
+    Cached on disk where numba finds a writable cache directory; where it finds none (a
+    read-only install, a systemd ``DynamicUser=`` unit with ``ProtectSystem=strict``) numba
+    refuses ``cache=True`` with a RuntimeError at decoration, so the kernel is compiled at each
+    start instead.
 
     Parameters
     ----------
@@ -38,4 +43,9 @@ def njit(fn: Callable) -> Callable:
     callable
         The compiled kernel, or ``fn`` when numba is missing.
     """
-    return fn if numba is None else numba.njit(cache=True, nogil=True)(fn)
+    if numba is None:
+        return fn
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return numba.njit(nogil=True)(fn)

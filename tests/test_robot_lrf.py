@@ -315,3 +315,17 @@ def test_the_switch_names_the_caster_and_compiled_is_the_default():
     assert LrfParams().compiled  # the kernel by default; the numpy caster is the fallback
     assert caster(LrfParams(compiled=True)) is lrf_numba.ray_ranges  # numba is a test dependency
     assert caster(LrfParams(compiled=False)) is ray_ranges
+
+
+def test_kernels_compile_where_numba_has_no_writable_cache(monkeypatch):
+    """Without a cache location numba refuses cache=True at decoration; the kernel then compiles
+    at each start (a read-only install, a DynamicUser unit) instead of failing the import."""
+    import numba.core.caching
+
+    from robot_sim.jit import njit
+
+    monkeypatch.setattr(numba.core.caching.CacheImpl, "_locator_classes", [])
+    with pytest.raises(RuntimeError, match="no locator"):
+        numba.njit(cache=True)(lambda x: x + 1.0)
+    kernel = njit(lambda x: x + 1.0)
+    assert kernel(1.0) == 2.0 and kernel.signatures  # compiled, not the Python fallback

@@ -81,10 +81,12 @@ def _arcs_ttc(xs, ys, v, omegas, half_width, omega_th, length, out):
 
 
 if numba is not None:
-    _touched = numba.njit(cache=True)(_touched)
-    _straight_length = numba.njit(cache=True)(_straight_length)
-    _arc_length = numba.njit(cache=True)(_arc_length)
-    _arcs_ttc = numba.njit(cache=True)(_arcs_ttc)
+    from robot_sim.jit import njit  # cached on disk where a cache directory is writable
+
+    _touched = njit(_touched)
+    _straight_length = njit(_straight_length)
+    _arc_length = njit(_arc_length)
+    _arcs_ttc = njit(_arcs_ttc)
 
 
 def arcs_time_to_collision(
