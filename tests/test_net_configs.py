@@ -12,6 +12,7 @@ from daemon.cli import build_parser, main
 from daemon.net import acl, deploy
 from daemon.net.cli import remote_config
 from daemon.net.probe import format_net, host_label, link_rows
+from daemon.ros2 import acl as ros2_acl
 from daemon.runtime.bus import InMemoryBus, keyexpr_intersects
 from daemon.runtime.clock import ManualClock
 
@@ -41,7 +42,9 @@ def test_every_zenoh_file_is_accepted_by_zenoh(name):
     if name.startswith("acl/") or name in ("router-acl/router.json5", "router-tls/router.json5"):
         assert section["enabled"] is True and section["default_permission"] == "deny"
         kind = "cert_common_names" if "cert" in name or "tls" in name else "usernames"
-        assert section == acl.access_control("ttc/robot0", acl.identities(kind))
+        base = acl.access_control("ttc/robot0", acl.identities(kind))
+        ros = {r: {kind: [r]} for r in ros2_acl.ROS2_ROLES}  # the ROS 2 roles too, for the default [ros2]
+        assert section == ros2_acl.extend(base, "ttc/robot0", config_mod.load().ros2, ros)
     else:
         assert section["enabled"] is False
 
@@ -158,7 +161,7 @@ def test_cli_acl_and_net_config(tmp_path, capsys):
         == 0
     )
     users = (tmp_path / "users.txt").read_text()
-    assert "CHANGE-ME" not in users and users.count(":") == len(acl.ROLES)
+    assert "CHANGE-ME" not in users and users.count(":") == len(acl.ROLES) + len(ros2_acl.ROS2_ROLES)
     assert "tcp/10.0.0.5:7447" in (tmp_path / "device.toml").read_text()
     assert (tmp_path / "device.json5").stat().st_mode & 0o077 == 0
 

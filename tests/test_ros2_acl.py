@@ -153,3 +153,68 @@ def test_bad_role_sets_are_refused():
         ros_acl.extend(base, NS, r, {"robot9": {"usernames": ["x"]}})
     with pytest.raises(ValueError, match="no identity"):
         ros_acl.extend(base, NS, r, {"ros2": {"usernames": []}})
+
+
+# ---- the shipped deployment (daemon/net/deploy.py) ------------------------------------------
+@pytest.mark.parametrize(
+    "overrides", [[], ["ros2.source=sim"], ["ros2.bridge_namespace=lab1", "ros2.scan_topic=/front/scan"]]
+)
+def test_the_shipped_acl_allows_what_the_ros2_node_declares_and_no_other_node_keys(overrides):
+    """The bridge node on a recording in-memory bus (bridge mode: rmw_zenoh publishers need a
+    real session, see the router tests above): every key it declares is allowed to the ros2
+    role of ``deploy.acl_section`` (the generator of deploy/router-acl), none of the device's or
+    the assist's; the ROS robot may put the scan only with source ros2."""
+    from daemon.net import deploy
+    from daemon.runtime.host import node_class
+    from test_net_configs import RecordingBus, _allowed
+
+    cfg = config_mod.load(None, overrides)
+    ns, r = cfg.system.namespace, cfg.ros2
+    bus = RecordingBus()
+    node_class("ros2")(cfg, bus, bus.network.clock)
+    section = deploy.acl_section(ns, "usernames", r)
+    assert {s["id"] for s in section["subjects"]} >= {"ros2", "ros2_robot"}
+    for kind, message in (("put", "put"), ("subscribe", "declare_subscriber"), ("queryable", "declare_queryable")):
+        for key in bus.declared[kind]:
+            assert _allowed(section, "ros2", message, key), (message, key)
+            assert not _allowed(section, "monitor", message, key), (message, key)
+    assert _allowed(section, "ros2", "liveliness_token", f"{ns}/alive/ros2")
+    for key in ("device/cmd_vel", "assist/force", "device/state"):
+        assert not _allowed(section, "ros2", "put", f"{ns}/{key}"), key
+    scan = keys.bridge_key(r.scan_topic, r.bridge_namespace)
+    cmd = keys.bridge_key(r.cmd_vel_topic, r.bridge_namespace)
+    assert _allowed(section, "ros2", "put", cmd) and not _allowed(section, "ros2_robot", "put", cmd)
+    assert _allowed(section, "ros2_robot", "declare_subscriber", cmd)
+    assert _allowed(section, "ros2_robot", "put", scan) == (r.source == "ros2")
+    assert _allowed(section, "ros2", "put", f"{ns}/robot/scan") == (r.source == "ros2")
+
+
+def test_the_shipped_router_acl_holds_the_ros2_identities(tmp_path):
+    """users.txt, ros2.json5, ros2_robot.json5 and ros2.toml rendered for a site with random
+    passwords (ttc-assist net-config router-acl): the ros2 node's config loads with the
+    settings the router's ACL was made for."""
+    from daemon.cli import main
+
+    assert (
+        main(["net-config", "router-acl", "--out", str(tmp_path), "--random-passwords", "--set", "ros2.mode=rmw_zenoh"])
+        == 0
+    )
+    users = dict(line.split(":", 1) for line in (tmp_path / "users.txt").read_text().splitlines())
+    for role in ros_acl.ROS2_ROLES:
+        cred = _json5(tmp_path / f"{role}.json5")
+        assert cred["transport"]["auth"]["usrpwd"] == {"user": role, "password": users[role]}
+        assert (tmp_path / f"{role}.json5").stat().st_mode & 0o077 == 0
+    node_cfg = config_mod.load(str(tmp_path / "ros2.toml"))
+    assert node_cfg.ros2.mode == "rmw_zenoh" and node_cfg.zenoh.config_file.endswith("ros2.json5")
+    router = _json5(tmp_path / "router.json5")["access_control"]
+    assert router == deploy_section(node_cfg)
+
+
+def _json5(path):
+    return json.loads("".join(line for line in path.read_text().splitlines(True) if not line.startswith("//")))
+
+
+def deploy_section(cfg):
+    from daemon.net import deploy
+
+    return deploy.acl_section(cfg.system.namespace, "usernames", cfg.ros2)

@@ -2,7 +2,7 @@
 
 * ``ttc-assist router [--listen EP]...`` — a Zenoh router (topologies c, d);
 * ``ttc-assist acl [--by usernames|cert_common_names|interfaces] [--id ROLE=VALUE[,VALUE]]`` —
-  print the ``access_control`` section for the configured namespace;
+  print the ``access_control`` section for the configured namespace (and ``[ros2]`` keys);
 * ``ttc-assist certs --out DIR [--san NAME=SAN[,SAN]]`` — a CA and one certificate per identity;
 * ``ttc-assist net-config TOPOLOGY --out DIR [--operator-host ...]`` — the files of a topology;
 * ``--connect EP`` (repeatable), ``--mode``, ``--zenoh-config FILE`` on ``status``, ``get`` and
@@ -89,8 +89,7 @@ def _split_ids(items) -> dict[str, list[str]]:
 def cmd_acl(args, cfg) -> int:
     """Print the Zenoh access_control section for this namespace (default deny, one subject per role)."""
     try:
-        subjects = acl_mod.identities(args.by, _split_ids(args.id))
-        section = acl_mod.access_control(cfg.system.namespace, subjects)
+        section = deploy.acl_section(cfg.system.namespace, args.by, cfg.ros2, _split_ids(args.id))
     except ValueError as err:
         raise _usage(str(err)) from None
     if not section["subjects"]:
@@ -123,7 +122,8 @@ def cmd_net_config(args, cfg) -> int:
     ports = tuple(int(p) for p in args.ports.split(",")) if args.ports else deploy.Site.ports
     if len(ports) != 3:
         raise _usage("--ports: expected three ports DEVICE,ROBOT,ASSIST")
-    passwords = {r: secrets.token_urlsafe(18) for r in acl_mod.ROLES} if args.random_passwords else {}
+    roles = (*acl_mod.ROLES, *deploy.ros2_acl.ROS2_ROLES)
+    passwords = {r: secrets.token_urlsafe(18) for r in roles} if args.random_passwords else {}
     site = deploy.Site(
         namespace=cfg.system.namespace,
         operator_host=args.operator_host,
@@ -134,6 +134,7 @@ def cmd_net_config(args, cfg) -> int:
         ports=ports,
         etc=args.etc,
         passwords=passwords,
+        ros2=cfg.ros2,
     )
     try:
         files = deploy.render(args.topology, site)
@@ -174,7 +175,7 @@ def register(subparsers, add_common) -> None:
         metavar="ROLE=VALUE[,VALUE]",
         action="append",
         default=[],
-        help=f"identity of a role (roles: {', '.join(acl_mod.ROLES)}; default: the role's name)",
+        help=f"identity of a role (roles: {', '.join((*acl_mod.ROLES, *deploy.ros2_acl.ROS2_ROLES))}; default: the role's name)",
     )
     add_common(p)
     p.set_defaults(func=cmd_acl)
@@ -183,8 +184,8 @@ def register(subparsers, add_common) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="where ca.pem, ca.key and NAME.pem/.key go")
     p.add_argument(
         "--names",
-        default="router,device,robot,assist,monitor,operator",
-        help="comma list of identities (default router,device,robot,assist,monitor,operator)",
+        default="router,device,robot,assist,ros2,monitor,operator,ros2_robot",
+        help="comma list of identities (default router,device,robot,assist,ros2,monitor,operator,ros2_robot)",
     )
     p.add_argument(
         "--san",

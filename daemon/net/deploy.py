@@ -19,7 +19,10 @@ router-tls      (d) clients reach the router over TLS, mutual TLS, ACL by certif
 ==============  ===========================================================================
 
 plus ``acl/`` (the ``access_control`` section alone, by usernames and by certificate CN) and
-``systemd/`` (a unit for the router).  Paths inside the files point at :attr:`Site.etc`
+``systemd/`` (a unit for the router).  The ACL topologies also hold the ROS 2 roles
+(:mod:`daemon.ros2.acl`): ``ros2.toml`` for the bridge node and ``ros2_robot.json5``, the
+credentials of the ROS 2 side (zenoh-bridge-ros2dds or rmw_zenohd as a client of the router);
+their keys follow :attr:`Site.ros2` (``ros2.mode``, topics, ...).  Paths inside the files point at :attr:`Site.etc`
 (``/etc/ttc-assist``): install a topology by copying its folder there.
 """
 
@@ -31,10 +34,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from daemon.net import acl as acl_mod
+from daemon.ros2 import acl as ros2_acl
+from daemon.ros2.params import Ros2Params
 
 TOPOLOGIES = ("single-host", "peer-to-peer", "router", "router-acl", "router-tls")
 NODES = ("device", "robot", "assist")
 CLI_IDENTITIES = ("monitor", "operator")
+ROS2_BRIDGE, ROS2_ROBOT = ros2_acl.ROS2_ROLES  # the bridge node and the ROS 2 side (ACL topologies)
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,7 @@ class Site:
     loopback: bool = True  # peer-to-peer nodes also listen on 127.0.0.1
     passwords: dict = field(default_factory=dict)  # role -> password (router-acl)
     bindir: str = "/usr/bin"
+    ros2: Ros2Params = field(default_factory=Ros2Params)  # the ROS keys of the ACL topologies
 
     def host(self, node: str) -> str:
         return {"device": self.operator_host, "robot": self.robot_host, "assist": self.assist_host or self.robot_host}[
@@ -142,19 +149,24 @@ Status from anywhere that reaches it: ttc-assist status --connect tcp/{site.host
     return files
 
 
-def _client_nodes(site: Site, scheme: str, comment: str, json5_for) -> dict[str, str]:
+def _client_nodes(site: Site, scheme: str, comment: str, json5_for, ros2: bool = False) -> dict[str, str]:
+    """``<node>.toml`` of every node as a client of the router; ``ros2``: the bridge's too, with
+    the ``[ros2]`` settings the ACL's ROS keys were rendered for."""
     files = {}
-    for node in NODES:
+    for node in [*NODES, ROS2_BRIDGE] if ros2 else NODES:
+        sections = {
+            "system": _system(site),
+            "zenoh": _zenoh("client", [], [f"{scheme}/{site.router}:{site.router_port}"], site.path(json5_for(node))),
+        }
+        note = ""
+        if node == ROS2_BRIDGE:
+            sections["ros2"] = {k: getattr(site.ros2, k) for k in ros2_acl.KEY_FIELDS}
+            note = "\nThe ACL in router.json5 allows the ROS keys of these [ros2] settings: render both anew to change them."
         files[f"{node}.toml"] = _toml(
             f"""{comment}
 The {node} is a Zenoh client of the router at {site.router}:{site.router_port}: it listens on
-nothing, so all its traffic passes the router.  Run: ttc-assist run {node} --config THIS""",
-            {
-                "system": _system(site),
-                "zenoh": _zenoh(
-                    "client", [], [f"{scheme}/{site.router}:{site.router_port}"], site.path(json5_for(node))
-                ),
-            },
+nothing, so all its traffic passes the router.  Run: ttc-assist run {node} --config THIS{note}""",
+            sections,
         )
     return files
 
@@ -181,8 +193,21 @@ restarts.""",
     return files
 
 
+def acl_section(ns: str, kind: str, ros2: Ros2Params, values=None) -> dict:
+    """The ``access_control`` section of every role, the ROS 2 ones included (their keys per
+    ``ros2``); ``values``: ``{role: [identity, ...]}``, by default each role's own name (with
+    ``interfaces`` only the roles given get a subject)."""
+    values = dict(values or {})
+    ros_values = {r: values.pop(r) for r in ros2_acl.ROS2_ROLES if r in values}
+    section = acl_mod.access_control(ns, acl_mod.identities(kind, values))
+    default = [] if kind == "interfaces" else None
+    ros = {r: list(ros_values.get(r, [r] if default is None else default)) for r in ros2_acl.ROS2_ROLES}
+    ros = {r: {kind: v} for r, v in ros.items() if v}
+    return ros2_acl.extend(section, ns, ros2, ros) if ros else section
+
+
 def router_acl(site: Site) -> dict[str, str]:
-    section = acl_mod.access_control(site.namespace, acl_mod.identities("usernames"))
+    section = acl_section(site.namespace, "usernames", site.ros2)
     files = {
         "router.toml": _toml(
             """Topology (c) locked down: the router authenticates every client by user name and password
@@ -201,7 +226,7 @@ identity allowed what its role needs (daemon/net/acl.py, deploy/README.md).  Zen
 once: to change the ACL, restart the router.""",
         {"transport": {"auth": {"usrpwd": {"dictionary_file": site.path("users.txt")}}}, "access_control": section},
     )
-    roles = [*NODES, *CLI_IDENTITIES, "observer"]
+    roles = [*NODES, *CLI_IDENTITIES, "observer", *ros2_acl.ROS2_ROLES]
     files["users.txt"] = "".join(f"{r}:{site.password(r)}\n" for r in roles)
     _identity_files(
         files,
@@ -209,28 +234,35 @@ once: to change the ACL, restart the router.""",
         lambda role: f"Credentials of the {role} (keep this file private: chmod 600).",
         lambda role: {"transport": {"auth": {"usrpwd": {"user": role, "password": site.password(role)}}}},
     )
-    files.update(_client_nodes(site, "tcp", "Topology (c) with authentication and ACL.", lambda n: f"{n}.json5"))
+    files.update(
+        _client_nodes(site, "tcp", "Topology (c) with authentication and ACL.", lambda n: f"{n}.json5", ros2=True)
+    )
     return files
 
 
 def _identity_files(files: dict, scheme: str, describe, doc_of) -> None:
-    """``<role>.json5`` for every node and CLI identity: ``doc_of(role)`` (nodes also wait for
-    the router), commented with ``describe(role)`` and, for CLI identities, how to use it."""
-    for role in [*NODES, *CLI_IDENTITIES]:
+    """``<role>.json5`` for every node, CLI and ROS 2 identity: ``doc_of(role)`` (nodes also
+    wait for the router), commented with ``describe(role)`` and how to use it."""
+    nodes = [*NODES, ROS2_BRIDGE]
+    for role in [*nodes, *CLI_IDENTITIES, ROS2_ROBOT]:
         doc = doc_of(role)
-        if role in NODES:
+        if role in nodes:
             doc = {**WAIT_FOR_ROUTER, **doc}
-        cli = (
+        use = {
+            ROS2_ROBOT: "\nFor the ROS 2 side: merge into the Zenoh config of zenoh-bridge-ros2dds (-c) or\n"
+            "rmw_zenohd (ZENOH_ROUTER_CONFIG_URI) and connect it to the router (ROUTER:PORT).",
+        }.get(
+            role,
             ""
-            if role in NODES
-            else f"\nFor the CLI: ttc-assist status --connect {scheme}/ROUTER:PORT --zenoh-config THIS"
+            if role in nodes
+            else f"\nFor the CLI: ttc-assist status --connect {scheme}/ROUTER:PORT --zenoh-config THIS",
         )
-        files[f"{role}.json5"] = _json5(describe(role) + cli, doc)
+        files[f"{role}.json5"] = _json5(describe(role) + use, doc)
 
 
 def router_tls(site: Site) -> dict[str, str]:
     tls = lambda name: site.path(f"tls/{name}")  # noqa: E731
-    section = acl_mod.access_control(site.namespace, acl_mod.identities("cert_common_names"))
+    section = acl_section(site.namespace, "cert_common_names", site.ros2)
     files = {
         "router.toml": _toml(
             f"""Topology (d): clients reach the router over TLS with mutual authentication; the router
@@ -280,7 +312,9 @@ the router-acl usernames for the ACL instead.""",
         },
     )
     files.update(
-        _client_nodes(site, "tls", "Topology (d): through the router over mutual TLS.", lambda n: f"{n}.json5")
+        _client_nodes(
+            site, "tls", "Topology (d): through the router over mutual TLS.", lambda n: f"{n}.json5", ros2=True
+        )
     )
     return files
 
@@ -291,7 +325,7 @@ Generated: ttc-assist acl --by {kind} [--set system.namespace=...]; merge it int
 file of the instance that enforces it (the router, or every peer).  It cannot change at run time."""
     return {
         f"acl-{tag}.json5": acl_mod.to_json5(
-            acl_mod.access_control(site.namespace, acl_mod.identities(kind)), note.format(ns=site.namespace, kind=kind)
+            acl_section(site.namespace, kind, site.ros2), note.format(ns=site.namespace, kind=kind)
         )
         for tag, kind in (("usernames", "usernames"), ("cert-cn", "cert_common_names"))
     }

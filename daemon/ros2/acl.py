@@ -26,8 +26,10 @@ import copy
 
 from daemon.net.acl import MESSAGES, NET_SUFFIX, _rule
 from daemon.ros2 import cdr, keys
+from daemon.ros2.params import TOPICS
 
 ROS2_ROLES = ("ros2", "ros2_robot")
+KEY_FIELDS = ("mode", "source", "domain_id", "bridge_namespace", *TOPICS)  # the [ros2] settings the keys follow
 
 
 def ros_keys(r) -> dict[str, list[str]]:
