@@ -28,7 +28,7 @@ def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S, net: bool = 
             continue
         docs[doc.get("node", key.split("/")[-2])] = doc
     nodes = {}
-    for name in NODE_NAMES:
+    for name in listed(alive, docs):
         doc = docs.get(name)
         nodes[name] = {
             "alive": name in alive,
@@ -36,7 +36,12 @@ def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S, net: bool = 
             "status": doc,
             "host": (doc or {}).get("host"),
         }
-    out = {"namespace": ns, "nodes": nodes, "healthy": all(n["alive"] and n["fresh"] for n in nodes.values())}
+    needed = required(alive, docs)
+    out = {
+        "namespace": ns,
+        "nodes": nodes,
+        "healthy": all(n["alive"] and n["fresh"] for k, n in nodes.items() if k in needed),
+    }
     if net:
         from daemon.net.probe import collect_net, host_label
 
@@ -47,7 +52,28 @@ def collect_status(bus, config, timeout_s: float = QUERY_TIMEOUT_S, net: bool = 
     return out
 
 
-FRESH_LINKS = {"device": ("assist/force", "robot/odom"), "robot": ("device/cmd_vel",), "assist": ("robot/scan",)}
+OPTIONAL_NODES = ("ros2",)  # listed when it runs (alive or answering); not missed when it does not
+
+
+def listed(alive, docs) -> list[str]:
+    """The nodes a status shows: the three always, the ros2 bridge when it is seen."""
+    return [*NODE_NAMES, *(n for n in OPTIONAL_NODES if n in alive or n in docs)]
+
+
+def required(alive, docs) -> set[str]:
+    """The nodes the health needs: the three, except the robot when a ros2 bridge with
+    ``source = "ros2"`` stands in for it (a ROS 2 robot is the plant), plus a ros2 bridge seen."""
+    ros2 = docs.get("ros2") or {}
+    replaced = (ros2.get("ros2") or {}).get("source") == "ros2"
+    return {n for n in NODE_NAMES if not (n == "robot" and replaced)} | (set(OPTIONAL_NODES) & (set(alive) | set(docs)))
+
+
+FRESH_LINKS = {
+    "device": ("assist/force", "robot/odom"),
+    "robot": ("device/cmd_vel",),
+    "assist": ("robot/scan",),
+    "ros2": ("device/cmd_vel",),  # the command it sends the ROS 2 robot
+}
 
 
 def is_fresh(name: str, doc: dict, config) -> bool:
@@ -131,6 +157,15 @@ def details(name: str, d: dict) -> str:
         return (
             f"pose ({_fmt(p[0])}, {_fmt(p[1])}, {_fmt(p[2], '+.2f')}), v {_fmt(d.get('v'), '+.2f')} "
             f"w {_fmt(d.get('omega'), '+.2f')}, collisions {_fmt(d.get('collisions'), 'd')}, clearance {_fmt(d.get('clearance_m'))} m"
+        )
+    if name == "ros2":
+        r = d.get("ros2") or {}
+        relayed = r.get("relayed") or {}
+        counts = [x.get("count") for x in (r.get("rejected") or {}).values() if isinstance(x, dict)]
+        refused = sum(c for c in counts if isinstance(c, int))
+        return (
+            f"{_fmt(r.get('mode'))}, source {_fmt(r.get('source'))}, relayed scan {_fmt(relayed.get('scan'), 'd')} "
+            f"odom {_fmt(relayed.get('odom'), 'd')} cmd_vel {_fmt(relayed.get('cmd_vel'), 'd')}, ROS payloads refused {refused}"
         )
     return (
         f"{_fmt(d.get('method'))} {_fmt(d.get('assist_state'))}, case {_fmt(d.get('case'), 'd')}, TTC {_fmt(d.get('ttc_s', '-'))} s, "

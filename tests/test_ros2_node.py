@@ -145,3 +145,24 @@ def test_bad_ros2_settings_are_one_config_error(key, value, named):
     with pytest.raises(config_mod.ConfigError) as e:
         config_mod.load(None, [f"{key}={value}"])
     assert e.value.key == named
+
+
+@pytest.mark.parametrize("source", ["ros2", "sim"])
+def test_status_lists_the_bridge_when_it_runs_and_does_not_miss_it_otherwise(source):
+    """``ttc-assist status`` (daemon.remote): the bridge's own status document decides. Without a
+    bridge the three nodes are listed and needed; with one it is listed and needed too, and with
+    ``source = ros2`` the simulated robot is not needed (the ROS 2 robot is the plant)."""
+    from daemon.remote import format_status, listed, required
+
+    _, clock, node, _ = make(f"ros2.source={source}")
+    node.relay(clock.now_ns(), 0.005)
+    doc = node.status(clock.now_ns())
+    three = {"device", "robot", "assist"}
+    assert listed(three, {}) == ["device", "robot", "assist"] and required(three, {}) == three
+    docs, alive = {"ros2": doc}, {"device", "assist", "ros2"}
+    assert listed(alive, docs) == ["device", "robot", "assist", "ros2"]
+    assert required(alive, docs) == ({"device", "assist", "ros2"} | ({"robot"} if source == "sim" else set()))
+    assert "ros2" in required({"ros2"}, {})  # alive but not answering its status: still needed
+    row = {"alive": True, "fresh": True, "status": doc, "host": "h"}
+    text = format_status({"namespace": NS, "healthy": True, "nodes": {"ros2": row}})
+    assert f"bridge, source {source}, relayed scan 0" in text and "ROS payloads refused 0" in text

@@ -30,9 +30,10 @@ NEAR = np.where(np.abs(ANGLES) < math.radians(60), 0.6 / np.cos(ANGLES), 20.0).a
 class RosRobot:
     """The ROS 2 side: publishes scan/odometry at 40 Hz, keeps what it receives."""
 
-    def __init__(self, cfg, port: int, mode: str):
-        settings = {**dataclasses.asdict(cfg.zenoh), "listen": [f"tcp/127.0.0.1:{port}"], "connect": []}
-        self.bus = ZenohBus(settings)
+    def __init__(self, cfg, port: int, mode: str, settings: dict | None = None):
+        """Listens on ``port`` (like rmw_zenohd), or opens the session ``settings`` describe."""
+        listen = {"listen": [f"tcp/127.0.0.1:{port}"], "connect": []}
+        self.bus = ZenohBus({**dataclasses.asdict(cfg.zenoh), **(settings or listen)})
         self.s, self.mode = self.bus.session, mode
         self.info = keys.NodeInfo(domain=0, zid=self.bus.zid(), name="fake_robot")
         self.gid = keys.gid(keys.entity_token(self.info, 1, keys.PUBLISHER, "/scan", cdr.LASER_SCAN))
@@ -130,7 +131,11 @@ def test_up_ros2_runs_the_bridge_instead_of_the_simulated_robot(make_system):
         )
         nodes = sut.status()["nodes"]
         assert nodes["device"]["alive"] and nodes["assist"]["alive"] and not nodes["robot"]["alive"]
+        assert nodes["ros2"]["alive"]
         drive_and_engage(robot)
+        # the ROS 2 robot stands in for the simulated one: healthy without it, the bridge listed
+        st = wait_for(lambda: (st := sut.status())["healthy"] and st, DEADLINE_S, what="status healthy")
+        assert st["nodes"]["ros2"]["fresh"] and st["nodes"]["ros2"]["status"]["ros2"]["source"] == "ros2"
     finally:
         robot.close()
 
@@ -189,3 +194,40 @@ def check_rmw_zenoh_graph(robot):
         assert gid == keys.gid(mp[0]) and ts > 0
         seqs.append(seq)
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_the_shipped_router_acl_drives_a_ros2_robot(make_system, tmp_path):
+    """deploy/router-acl rendered for loopback: router, device, assist and the ros2 bridge from
+    their shipped files, the ROS 2 side a client with the shipped ros2_robot credentials.  The
+    device drives the ROS robot through the ACL, the assist works on its scan, and the monitor's
+    remote status lists the bridge and is healthy without the simulated robot."""
+    import json
+    import secrets
+
+    from daemon.net import acl, deploy
+    from daemon.ros2 import acl as ros_acl
+
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0")
+    port, etc = sut.port_base, tmp_path
+    passwords = {r: secrets.token_urlsafe(12) for r in (*acl.ROLES, *ros_acl.ROS2_ROLES)}
+    site = deploy.Site(
+        namespace=sut.namespace, router_host="127.0.0.1", router_port=port, etc=str(etc), passwords=passwords
+    )
+    deploy.write(deploy.render("router-acl", site), etc)
+    sut.start("router", "--config", str(etc / "router.toml"))
+    ep = f"tcp/127.0.0.1:{port}"
+    client = {"mode": "client", "listen": [], "connect": [ep], "config_file": str(etc / "ros2_robot.json5")}
+    robot = wait_for(lambda: RosRobot(sut.config, port, "bridge", client), 15, what="router accepting the ROS side")
+    try:
+        for name in ("device", "assist", "ros2"):
+            sut.start("run", name, "--config", str(etc / f"{name}.toml"))
+        drive_and_engage(robot)
+
+        def healthy():
+            proc = sut.cli("status", "--json", "--connect", ep, "--zenoh-config", str(etc / "monitor.json5"))
+            return proc.returncode == 0 and json.loads(proc.stdout)
+
+        st = wait_for(healthy, 2 * DEADLINE_S, interval_s=0.5, what="remote status healthy")
+        assert st["nodes"]["ros2"]["alive"] and st["nodes"]["ros2"]["fresh"] and not st["nodes"]["robot"]["alive"]
+    finally:
+        robot.close()

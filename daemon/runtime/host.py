@@ -59,7 +59,10 @@ def zenoh_settings(config, node: str | None) -> dict:
     settings = dataclasses.asdict(config.zenoh)
     z = config.zenoh
     if not (z.listen or z.connect):
-        mesh = local_mesh(node, z.port_base, z.local)  # Unix sockets by default: this user only
+        # a ros2 bridge standing in for the robot (ros2.source = "ros2") takes the robot's place in
+        # the mesh: the CLI and the other nodes reach it (peers do not relay for one another)
+        place = "robot" if node == "ros2" and config.ros2.source == "ros2" else node
+        mesh = local_mesh(place, z.port_base, z.local)  # Unix sockets by default: this user only
         settings.update(listen=mesh["listen"], connect=mesh["connect"])
     elif node is None:
         settings["listen"] = []
