@@ -13,9 +13,11 @@ generic decoder serve every message.
   a finite number is required, arrays of the wrong length or with bad values.  It never raises
   anything else.  Decoded arrays are read-only ``float32`` views of the payload (zero copy).
 
-Limits, checked before and while parsing (a decode bomb costs at most the bound): a payload
-longer than ``max_bytes`` of its message (the largest valid encoding, from the field kinds) is
-refused before ``msgpack`` sees it; the unpacker itself refuses arrays, ext types, strings
+Limits, checked before and while parsing (a decode bomb costs at most the bound):
+:meth:`Message.precheck` refuses, without parsing and without raising, a payload longer than
+``max_bytes`` of its message (the largest valid encoding, from the field kinds), shorter than
+``min_bytes`` (the smallest valid one: each value in its shortest form) or not starting with a
+msgpack map header (fixmap, map16, map32); the unpacker itself refuses arrays, ext types, strings
 longer than 64 bytes, binaries longer than :data:`MAX_ARRAY_LEN` float32 and maps with more
 entries than the message has fields (+8, so that a stray key is still named); the first nested
 map aborts the parse.
@@ -68,6 +70,7 @@ MAX_STR_LEN = 64  # bytes of a string field (they are short enumerations)
 EXTRA_KEYS = 8  # map entries allowed beyond the fields, so that a stray key is named, not counted
 _F4 = np.dtype("<f4")  # arrays travel as little-endian float32
 _INF32 = np.float32(np.inf)
+_MAP_HEADERS = frozenset([*range(0x80, 0x90), 0xDE, 0xDF])  # first byte of a msgpack map: fixmap, map16, map32
 
 
 def _random_id() -> int:
@@ -123,12 +126,14 @@ def _flat(d: dict) -> dict:
 @dataclasses.dataclass(frozen=True)
 class _Kind:
     """How a field is checked on decode (``check``: value -> value, raises ``_Bad``) and
-    converted on encode (``enc``); ``max_packed``: bytes of its largest msgpack encoding."""
+    converted on encode (``enc``); ``max_packed``/``min_packed``: bytes of its largest/smallest
+    valid msgpack encoding."""
 
     name: str
     check: Any
     enc: Any
     max_packed: int
+    min_packed: int = 1  # a fixint (accepted for int and float), a bool
 
 
 def _type_name(v: Any) -> str:
@@ -181,7 +186,8 @@ def _str_kind(choices: tuple[str, ...]) -> _Kind:
             raise _Bad(f"must be one of {choices}, got {v!r}")
         return v
 
-    return _Kind("str", check, str, 2 + max(len(c.encode()) for c in choices))
+    lens = [len(c.encode()) for c in choices]
+    return _Kind("str", check, str, 2 + max(lens), 1 + min(lens))
 
 
 def _array_kind(values: str = "finite") -> _Kind:
@@ -210,7 +216,7 @@ def _array_kind(values: str = "finite") -> _Kind:
     def enc(a):
         return np.asarray(a, _F4).reshape(-1).tobytes()
 
-    return _Kind("array", check, enc, 5 + 4 * MAX_ARRAY_LEN)
+    return _Kind("array", check, enc, 5 + 4 * MAX_ARRAY_LEN, 2)  # bin8 of 0 bytes
 
 
 U63 = _int_kind()
@@ -234,11 +240,12 @@ class Message:
     incarnation: int = wire("i", U63, default=INCARNATION, kw_only=True)
     clock: int = wire("ck", U63, default=CLOCK_DOMAIN, kw_only=True)
 
-    # filled in by @_message: ((field, key, kind), ...), key -> field, the payload bound
+    # filled in by @_message: ((field, key, kind), ...), key -> field, the payload bounds
     _table: ClassVar[tuple] = ()
     _by_key: ClassVar[dict] = {}
     _equal_len: ClassVar[tuple] = ()
     max_bytes: ClassVar[int] = 0
+    min_bytes: ClassVar[int] = 0
 
     def to_bytes(self) -> bytes:
         """The msgpack map ``{short_key: value}`` of this message."""
@@ -246,14 +253,33 @@ class Message:
                              use_bin_type=True)
 
     @classmethod
+    def precheck(cls, data) -> str | None:
+        """Why ``data`` cannot be this message, judged without parsing it (type, size bounds, a
+        map header first), or None if it must be parsed.  It never raises: a receiver refuses
+        most junk here for a fraction of a parse (see ``daemon.nodes.subscription``)."""
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            return f"expected bytes, got {_type_name(data)}"
+        if type(data) is not bytes:  # a bytearray or a view of any format and shape: its bytes
+            mv = memoryview(data)
+            if not mv.c_contiguous:
+                return "expected a contiguous byte buffer"
+            data = mv.cast("B")
+        size = len(data)
+        if size > cls.max_bytes:
+            return f"{size} bytes exceeds the bound of {cls.max_bytes}"
+        if size < cls.min_bytes:
+            return f"{size} bytes is below the smallest valid encoding ({cls.min_bytes})"
+        if data[0] not in _MAP_HEADERS:
+            return f"expected a msgpack map, got first byte 0x{data[0]:02x}"
+        return None
+
+    @classmethod
     def from_bytes(cls, data: bytes | bytearray | memoryview):
         """The message in ``data``, checked field by field; :class:`DecodeError` otherwise."""
         tname = cls.__name__
-        if not isinstance(data, (bytes, bytearray, memoryview)):
-            raise DecodeError("<payload>", f"expected bytes, got {_type_name(data)}", tname)
-        size = memoryview(data).nbytes
-        if size > cls.max_bytes:
-            raise DecodeError("<payload>", f"{size} bytes exceeds the bound of {cls.max_bytes}", tname)
+        reason = cls.precheck(data)
+        if reason is not None:
+            raise DecodeError("<payload>", reason, tname)
         try:
             obj = msgpack.unpackb(data, raw=False, use_list=False, strict_map_key=True, object_hook=_flat,
                                   max_str_len=MAX_STR_LEN, max_bin_len=4 * MAX_ARRAY_LEN, max_array_len=0,
@@ -262,9 +288,7 @@ class Message:
             raise DecodeError("<payload>", "nested map (message maps are flat)", tname) from None
         except Exception as e:  # msgpack raises a zoo of types: normalise them all
             raise DecodeError("<payload>", f"not msgpack within limits ({type(e).__name__}: {e})", tname) from None
-        if type(obj) is not dict:
-            raise DecodeError("<payload>", f"expected a map, got {_type_name(obj)}", tname)
-        return cls._from_map(obj)
+        return cls._from_map(obj)  # a map: the first byte is a map header and nothing may follow it
 
     @classmethod
     def _from_map(cls, obj: dict):
@@ -317,8 +341,10 @@ def _message(cls):
     assert len(set(keys)) == len(keys), f"duplicate wire key in {cls.__name__}"
     cls._table = table
     cls._by_key = {k: n for n, k, _ in table}
-    # the largest valid encoding: a map32 header, then per field its key (fixstr) and value
+    # the largest valid encoding: a map32 header, then per field its key (fixstr) and value;
+    # the smallest: a fixmap (map16 beyond 15 fields) header, each key as fixstr, each value smallest
     cls.max_bytes = 5 + sum(1 + len(k) + kind.max_packed for _, k, kind in table)
+    cls.min_bytes = (1 if len(table) <= 15 else 3) + sum(1 + len(k) + kind.min_packed for _, k, kind in table)
     return cls
 
 

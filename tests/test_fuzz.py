@@ -168,7 +168,8 @@ def test_a_forged_incarnation_with_maximal_stamps_does_not_lock_the_sender_out()
     assert sub.out_of_order == 19 and sub.status(h.clock.now_ns())["incarnations"] == 2
 
 
-def test_an_exception_while_admitting_one_payload_is_counted_not_raised(monkeypatch):
+@pytest.mark.parametrize("stage", ["precheck", "from_bytes"])
+def test_an_exception_while_admitting_one_payload_is_counted_not_raised(monkeypatch, stage):
     h = Harness("robot")
     pub = h.sender.publisher(h.node.key("device/cmd_vel"))
     sub = h.node.links["device/cmd_vel"]
@@ -176,8 +177,8 @@ def test_an_exception_while_admitting_one_payload_is_counted_not_raised(monkeypa
     def broken(data):
         raise RuntimeError("codec bug")
 
-    monkeypatch.setattr(CmdVel, "from_bytes", staticmethod(broken))
-    pub.put(b"anything")
+    monkeypatch.setattr(CmdVel, stage, staticmethod(broken))
+    pub.put(CmdVel(seq=1, t=h.clock.now_ns(), v=0.1, omega=0.0).to_bytes())  # passes the real precheck
     h.tick(2)
     st_ = sub.status(h.clock.now_ns())
     assert st_["errors"] == 1 and st_["rejected"] == 1 and "codec bug" in st_["last_error"]

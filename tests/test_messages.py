@@ -132,14 +132,19 @@ CMD, DEV, ODOM, SCAN, FORCE, _, DEBUG, _, EVENT = SAMPLES
 
 REJECT = [
     # (case id, message class, payload, field named, words in the reason)
-    ("empty", CmdVel, b"", "<payload>", "not msgpack"),
-    ("garbage", CmdVel, b"\xc1\xc1", "<payload>", "not msgpack"),
+    ("empty", CmdVel, b"", "<payload>", "below the smallest valid encoding (20)"),
+    ("garbage", CmdVel, b"\xc1\xc1", "<payload>", "below the smallest"),
+    ("garbage-long", CmdVel, b"\xc1" * 40, "<payload>", "first byte 0xc1"),
+    ("map-header-then-garbage", CmdVel, b"\x86" + b"\xc1" * 40, "<payload>", "not msgpack"),
+    ("strided-view", CmdVel, memoryview(b"\x86" * 80)[::2], "<payload>", "contiguous"),
     ("truncated", Scan, SCAN.to_bytes()[:-3], "<payload>", "not msgpack"),
     ("trailing", CmdVel, CMD.to_bytes() + b"\x00", "<payload>", "not msgpack"),
     ("not-bytes", CmdVel, "hello", "<payload>", "expected bytes"),
-    ("list", CmdVel, pack([1, 2, 3]), "<payload>", "max_array_len"),
-    ("scalar", CmdVel, pack(3.0), "<payload>", "expected a map"),
-    ("int-map-key", CmdVel, pack({1: 2}), "<payload>", "not msgpack"),
+    ("list", CmdVel, pack([1, 2, 3]), "<payload>", "below the smallest"),
+    ("long-list", CmdVel, pack(list(range(30))), "<payload>", "first byte 0xdc"),
+    ("scalar", CmdVel, pack(3.0), "<payload>", "below the smallest"),
+    ("string-payload", CmdVel, pack("x" * 40), "<payload>", "first byte 0xd9"),
+    ("int-map-key", CmdVel, pack({**raw(CMD), 1: 2}), "<payload>", "not msgpack"),
     ("missing", CmdVel, with_(CMD, w=...), "omega", "missing"),
     ("missing-seq", Odom, with_(ODOM, n=...), "seq", "missing"),
     ("unknown", CmdVel, with_(CMD, zz=1), "zz", "unknown"),
@@ -239,6 +244,41 @@ def test_the_largest_valid_message_fits_its_bound():
     assert len(Scan.from_bytes(big.to_bytes()).ranges) == n
     for msg in SAMPLES:
         assert len(msg.to_bytes()) <= type(msg).max_bytes <= 6 * 4 * MAX_ARRAY_LEN
+
+
+def _smallest_map(cls) -> dict:
+    """The wire map of ``cls`` with every value in its shortest valid encoding."""
+    smallest = {"int": 0, "float": 0, "bool": False, "array": b""}
+    d = {}
+    for _, key, kind in cls._table:
+        if cls is AssistDebug and key == "ch":
+            d[key] = -1  # no arcs, none chosen
+        elif kind.name == "str":
+            d[key] = min((c for c in ("ok", "none", "collision", "start_line", "finish_line", "stale", "off",
+                                      "proposed", "conventional") if _accepts(kind, c)), key=len)
+        else:
+            d[key] = smallest[kind.name]
+    return d
+
+
+def _accepts(kind, v) -> bool:
+    try:
+        kind.check(v)
+        return True
+    except Exception:
+        return False
+
+
+@pytest.mark.parametrize("cls", MESSAGE_TYPES, ids=lambda c: c.__name__)
+def test_the_smallest_valid_message_meets_its_lower_bound(cls):
+    """``min_bytes`` is checked before parsing: the smallest valid encoding is exactly that long
+    and accepted, one byte fewer is refused before msgpack."""
+    payload = pack(_smallest_map(cls))
+    assert len(payload) == cls.min_bytes
+    assert cls.from_bytes(payload).seq == 0
+    for msg in SAMPLES:
+        assert len(msg.to_bytes()) >= type(msg).min_bytes
+    assert "below the smallest" in cls.precheck(payload[:-1])
 
 
 def test_a_nested_decode_bomb_is_refused_without_building_it():

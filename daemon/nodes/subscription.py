@@ -21,6 +21,22 @@ Admission (on delivery, in the bus's delivery thread, before the mailbox stores 
 3. any exception while admitting one payload is caught, counted (``errors``) and reported in
    status; it never reaches the bus callback or the node's loop.
 
+Cost of admission on the delivery thread (it holds the GIL the 1 kHz loop needs to wake): before
+anything else, ``msg_type.precheck`` refuses without an exception and without parsing what
+cannot be the message (size outside [min_bytes, max_bytes], first byte not a map header).
+Measured per junk payload of the 1 kHz fuzz test (tests/test_faults.py; thread CPU, best of 7 x
+2000, this VM): 3.4-5.4 us when every payload went through msgpack and a raised DecodeError,
+0.9 us now for all of its hostile kinds and for random bytes (store-only delivery: 0.15 us);
+a payload that passes the precheck (a map header and a plausible size, ~1 % of random bytes)
+still costs a parse, 4-5 us.  Over real Zenoh, process CPU per received junk sample (4 runs of
+~9 000): store-only 19.3 us (14-24; Zenoh's own work), admission before this precheck 30.1 us
+(28-32), with it 22.6 us (20-27).  Chosen over a store-only callback with decoding in the loop
+because that needs a cheap per-sender key to keep item 7's guarantee (one slot per sender, or
+junk displaces the latest valid sample), which the wire does not give without trusting the
+sender; kept ticks of a 1 kHz loop beside the same flood did not differ measurably between
+store-only, old and new admission (99.8-99.96 % each, quiet machine, 3 runs), and the device's
+tick gap to the reference loop in the fuzz test is as large without the flood (see README).
+
 Latency (arrival - stamp) is recorded only when the message was stamped on the receiver's own
 clock (``msg.clock == daemon.messages.CLOCK_DOMAIN``: same boot of the same host, same time
 namespace); stamps from another clock are counted (``foreign_clock``) and never compared.
@@ -121,6 +137,9 @@ class Subscription:
     def _admit(self, payload: bytes):
         """The decoded message if it is valid and new for its incarnation, else None."""
         try:
+            reason = self.msg_type.precheck(payload)  # most junk ends here, without an exception
+            if reason is not None:
+                return self._refuse(f"{self.msg_type.__name__}.<payload>: {reason}")
             msg = self.msg_type.from_bytes(payload)
         except DecodeError as err:
             return self._refuse(str(err))
