@@ -33,9 +33,13 @@ still costs a parse, 4-5 us.  Over real Zenoh, process CPU per received junk sam
 (28-32), with it 22.6 us (20-27).  Chosen over a store-only callback with decoding in the loop
 because that needs a cheap per-sender key to keep item 7's guarantee (one slot per sender, or
 junk displaces the latest valid sample), which the wire does not give without trusting the
-sender; kept ticks of a 1 kHz loop beside the same flood did not differ measurably between
-store-only, old and new admission (99.8-99.96 % each, quiet machine, 3 runs), and the device's
-tick gap to the reference loop in the fuzz test is as large without the flood (see README).
+sender.  Kept ticks of an empty 1 kHz loop beside the same flood did not differ measurably
+between store-only, old and new admission (99.7-99.96 % each, 3 runs of 10 s, quiet machine).
+The fuzz test itself with this change, on this loaded VM: 7 of 10 runs pass, the 3 failures
+1.0-1.9 points under the reference; the same test with the flood replaced by sleeps (device
+minus reference, 7 runs): -1.3 to +0.8, mean -0.3 (2 of 7 under the test's bound without any
+junk), with the flood -2.1 to +0.2, mean -1.1.  The flood still costs the device ~0.8 point
+under load, mostly Zenoh's own per-sample work (19 us of CPU per sample even store-only).
 
 Latency (arrival - stamp) is recorded only when the message was stamped on the receiver's own
 clock (``msg.clock == daemon.messages.CLOCK_DOMAIN``: same boot of the same host, same time
