@@ -64,7 +64,9 @@ __all__ = [
     "CLOCK_DOMAIN",
 ]
 
-MAX_ARRAY_LEN = 65536  # float32 values per array field
+MAX_ARRAY_LEN = 8192  # float32 values per array field: the densest 2-D laser scanners return fewer
+# (0.05 deg over 360 deg = 7200 beams); a larger scan at 40 Hz is refused before parsing, so that a
+# valid-looking 512 kB scan cannot occupy the receiver (it starved the real scans at 65536)
 MAX_STAMP = 2**63  # seq, t and the ids lie in [0, MAX_STAMP): they fit an int64
 MAX_STR_LEN = 64  # bytes of a string field (they are short enumerations)
 EXTRA_KEYS = 8  # map entries allowed beyond the fields, so that a stray key is named, not counted

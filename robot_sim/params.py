@@ -57,7 +57,7 @@ class LrfParams:
 
     fov_deg: float = param(270.0, unit="deg", lo=0.0, lo_open=True, hi=360.0,
                            doc="field of view, centred on the sensor's x axis")
-    beams: int = param(1081, lo=1, hi=100000,
+    beams: int = param(1081, lo=1, hi=8192,  # hi: messages.MAX_ARRAY_LEN
                        doc="number of beams, evenly spaced over the FOV including both ends")
     rate_hz: float = param(40.0, unit="Hz", lo=0.0, lo_open=True, hi=1000.0, doc="scan rate")
     range_min: float = param(0.02, unit="m", lo=0.0, hi=1000.0,

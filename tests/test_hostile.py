@@ -517,6 +517,33 @@ def test_a_spoofed_liveliness_token_does_not_make_a_dead_node_look_healthy(attac
     attack.held()
 
 
+def test_oversized_scans_at_rate_do_not_stall_the_assist_or_starve_real_scans(attack):
+    """Scans of 65536 beams (512 kB, eight times the largest array a message may carry), 40 a
+    second for 3 s, under the robot's key: refused before parsing; the assist stays alive, keeps
+    accepting the robot's real scans (>= 90 % of what the robot sent meanwhile) and its forces
+    stay within f_max at the device.  (With the bound at 65536 it took 29 of 121.)"""
+    scans = attack.sut.bus.inbox(attack.key("robot/scan"), size=100_000)
+    wait_for(lambda: len(scans), what="the monitor subscribed")
+    big = np.full(65536, 0.3, "<f4").tobytes()  # beyond MAX_ARRAY_LEN: built by hand, not by Scan
+    small = scan_of(16, 0, 0).to_bytes()
+    pub = attack.publisher("robot/scan")
+    s0 = attack.sut.status()
+    rejected0 = attack.sut.node("assist")["rejected"].get("robot/scan", 0)
+    while scans.try_recv() is not None:
+        pass
+    for k in range(120):
+        pub.put(with_fields(small, a=big, r=big, n=10**9 + k, t=time.monotonic_ns()))
+        time.sleep(0.025)  # pacing: 40 Hz (not a wait)
+    real = 0
+    while (got := scans.try_recv()) is not None:
+        if len(got[1]) < 100_000:  # the robot's own scans (the oversized ones are 512 kB)
+            real += 1
+    got_n = attack.link("assist", "robot/scan")["received"] - s0["nodes"]["assist"]["status"]["links"]["robot/scan"]["received"]
+    assert real > 60 and got_n >= 0.9 * real, (got_n, real)
+    assert attack.sut.node("assist")["rejected"]["robot/scan"] - rejected0 >= 60
+    attack.held()
+
+
 # ---------------------------------------------------------------- 4 (continued): the robot still stops
 def test_after_refused_timeouts_cutting_the_links_still_stops_robot_and_force(attack):
     """After the attempts to raise the timeouts: the device killed, the robot stops (its command
