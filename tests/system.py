@@ -217,6 +217,24 @@ def ticks_kept(before: dict, after: dict) -> tuple[float, int, int]:
     return ticks / (ticks + missed), ticks, missed
 
 
+def fake_notify_socket(path) -> tuple[socket.socket, callable]:
+    """A fake NOTIFY_SOCKET bound at ``path``: (the socket, to close; a function giving every
+    line received so far)."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(path))
+    sock.setblocking(False)
+    lines: list[str] = []
+
+    def drain() -> list[str]:
+        while True:
+            try:
+                lines.extend(sock.recv(4096).decode().splitlines())
+            except BlockingIOError:
+                return lines
+
+    return sock, drain
+
+
 def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

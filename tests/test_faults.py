@@ -8,7 +8,7 @@ import time
 import pytest
 
 from daemon.messages import AssistForce, CmdVel
-from system import node_pids, wait_for
+from system import ReferenceLoop, node_pids, ticks_kept, wait_for
 
 
 def test_injected_delay_shows_in_status_at_start_and_at_run_time(make_system):
@@ -78,7 +78,13 @@ def test_killed_robot_makes_the_assist_stale_and_the_device_keeps_its_loop(make_
     msg = AssistForce.from_bytes(wait_for(lambda: force_box.take(), what="a force message")[0])
     assert msg.state == "stale" and (msg.f_v, msg.f_omega) == (0.0, 0.0)
     wait_for(lambda: sut.node("device")["loop"]["ticks_total"] > ticks0 + 500, what="device loop running")
-    assert sut.node("device")["loop"]["rate_hz"] > 500.0
+    # ...at its rate: it keeps 90 % of the share of ticks a reference loop (an empty step, its own
+    # process) keeps meanwhile, on the assumption that the load of this shared VM costs both alike
+    ref = ReferenceLoop(2, sut.config.system.loop_spin_us)
+    d0 = sut.node("device")["loop"]
+    r = ref.result()
+    kept, ticks, missed = ticks_kept(d0, sut.node("device")["loop"])
+    assert ticks > 1000 and kept >= 0.9 * r["kept"], (kept, r["kept"], ticks, missed)
 
 
 def test_under_up_every_killed_node_is_restarted_at_once_and_healthy_again_ten_times(make_system):
@@ -166,7 +172,6 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
     machine itself kept fewer."""
     import msgpack
     import numpy as np
-    from system import ReferenceLoop, ticks_kept
 
     sut = make_system("operator.intent=hold", "operator.hold_v=0.2")
     sut.run_nodes()

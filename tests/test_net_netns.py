@@ -15,13 +15,16 @@ and both use the same monotonic clock as the test (network namespaces do not sep
 so link-down times and arrival times compare directly.
 
 The course is driven with assist forces arriving; then the operator station's uplink goes down
-(``ip link set eth0 down`` inside its namespace): the robot stops within its ``cmd_vel``
-timeout (plus braking at maximum deceleration) and the device's assist force goes to zero;
+(``ip link set eth0 down`` inside its namespace): the robot stops, travelling no further than its
+``cmd_vel`` timeout and braking at maximum deceleration allow (from its own stamps and poses), and
+the device's assist force is zero once the device itself judged the force link older than its
+timeout;
 back up, the same processes (same pids) resume by themselves.  Everything made here is removed
 in the fixture's finalizer, even on failure; the test skips where namespaces cannot be created.
 """
 
 import json
+import math
 import os
 import random
 import shutil
@@ -40,7 +43,6 @@ from system import ROOT, Output, wait_for
 
 IP = shutil.which("ip")
 HOSTS = {"op": "device", "rb": "robot", "as": "assist"}  # namespace suffix -> node
-ALLOWANCE_S = 0.25  # this shared VM stalls a process for up to ~100 ms; status is sampled at 20 Hz
 
 # run a ttc-assist command under its own hostname (a fresh UTS namespace from `unshare --uts`)
 RUN_AS_HOST = (
@@ -73,7 +75,7 @@ while True:
         out = []
         while (got := odom.try_recv()) is not None:
             m = Odom.from_bytes(got[1])
-            out.append([got[2], m.v])
+            out.append([got[2], m.v, m.t, m.x, m.y])  # arrival, v; the robot's stamp and position
         line["odom"] = out
     print(json.dumps(line), flush=True)
     time.sleep(0.04)  # the monitor's sampling period (25 Hz), not a wait for a condition
@@ -204,7 +206,12 @@ class Observer:
         return None
 
     def odom(self):
-        return [tuple(o) for line in self.history for o in line.get("odom", [])]
+        """(arrival ns, v) of every odometry message so far."""
+        return [(o[0], o[1]) for line in self.history for o in line.get("odom", [])]
+
+    def odom_stamped(self):
+        """(the robot's stamp ns, v, x, y) of every odometry message so far, as the robot sent them."""
+        return [(o[2], o[1], o[3], o[4]) for line in self.history for o in line.get("odom", [])]
 
 
 @pytest.fixture
@@ -286,32 +293,44 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
 
         # --- the operator station loses its link
         v_cut = robot_view.latest("robot")["v"]
-        t_cut = time.monotonic_ns()
+        t_before = time.monotonic_ns()
         net.link("op", "down")
+        t_cut = time.monotonic_ns()  # the link is down by now: no command reaches the robot after this
         timeouts, robot = config.timeouts, config.robot
-        stop_within = timeouts.cmd_vel + 1.0 / robot.motion_rate_hz + v_cut / robot.dV_max + ALLOWANCE_S
         stopped_at = wait_for(
             lambda: next((t for t, v in robot_view.odom() if t > t_cut and v == 0.0), None),
             timeout_s=5,
             what="the robot stopping after the link went down",
         )
-        assert (stopped_at - t_cut) * 1e-9 <= stop_within, (stopped_at - t_cut) * 1e-9
-        # the robot had been moving until its cmd_vel timeout: it stopped on the timeout, not before the cut
-        assert any(v > 0.0 for t, v in robot_view.odom() if t_cut < t < t_cut + int(timeouts.cmd_vel * 0.5e9))
+        # asserted on the robot's own odometry (stamps on the shared monotonic clock, poses), not
+        # on when samples reached the observer: after t_cut the robot travels at most what the
+        # physics allows, v * (cmd_vel timeout + one motion step) + v^2 / (2 dV_max), plus one
+        # step of two periods (its steps are capped at that, so a stalled robot goes no further)
+        after = [o for o in robot_view.odom_stamped() if o[0] >= t_cut]
+        stop = next(i for i, o in enumerate(after) if o[1] == 0.0)
+        v_max = max(o[1] for o in after[: stop + 1])
+        travelled = sum(math.hypot(b[2] - a[2], b[3] - a[3]) for a, b in zip(after, after[1 : stop + 1]))
+        step = 1.0 / robot.motion_rate_hz
+        stop_within_m = v_max * (timeouts.cmd_vel + step) + v_max**2 / (2.0 * robot.dV_max) + v_max * 2.0 * step
+        assert travelled <= stop_within_m, (travelled, stop_within_m)
+        # it had been moving at the cut and stopped on its timeout, not at once: still moving after it
+        assert v_cut > 0.0 and after[0][1] > 0.0, (v_cut, after[:3])
         dev = wait_for(
             lambda: (d := op_view.latest("device")) and d["force_cmd_N"] == [0.0, 0.0] and d["assist"] == "stale" and d,
             timeout_s=5,
             what="device assist force to zero",
         )
-        zero_at = next(
-            line["t"]
+        # on the device's own clock: every status it gave once its force link was older than
+        # timeouts.force (the age it judged itself, at the same tick as the force) shows zero force
+        late = [
+            d
             for line in op_view.history
-            if line["t"] > t_cut
+            if line["t"] > t_before
             and (d := line.get("device"))
-            and d["force_cmd_N"] == [0.0, 0.0]
-            and d["assist"] == "stale"
-        )
-        assert (zero_at - t_cut) * 1e-9 <= timeouts.force + ALLOWANCE_S + 0.1, (zero_at - t_cut) * 1e-9
+            and (d["links"]["assist/force"]["age_s"] or 0.0) > timeouts.force
+        ]
+        assert late and all(d["force_cmd_N"] == [0.0, 0.0] and d["force_scale"] == 0.0 for d in late), late[:3]
+        zero_at = next(line["t"] for line in op_view.history if line["t"] > t_cut and line.get("device") in late)
         # observe the cut-off robot for 100 more odometry samples (1 s at 100 Hz): it must not move
         wait_for(
             lambda: sum(t > stopped_at for t, _ in robot_view.odom()) >= 100,
@@ -358,9 +377,9 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
         assert all(p.poll() is None for p in net.procs), "a process died"
         print(f"\n{table}")
         print(
-            f"\nnetns: v at cut {v_cut:.2f} m/s; robot stopped {(stopped_at - t_cut) * 1e-9:.3f} s after the cut "
-            f"(bound {stop_within:.3f}); device force zero by {(zero_at - t_cut) * 1e-9:.3f} s "
-            f"(bound {timeouts.force + ALLOWANCE_S + 0.1:.3f}); robot moving {(moving_at - t_up) * 1e-9:.2f} s after "
+            f"\nnetns: v at cut {v_cut:.2f} m/s; robot stopped {(stopped_at - t_cut) * 1e-9:.3f} s after the cut, "
+            f"{travelled:.3f} m (bound {stop_within_m:.3f} m); device force zero seen {(zero_at - t_cut) * 1e-9:.3f} s "
+            f"after; robot moving {(moving_at - t_up) * 1e-9:.2f} s after "
             f"link up; device->robot rtt p50 {rtt['p50_ms']:.2f} ms"
         )
     except AssertionError as err:

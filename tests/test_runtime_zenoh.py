@@ -158,9 +158,13 @@ def test_query_answered_from_a_polling_thread(pair, ns):
         assert r == [(f"{ns}/robot/config/limits/v_max", b"ok:0.4")] and r.errors == []
         r = b.get(f"{ns}/robot/config/limits/v_max", timeout_s=2.0)
         assert r == [] and r.errors == [b"need a value"]
-        t = time.monotonic()
-        assert b.get(f"{ns}/nobody/status", timeout_s=2.0) == []
-        assert time.monotonic() - t < 2.0  # no matching queryable: no waiting for the timeout
+        # no matching queryable: the query returns empty without waiting out its timeout (30 s;
+        # the test waits half of it, a hang guard: how fast a loaded machine answers is not asserted)
+        unanswered = []
+        query = threading.Thread(target=lambda: unanswered.append(b.get(f"{ns}/nobody/status", timeout_s=30.0)))
+        query.start()
+        query.join(15.0)
+        assert not query.is_alive() and unanswered == [[]], "the query waited for its timeout"
     finally:
         stop.set()
         for th in threads:

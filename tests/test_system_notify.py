@@ -1,30 +1,18 @@
 """sd_notify from a real node process on a fake NOTIFY_SOCKET; the watchdog stops on a hang."""
 
 import signal
-import socket
 import subprocess
 import time
 
 import pytest
 
-from system import wait_for
+from system import fake_notify_socket, wait_for
 
 
 @pytest.fixture
 def notify_socket(tmp_path):
     path = tmp_path / "notify"
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(str(path))
-    sock.setblocking(False)
-    messages = []
-
-    def drain():
-        while True:
-            try:
-                messages.extend(sock.recv(4096).decode().splitlines())
-            except BlockingIOError:
-                return messages
-
+    sock, drain = fake_notify_socket(path)
     yield str(path), drain
     sock.close()
 

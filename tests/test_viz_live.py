@@ -18,7 +18,7 @@ import socket
 import struct
 import time
 
-from system import wait_for
+from system import free_port_base, wait_for
 
 GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
 SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
@@ -158,12 +158,6 @@ EXPECTED = {
 }
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def is_op(op, **fields):
     return lambda m: isinstance(m, dict) and m.get("op") == op and all(m.get(k) == v for k, v in fields.items())
 
@@ -183,7 +177,7 @@ def param_values(client, request_id):
 def test_live_view_advertises_streams_scans_and_sets_parameters(make_system):
     sut = make_system()
     sut.run_nodes()
-    port = free_port()
+    port = free_port_base(1)  # below the ephemeral range: no outgoing connection takes it
     view = sut.start("view", "--port", str(port))
     client, info, chans = connect(port)
     try:
@@ -269,7 +263,7 @@ def test_live_view_advertises_streams_scans_and_sets_parameters(make_system):
 
 def test_up_with_foxglove_serves_the_system_it_starts(make_system):
     sut = make_system()
-    port = free_port()
+    port = free_port_base(1)  # below the ephemeral range: no outgoing connection takes it
     sut.start("up", "--foxglove", "--foxglove-port", str(port))
     client, _info, chans = connect(port)
     try:

@@ -57,6 +57,15 @@ def read_mcap(path):
     return chans, stats, counted, times, meta, first
 
 
+def recorded_seqs(path, topics):
+    """The senders' sequence numbers of the JSON messages on ``topics``, in file order."""
+    out = {t: [] for t in topics}
+    with open(path, "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages(topics=list(topics), log_time_order=False):
+            out[channel.topic].append(json.loads(message.data)["seq"])
+    return out
+
+
 def check_file(path, expect_events=False):
     chans, stats, counted, times, meta, first = read_mcap(path)
     for topic, name in PROTO.items():
@@ -85,15 +94,16 @@ def test_record_during_a_real_zenoh_run_reads_back_and_plots(make_system, tmp_pa
     proc = sut.cli("record", str(path), "--duration", str(duration))
     assert proc.returncode == 0, proc.stderr
     assert "[########################]" in proc.stderr  # progress
-    chans, stats, times, meta = check_file(path)
+    chans, stats, _times, meta = check_file(path)
     assert meta["ttc-assist"]["source"] == "real" and meta["ttc-assist"]["namespace"] == sut.namespace
-    # rates over ~3 s: scans and forces at 40 Hz, odometry and device state at 100 Hz (this VM stalls: slack)
-    assert 0.5 * 40 * duration <= stats["/scan"] <= 1.3 * 40 * duration
-    assert 0.5 * 100 * duration <= stats["/robot/odom"] <= 1.3 * 100 * duration
-    assert 0.5 * 100 * duration <= stats["/device/state"] <= 1.3 * 100 * duration
-    assert stats["/assist/force"] >= 0.5 * 40 * duration
-    span = (times[-1] - times[0]) * 1e-9
-    assert 0.8 * duration <= span <= duration + 2.0
+    # what the recording holds against what the real senders sent meanwhile (their sequence
+    # numbers), not against a rate over wall time: every message of a stream between its first
+    # and its last recorded one, in order, less only what the recorder says it dropped
+    dropped = next((int(line.split()[-1]) for line in proc.stderr.splitlines() if "dropped" in line), 0)
+    for topic, seqs in recorded_seqs(path, ("/robot/odom", "/device/state", "/assist/force")).items():
+        assert seqs == sorted(set(seqs)) and len(seqs) > 1, topic
+        assert len(seqs) >= seqs[-1] - seqs[0] + 1 - dropped, (topic, len(seqs), seqs[0], seqs[-1], dropped)
+    assert stats["/scan"] > 1 and stats["/assist/arcs"] > 1
     # the counts the command printed are the file's
     for topic in ("/scan", "/robot/odom", "/assist/force"):
         assert any(line.split() == [topic, str(stats[topic])] for line in proc.stderr.splitlines()), topic
