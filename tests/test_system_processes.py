@@ -52,8 +52,14 @@ def test_obstacle_ahead_gives_a_force_and_switching_method_changes_it(make_syste
     a = wait_for(
         lambda: (d := sut.node("assist")).get("case") in (1, 2) and d, what="proposed assist engaged (case 1 or 2)"
     )
-    # one document of the assist: Case 1 turns only (eq. 29), Case 2 also slows down (eq. 31-33)
-    assert a["f_v"] == pytest.approx(0.0, abs=1e-9) or a["case"] == 2
+    # one document of the assist: Case 1 turns only (eq. 29: its f_v target is 0), Case 2 also slows
+    # down (eq. 31-33).  A Case 1 that follows a Case 2 still carries the slow-down decaying through
+    # the LPF (eq. 30): then f_v is a brake, never a push forward.
+    been_in_case_2 = float({str(k): v for k, v in a["case_time_s"].items()}.get("2", 0.0)) > 0.0
+    if a["case"] == 1 and not been_in_case_2:
+        assert a["f_v"] == pytest.approx(0.0, abs=1e-9), dumps(a)
+    else:
+        assert a["f_v"] <= 0.0, dumps(a)
     wait_for(
         lambda: abs(sut.node("device").get("force_cmd_N", [0, 0])[1]) > 0.05,
         what="proposed assist: angular force at the device",
