@@ -332,7 +332,7 @@ def measure_end_to_end(system: BenchSystem, say) -> Section:
     s.details = {"nothing_injected": e0, "injected": e1, "scan_link": scan_link, "force_link": force_link,
                  "scan_link_injected": scan_link_shifted}
     s.notes.append(f"last {E2E_SAMPLES} forces at the device each; between scan and force: the scan link, the "
-                   "assist's poll (200 Hz), its step, the force link and the device's next 1 ms tick")
+                   "assist's step (run on the scan's arrival), the force link and the device's next 1 ms tick")
     return s
 
 
