@@ -249,13 +249,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("run", help=cmd_run.__doc__)
-    p.add_argument("node", choices=("device", "robot", "assist", "ros2"), help="which node this process runs (ros2: the ROS 2 bridge, [ros2])")
+    p.add_argument(
+        "node",
+        choices=("device", "robot", "assist", "ros2"),
+        help="which node this process runs (ros2: the ROS 2 bridge, [ros2])",
+    )
     _common(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("up", help=cmd_up.__doc__)
     _common(p)
-    p.add_argument("--ros2", action="store_true", help="also run the ros2 bridge ([ros2]); without the simulated robot when ros2.source = ros2")
+    p.add_argument(
+        "--ros2",
+        action="store_true",
+        help="also run the ros2 bridge ([ros2]); without the simulated robot when ros2.source = ros2",
+    )
     p.set_defaults(func=cmd_up)
 
     p = sub.add_parser("demo", help=cmd_demo.__doc__)
@@ -273,7 +281,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("experiment", help=cmd_experiment.__doc__)
     p.add_argument("--methods", default="conventional,proposed", help="comma list (default conventional,proposed)")
     p.add_argument("--subjects", default="A-J", help="A-J, a range or a comma list (default A-J)")
-    p.add_argument("--population", type=int, metavar="N", help="the first N subjects of the seeded population (A-J are the first ten)")
+    p.add_argument(
+        "--population",
+        type=int,
+        metavar="N",
+        help="the first N subjects of the seeded population (A-J are the first ten)",
+    )
     p.add_argument("--world", metavar="FILE", help="course file or shipped course name (default robot.world)")
     p.add_argument("--out", default="out/experiment", metavar="DIR", help="output folder (default out/experiment)")
     p.add_argument("--seed", type=int, default=0, help="added to every subject's seeds (default 0)")

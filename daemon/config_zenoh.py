@@ -18,8 +18,15 @@ from typing import Any, Mapping
 
 from daemon.params import ParamError, check, param
 
-__all__ = ["ZenohSettings", "settings_from", "loopback_endpoints", "mesh_config", "mesh_ports", "MESH_NODES",
-           "DEFAULT_MESH_PORTS"]
+__all__ = [
+    "ZenohSettings",
+    "settings_from",
+    "loopback_endpoints",
+    "mesh_config",
+    "mesh_ports",
+    "MESH_NODES",
+    "DEFAULT_MESH_PORTS",
+]
 
 MESH_NODES = ("device", "robot", "assist")
 
@@ -39,7 +46,9 @@ def loopback_endpoints(port: int, host: str = "127.0.0.1") -> list[str]:
     return [f"tcp/{host}:{int(port)}"]
 
 
-def mesh_config(node: str | None, ports: Mapping[str, int] = DEFAULT_MESH_PORTS, *, host: str = "127.0.0.1", **extra) -> dict:
+def mesh_config(
+    node: str | None, ports: Mapping[str, int] = DEFAULT_MESH_PORTS, *, host: str = "127.0.0.1", **extra
+) -> dict:
     """Zenoh settings for the single-host full mesh: ``node`` listens on its own port and
     connects to every other node's port.  ``node=None`` (or a name not in ``ports``, e.g. the
     CLI) listens on nothing and connects to all.  ``extra`` keys are passed through."""
@@ -55,14 +64,25 @@ class ZenohSettings:
     mode: str = param("peer", choices=("peer", "client", "router"), doc="Zenoh session mode")
     connect: list = param([], doc="endpoints to connect to, e.g. tcp/127.0.0.1:7462")
     listen: list = param([], doc="endpoints to listen on, e.g. tcp/127.0.0.1:7461")
-    port_base: int = param(7461, lo=1024, hi=65533, doc="mesh ports base..base+2 (device, robot, assist), used when "
-                           "listen and connect are both empty and the bus is given a node name")
-    local: str = param("unix", choices=("unix", "tcp"), doc="the single-host mesh (listen and connect empty): unix = "
-                       "Unix sockets in this user's 0700 runtime dir, reachable by this user only; tcp = 127.0.0.1, "
-                       "reachable by every local user (daemon/net/local.py)")
+    port_base: int = param(
+        7461,
+        lo=1024,
+        hi=65533,
+        doc="mesh ports base..base+2 (device, robot, assist), used when "
+        "listen and connect are both empty and the bus is given a node name",
+    )
+    local: str = param(
+        "unix",
+        choices=("unix", "tcp"),
+        doc="the single-host mesh (listen and connect empty): unix = "
+        "Unix sockets in this user's 0700 runtime dir, reachable by this user only; tcp = 127.0.0.1, "
+        "reachable by every local user (daemon/net/local.py)",
+    )
     multicast_scouting: bool = param(False, doc="UDP multicast discovery; OFF so a LAN neighbour is never picked up")
     gossip: bool = param(True, doc="gossip discovery over already-established sessions only")
-    config_file: str = param("", doc="optional Zenoh JSON5 file loaded first (TLS, auth, ...); the keys above override it")
+    config_file: str = param(
+        "", doc="optional Zenoh JSON5 file loaded first (TLS, auth, ...); the keys above override it"
+    )
 
 
 def settings_from(cfg: Any) -> ZenohSettings:

@@ -43,8 +43,12 @@ class RunSpec:
 
     def overrides(self) -> list[str]:
         seed = (subject(self.subject)["seed"] + self.seed) % (2**31 - 1)
-        out = [*subject_overrides(self.subject), f"assist.method={self.method}",
-               f"operator.seed={seed}", f"lrf.seed={seed}"]
+        out = [
+            *subject_overrides(self.subject),
+            f"assist.method={self.method}",
+            f"operator.seed={seed}",
+            f"lrf.seed={seed}",
+        ]
         if self.latency_ms:
             out += [f"latency.{link}.delay_ms={self.latency_ms}" for link in SWEEP_LINKS]
         if self.compensation is not None:
@@ -76,8 +80,13 @@ def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tupl
     cfg = config_mod.load(config_path, [*base_overrides, *spec.overrides()])
     system = VirtualSystem(cfg, seed=spec.seed)
     op = system.device.operator
-    rec = system.recorder(RECORD_PERIOD_S, extra={  # the subject's own counts (simulation truth)
-        "pullbacks": lambda s: float(op.backoffs), "stuck_pullbacks": lambda s: float(op.stuck_backoffs)})
+    rec = system.recorder(
+        RECORD_PERIOD_S,
+        extra={  # the subject's own counts (simulation truth)
+            "pullbacks": lambda s: float(op.backoffs),
+            "stuck_pullbacks": lambda s: float(op.stuck_backoffs),
+        },
+    )
     r = cfg.robot
     clear_t, clear_v = [], []
 
@@ -91,8 +100,11 @@ def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tupl
         from daemon.viz.record import record_virtual_run
 
         name = f"{spec.subject}_{spec.method}_{spec.latency_ms:g}ms{'_comp' if spec.compensation else ''}.mcap"
-        mcap = record_virtual_run(system, Path(record_dir) / name, metadata={
-            "subject": spec.subject, "method": spec.method, "latency_ms": spec.latency_ms})
+        mcap = record_virtual_run(
+            system,
+            Path(record_dir) / name,
+            metadata={"subject": spec.subject, "method": spec.method, "latency_ms": spec.latency_ms},
+        )
     result = system.run(spec.time_limit_s, stop=finished)
     data = rec.data()
     system.close()
@@ -103,10 +115,18 @@ def simulate(spec: RunSpec, config_path: str | None = None, base_overrides: tupl
     idx = np.clip(np.searchsorted(t, np.asarray(clear_t) - 1e-9), 0, max(len(t) - 1, 0))
     clear[idx] = clear_v
     columns = {**data, "collided": data["in_contact"] > 0.5, "clearance": clear, "case": data["case"].astype(int)}
-    meta = {"subject": spec.subject, "method": spec.method, "world": cfg.robot.world, "T_th": cfg.proposed.T_th,
-            "seed": spec.seed, "latency_ms": spec.latency_ms, "time_limit_s": spec.time_limit_s, "compensation": cfg.assist.latency_compensation
-            if hasattr(cfg.assist, "latency_compensation") else False,
-            "sim_s": result.simulated_s, "wall_s": result.wall_s}
+    meta = {
+        "subject": spec.subject,
+        "method": spec.method,
+        "world": cfg.robot.world,
+        "T_th": cfg.proposed.T_th,
+        "seed": spec.seed,
+        "latency_ms": spec.latency_ms,
+        "time_limit_s": spec.time_limit_s,
+        "compensation": cfg.assist.latency_compensation if hasattr(cfg.assist, "latency_compensation") else False,
+        "sim_s": result.simulated_s,
+        "wall_s": result.wall_s,
+    }
     extra = {k: data[k] for k in ("pullbacks", "stuck_pullbacks")}
     return RunTrace.from_columns(meta, columns, events_from(data), extra)
 
@@ -127,18 +147,34 @@ def run_all(specs: list[RunSpec], config_path, base_overrides, *, workers: int, 
         m = run_metrics(trace)
         done = "completed in {:.1f} s".format(m["time_s"]) if m["completed"] else "NOT completed"
         bar = "#" * int(30 * k / len(jobs))
-        print(f"\r[{bar:<30}] {k}/{len(jobs)} subject {trace.subject} {trace.method:<12} "
-              f"{'+%g ms ' % trace.meta['latency_ms'] if trace.meta['latency_ms'] else ''}{done}, "
-              f"{m['collisions']} collisions, {m['reversals_cmd']} reversals  ({time.monotonic() - t0:.0f} s)",
-              file=progress, flush=True)
+        print(
+            f"\r[{bar:<30}] {k}/{len(jobs)} subject {trace.subject} {trace.method:<12} "
+            f"{'+%g ms ' % trace.meta['latency_ms'] if trace.meta['latency_ms'] else ''}{done}, "
+            f"{m['collisions']} collisions, {m['reversals_cmd']} reversals  ({time.monotonic() - t0:.0f} s)",
+            file=progress,
+            flush=True,
+        )
         traces.append(trace)
     return traces
 
 
-def run_experiment(config, config_path, base_overrides, *, methods, subjects, out_dir: Path, seed: int = 0,
-                   sweep: list[float] | None = None, compare_compensation: bool = False, workers: int | None = None,
-                   save_traces: bool = True, time_limit_s: float = TIME_LIMIT_S, record: bool = False,
-                   progress=sys.stderr) -> dict:
+def run_experiment(
+    config,
+    config_path,
+    base_overrides,
+    *,
+    methods,
+    subjects,
+    out_dir: Path,
+    seed: int = 0,
+    sweep: list[float] | None = None,
+    compare_compensation: bool = False,
+    workers: int | None = None,
+    save_traces: bool = True,
+    time_limit_s: float = TIME_LIMIT_S,
+    record: bool = False,
+    progress=sys.stderr,
+) -> dict:
     from daemon.report import figures, stats, tables
     from daemon.report.metrics import METRIC_KEYS, run_metrics
     from robot_sim.world import load_world
@@ -148,15 +184,23 @@ def run_experiment(config, config_path, base_overrides, *, methods, subjects, ou
     comps = [False, True] if compare_compensation else [None]
     specs = [RunSpec(s, m, seed, d, c, time_limit_s) for d in delays for c in comps for m in methods for s in subjects]
     workers = workers or min(os.cpu_count() or 1, 2 if len(specs) > 1 else 1)
-    traces = run_all(specs, config_path, base_overrides, workers=workers,
-                     record_dir=str(out_dir / "mcap") if record else None, progress=progress)
+    traces = run_all(
+        specs,
+        config_path,
+        base_overrides,
+        workers=workers,
+        record_dir=str(out_dir / "mcap") if record else None,
+        progress=progress,
+    )
     rows = [run_metrics(tr) for tr in traces]
     for row, tr in zip(rows, traces):
         row["compensation"] = tr.meta["compensation"]
     if save_traces:
         for tr in traces:
-            tr.to_npz(out_dir / "runs" / f"{tr.subject}_{tr.method}_{tr.meta['latency_ms']:g}ms"
-                      f"{'_comp' if tr.meta['compensation'] else ''}.npz")
+            tr.to_npz(
+                out_dir / "runs" / f"{tr.subject}_{tr.method}_{tr.meta['latency_ms']:g}ms"
+                f"{'_comp' if tr.meta['compensation'] else ''}.npz"
+            )
     tables.metrics_csv(rows, out_dir / "metrics.csv")
     world = load_world(config.robot.world)
     written = [out_dir / "metrics.csv"]
@@ -182,12 +226,18 @@ def arms_markdown(rows: list[dict], all_tests: dict) -> str:
     what the population size can detect."""
     from daemon.report import stats, tables
 
-    lines = ["## Arms", "", "| method | runs | completed | runs with a collision | collisions (total) |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Arms",
+        "",
+        "| method | runs | completed | runs with a collision | collisions (total) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for m in tables.method_order(r["method"] for r in rows):
         sel = [r for r in rows if r["method"] == m]
-        lines.append(f"| {m} | {len(sel)} | {sum(bool(r['completed']) for r in sel)} | "
-                     f"{sum(r['collisions'] > 0 for r in sel)} | {sum(r['collisions'] for r in sel)} |")
+        lines.append(
+            f"| {m} | {len(sel)} | {sum(bool(r['completed']) for r in sel)} | "
+            f"{sum(r['collisions'] > 0 for r in sel)} | {sum(r['collisions'] for r in sel)} |"
+        )
     n = len({r["subject"] for r in rows})
     lines += ["", f"Power: {stats.power_note(n)}.", ""]
     for name, tests in all_tests.items():
@@ -199,16 +249,23 @@ def arms_markdown(rows: list[dict], all_tests: dict) -> str:
 def sweep_markdown(rows: list[dict]) -> str:
     """Mean over subjects per (delay, method, compensation): collisions, reversals, time, peak force."""
     keys = sorted({(r["latency_ms"] or 0.0, r["method"], bool(r.get("compensation"))) for r in rows})
-    lines = ["## Latency sweep (one-way delay added on robot/scan and assist/force)", "",
-             "| delay (ms) | method | compensation | runs | completed | collisions (mean) | runs with a collision |"
-             " reversals (mean) | time (s, mean) | peak abs f_v (N) | peak abs f_omega (N) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Latency sweep (one-way delay added on robot/scan and assist/force)",
+        "",
+        "| delay (ms) | method | compensation | runs | completed | collisions (mean) | runs with a collision |"
+        " reversals (mean) | time (s, mean) | peak abs f_v (N) | peak abs f_omega (N) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for d, m, c in keys:
-        sel = [r for r in rows if (r["latency_ms"] or 0.0) == d and r["method"] == m and bool(r.get("compensation")) == c]
+        sel = [
+            r for r in rows if (r["latency_ms"] or 0.0) == d and r["method"] == m and bool(r.get("compensation")) == c
+        ]
         times = [r["time_s"] for r in sel if r["completed"]]
-        lines.append(f"| {d:g} | {m} | {'on' if c else 'off'} | {len(sel)} | {sum(bool(r['completed']) for r in sel)} | "
-                     f"{np.mean([r['collisions'] for r in sel]):.2f} | {sum(r['collisions'] > 0 for r in sel)} | "
-                     f"{np.mean([r['reversals_cmd'] for r in sel]):.2f} | "
-                     f"{(np.mean(times) if times else math.nan):.1f} | {np.mean([r['peak_abs_f_v'] for r in sel]):.2f} | "
-                     f"{np.mean([r['peak_abs_f_omega'] for r in sel]):.2f} |")
+        lines.append(
+            f"| {d:g} | {m} | {'on' if c else 'off'} | {len(sel)} | {sum(bool(r['completed']) for r in sel)} | "
+            f"{np.mean([r['collisions'] for r in sel]):.2f} | {sum(r['collisions'] > 0 for r in sel)} | "
+            f"{np.mean([r['reversals_cmd'] for r in sel]):.2f} | "
+            f"{(np.mean(times) if times else math.nan):.1f} | {np.mean([r['peak_abs_f_v'] for r in sel]):.2f} | "
+            f"{np.mean([r['peak_abs_f_omega'] for r in sel]):.2f} |"
+        )
     return "\n".join(lines)

@@ -251,8 +251,7 @@ class Message:
 
     def to_bytes(self) -> bytes:
         """The msgpack map ``{short_key: value}`` of this message."""
-        return msgpack.packb({key: kind.enc(getattr(self, name)) for name, key, kind in self._table},
-                             use_bin_type=True)
+        return msgpack.packb({key: kind.enc(getattr(self, name)) for name, key, kind in self._table}, use_bin_type=True)
 
     @classmethod
     def precheck(cls, data) -> str | None:
@@ -283,9 +282,18 @@ class Message:
         if reason is not None:
             raise DecodeError("<payload>", reason, tname)
         try:
-            obj = msgpack.unpackb(data, raw=False, use_list=False, strict_map_key=True, object_hook=_flat,
-                                  max_str_len=MAX_STR_LEN, max_bin_len=4 * MAX_ARRAY_LEN, max_array_len=0,
-                                  max_map_len=len(cls._table) + EXTRA_KEYS, max_ext_len=0)
+            obj = msgpack.unpackb(
+                data,
+                raw=False,
+                use_list=False,
+                strict_map_key=True,
+                object_hook=_flat,
+                max_str_len=MAX_STR_LEN,
+                max_bin_len=4 * MAX_ARRAY_LEN,
+                max_array_len=0,
+                max_map_len=len(cls._table) + EXTRA_KEYS,
+                max_ext_len=0,
+            )
         except _Nested:
             raise DecodeError("<payload>", "nested map (message maps are flat)", tname) from None
         except Exception as e:  # msgpack raises a zoo of types: normalise them all
@@ -310,7 +318,9 @@ class Message:
         for group in cls._equal_len:
             lengths = [len(vals[f]) for f in group]
             if len(set(lengths)) > 1:
-                raise DecodeError(group[-1], f"length differs from {group[0]} ({' vs '.join(map(str, lengths))})", tname)
+                raise DecodeError(
+                    group[-1], f"length differs from {group[0]} ({' vs '.join(map(str, lengths))})", tname
+                )
         try:
             cls._check_extra(vals)
         except _Bad as e:

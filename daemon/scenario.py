@@ -89,8 +89,14 @@ def load_scenario(path: str | Path, config) -> dict:
     dt = _number(data, "dt", src, 1.0 / config.lrf.rate_hz)
     if seconds < 0 or dt <= 0:
         raise ScenarioError(f"{src}: seconds must be >= 0 and dt > 0")
-    return {"v": _number(data, "v", src), "omega": _number(data, "omega", src), "method": method,
-            "seconds": seconds, "dt": dt, "points": _points(data, src, config.lrf.range_max)}
+    return {
+        "v": _number(data, "v", src),
+        "omega": _number(data, "omega", src),
+        "method": method,
+        "seconds": seconds,
+        "dt": dt,
+        "points": _points(data, src, config.lrf.range_max),
+    }
 
 
 def evaluate(scenario: dict, config) -> dict:
@@ -100,9 +106,15 @@ def evaluate(scenario: dict, config) -> dict:
     for _ in range(steps):
         out = law.step(scenario["points"], scenario["v"], scenario["omega"], scenario["dt"])
     result = {
-        "method": scenario["method"], "v": scenario["v"], "omega": scenario["omega"],
-        "points": int(scenario["points"].shape[0]), "held_s": steps * scenario["dt"],
-        "ttc": _json_float(out.ttc), "case": out.case, "f_v": out.f_v, "f_omega": out.f_omega,
+        "method": scenario["method"],
+        "v": scenario["v"],
+        "omega": scenario["omega"],
+        "points": int(scenario["points"].shape[0]),
+        "held_s": steps * scenario["dt"],
+        "ttc": _json_float(out.ttc),
+        "case": out.case,
+        "f_v": out.f_v,
+        "f_omega": out.f_omega,
     }
     if out.arc_omega.size:
         result["chosen_arc"] = out.chosen

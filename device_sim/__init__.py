@@ -15,8 +15,21 @@ from .plant import Encoder, LinearMotorAxis, PseudoDerivative, plant_friction
 from .velocity_command import VelocityCommandGenerator
 
 __all__ = [
-    "DeviceOutput", "HapticDevice", "ForceController", "saturate", "Hand", "hand_force",
-    "DisturbanceObserver", "LowPass", "ReactionForceObserver", "lpf_alpha", "DeviceParams",
-    "OperatorParams", "Encoder", "LinearMotorAxis", "PseudoDerivative", "plant_friction",
+    "DeviceOutput",
+    "HapticDevice",
+    "ForceController",
+    "saturate",
+    "Hand",
+    "hand_force",
+    "DisturbanceObserver",
+    "LowPass",
+    "ReactionForceObserver",
+    "lpf_alpha",
+    "DeviceParams",
+    "OperatorParams",
+    "Encoder",
+    "LinearMotorAxis",
+    "PseudoDerivative",
+    "plant_friction",
     "VelocityCommandGenerator",
 ]

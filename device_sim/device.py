@@ -44,30 +44,34 @@ def _check_coupled(p: DeviceParams, o: OperatorParams) -> None:
     h = 1.0 / p.rate_hz
     w = math.sqrt((p.end_stop_stiffness + o.K_h) / p.M)
     if w * h > 1.0:
-        raise ParamError("operator.K_h", f"sqrt((k_stop + K_h)/M)/rate_hz = {w * h:.3g} > 1: hand "
-                         "too stiff for the plant's integration step")
+        raise ParamError(
+            "operator.K_h",
+            f"sqrt((k_stop + K_h)/M)/rate_hz = {w * h:.3g} > 1: hand too stiff for the plant's integration step",
+        )
     c = p.coulomb_friction / p.friction_v_eps + p.viscous_friction + p.end_stop_damping + o.B_h
     if c * h / p.M > 1.0:
-        raise ParamError("operator.B_h", f"damping·h/M = {c * h / p.M:.3g} > 1: hand damping too "
-                         "high for the plant's integration step")
+        raise ParamError(
+            "operator.B_h",
+            f"damping·h/M = {c * h / p.M:.3g} > 1: hand damping too high for the plant's integration step",
+        )
 
 
 class DeviceOutput(NamedTuple):
     """What one tick of the device reports (SI units)."""
 
-    x1: float          #: measured (encoder) position of axis 1, m
-    x2: float          #: measured position of axis 2, m
-    dx1: float         #: pseudo-derivative velocity of axis 1, m/s
-    dx2: float         #: velocity of axis 2, m/s
-    f_hand1: float     #: true hand force on axis 1 (simulation truth), N
-    f_hand2: float     #: true hand force on axis 2, N
-    f_op_hat1: float   #: RFOB operator-force estimate −f̂_ext of axis 1, N
-    f_op_hat2: float   #: operator-force estimate of axis 2, N
-    f_cmd1: float      #: force command actually applied on axis 1 (saturated, faded in), N
-    f_cmd2: float      #: force command actually applied on axis 2, N
-    v_cmd: float       #: eq. 7, m/s
-    omega_cmd: float   #: eq. 8, rad/s
-    active: bool       #: force control running (False: motor current off)
+    x1: float  #: measured (encoder) position of axis 1, m
+    x2: float  #: measured position of axis 2, m
+    dx1: float  #: pseudo-derivative velocity of axis 1, m/s
+    dx2: float  #: velocity of axis 2, m/s
+    f_hand1: float  #: true hand force on axis 1 (simulation truth), N
+    f_hand2: float  #: true hand force on axis 2, N
+    f_op_hat1: float  #: RFOB operator-force estimate −f̂_ext of axis 1, N
+    f_op_hat2: float  #: operator-force estimate of axis 2, N
+    f_cmd1: float  #: force command actually applied on axis 1 (saturated, faded in), N
+    f_cmd2: float  #: force command actually applied on axis 2, N
+    v_cmd: float  #: eq. 7, m/s
+    omega_cmd: float  #: eq. 8, rad/s
+    active: bool  #: force control running (False: motor current off)
 
 
 class DeviceAxis:
@@ -99,8 +103,9 @@ class DeviceAxis:
         self.plant = LinearMotorAxis(p)
         self.vel = PseudoDerivative(p.g_vel)
         self.dob = DisturbanceObserver(p.g_dob, p.M_n, p.K_tn)
-        self.rfob = ReactionForceObserver(p.g_rfob, p.M_n, p.K_tn, p.fric_comp_coulomb,
-                                          p.fric_comp_viscous, p.fric_comp_v_eps)
+        self.rfob = ReactionForceObserver(
+            p.g_rfob, p.M_n, p.K_tn, p.fric_comp_coulomb, p.fric_comp_viscous, p.fric_comp_v_eps
+        )
         self.current = 0.0
 
     def seed(self, x: float) -> None:
@@ -116,8 +121,7 @@ class DeviceAxis:
         self.dob.reset()
         self.rfob.reset()
 
-    def sense(self, dt: float, encoder: Encoder, x_des: float, K_h: float,
-              B_h: float) -> tuple[float, float, float]:
+    def sense(self, dt: float, encoder: Encoder, x_des: float, K_h: float, B_h: float) -> tuple[float, float, float]:
         """Steps 1-3 of a tick: the world over ``dt`` s with :attr:`current` held, the encoder,
         the velocity filter and both observers.
 
@@ -192,11 +196,16 @@ class HapticDevice:
     :class:`DeviceParams`.
     """
 
-    __slots__ = ("params", "operator", "axes", "encoder", "force", "vcmd", "hand",
-                 "active", "t_active", "ramp_s")
+    __slots__ = ("params", "operator", "axes", "encoder", "force", "vcmd", "hand", "active", "t_active", "ramp_s")
 
-    def __init__(self, params: DeviceParams | None = None, operator: OperatorParams | None = None,
-                 *, V_max: float, Omega_max: float):
+    def __init__(
+        self,
+        params: DeviceParams | None = None,
+        operator: OperatorParams | None = None,
+        *,
+        V_max: float,
+        Omega_max: float,
+    ):
         p = params if params is not None else DeviceParams()
         o = operator if operator is not None else OperatorParams()
         check(p, "device")
@@ -290,8 +299,7 @@ class HapticDevice:
             axis.current = 0.0
 
     # --- the 1 kHz tick -------------------------------------------------------------------
-    def step(self, dt: float, f_cmd_v: float, f_cmd_omega: float,
-             x_des1: float, x_des2: float) -> DeviceOutput:
+    def step(self, dt: float, f_cmd_v: float, f_cmd_omega: float, x_des1: float, x_des2: float) -> DeviceOutput:
         """Advance the device by ``dt`` seconds and run one control tick (steps 1-5 of the
         module doc).  Runs in the 1 kHz path.
 
@@ -328,8 +336,7 @@ class HapticDevice:
         else:
             f1 = f2 = 0.0
         vc, wc = self.vcmd.command(x1, x2)  # eq. 7-8 from the measured positions
-        return DeviceOutput(x1, x2, v1, v2, fh1, fh2, -a1.rfob.f_hat, -a2.rfob.f_hat, f1, f2, vc, wc,
-                            self.active)
+        return DeviceOutput(x1, x2, v1, v2, fh1, fh2, -a1.rfob.f_hat, -a2.rfob.f_hat, f1, f2, vc, wc, self.active)
 
     # --- convenience ----------------------------------------------------------------------
     @property

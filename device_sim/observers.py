@@ -117,8 +117,9 @@ class _ForceObserver:
 
     __slots__ = ("g", "M_n", "K_tn", "F_c", "B", "v_eps", "v_prev", "f_hat", "_dt", "_a")
 
-    def __init__(self, g: float, M_n: float, K_tn: float, coulomb: float = 0.0,
-                 viscous: float = 0.0, v_eps: float = 1e-3):
+    def __init__(
+        self, g: float, M_n: float, K_tn: float, coulomb: float = 0.0, viscous: float = 0.0, v_eps: float = 1e-3
+    ):
         self.g = float(g)
         self.M_n = float(M_n)
         self.K_tn = float(K_tn)

@@ -36,8 +36,7 @@ class CourseTracker:
         best_s, best_d = self.progress, math.inf
         for i, ((ax, ay), length) in enumerate(zip(self._pts[:-1], self._len)):
             s_a = self._s0[i]
-            if (s_a > self.progress + SEARCH_WINDOW_M or s_a + length < self.progress - BACKSLIDE_M
-                    or length == 0.0):
+            if s_a > self.progress + SEARCH_WINDOW_M or s_a + length < self.progress - BACKSLIDE_M or length == 0.0:
                 continue
             bx, by = self._pts[i + 1]
             u = min(max(((x - ax) * (bx - ax) + (y - ay) * (by - ay)) / (length * length), 0.0), 1.0)

@@ -57,12 +57,32 @@ class View:
 class Camera:
     """Forward camera + video latency + distance judgement of one subject."""
 
-    def __init__(self, *, fov_deg: float, view_range: float, latency_s: float, bias: float, noise: float,
-                 rays: int, mount_x: float, frame_period_s: float, rng: np.random.Generator):
-        if not (0.0 < fov_deg < 360.0 and view_range > 0.0 and latency_s >= 0.0 and rays >= 2
-                and noise >= 0.0 and bias > -1.0 and frame_period_s > 0.0):
-            raise ValueError("camera: fov_deg in (0, 360), view_range > 0, latency >= 0, rays >= 2, "
-                             "noise >= 0, bias > -1, frame_period_s > 0")
+    def __init__(
+        self,
+        *,
+        fov_deg: float,
+        view_range: float,
+        latency_s: float,
+        bias: float,
+        noise: float,
+        rays: int,
+        mount_x: float,
+        frame_period_s: float,
+        rng: np.random.Generator,
+    ):
+        if not (
+            0.0 < fov_deg < 360.0
+            and view_range > 0.0
+            and latency_s >= 0.0
+            and rays >= 2
+            and noise >= 0.0
+            and bias > -1.0
+            and frame_period_s > 0.0
+        ):
+            raise ValueError(
+                "camera: fov_deg in (0, 360), view_range > 0, latency >= 0, rays >= 2, "
+                "noise >= 0, bias > -1, frame_period_s > 0"
+            )
         half = math.radians(fov_deg) / 2.0
         self.angles = np.linspace(-half, half, rays)
         self.view_range = float(view_range)
@@ -87,8 +107,7 @@ class Camera:
         """Judged distances of one frame: ``d·(1 + bias + noise·z)``, z ~ N(0, 1) (module doc)."""
         rho = self._rho
         self._z_scale = rho * self._z_scale + math.sqrt(1.0 - rho * rho) * self.rng.standard_normal()
-        z = (math.sqrt(FRAME_SHARE) * self._z_scale
-             + math.sqrt(1.0 - FRAME_SHARE) * self.rng.standard_normal(d.shape))
+        z = math.sqrt(FRAME_SHARE) * self._z_scale + math.sqrt(1.0 - FRAME_SHARE) * self.rng.standard_normal(d.shape)
         seen = d * np.maximum(0.05, 1.0 + self.bias + self.noise * z)
         return np.where(np.isfinite(d), seen, np.inf)
 

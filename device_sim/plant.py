@@ -64,8 +64,7 @@ class LinearMotorAxis:
         Mass, motor constant, friction, stroke and end stops of the axis.
     """
 
-    __slots__ = ("M", "K_t", "F_c", "B", "v_eps", "L_max", "k_stop", "b_stop", "h_max",
-                 "x", "v", "f_hand")
+    __slots__ = ("M", "K_t", "F_c", "B", "v_eps", "L_max", "k_stop", "b_stop", "h_max", "x", "v", "f_hand")
 
     def __init__(self, params: DeviceParams):
         self.M = params.M
@@ -93,8 +92,9 @@ class LinearMotorAxis:
         self.v = float(v)
         self.f_hand = 0.0
 
-    def advance(self, dt: float, current: float, x_des: float = 0.0, K_h: float = 0.0,
-                B_h: float = 0.0, f_dist: float = 0.0) -> float:
+    def advance(
+        self, dt: float, current: float, x_des: float = 0.0, K_h: float = 0.0, B_h: float = 0.0, f_dist: float = 0.0
+    ) -> float:
         """Integrate the axis over ``dt`` seconds; return the hand force at the new state.
 
         Runs in the 1 kHz path.  ``current`` (A) is held over the step; the operator's hand is
@@ -152,7 +152,7 @@ class LinearMotorAxis:
                 if fs > 0.0:
                     f += fs
             v += h * f / M  # semi-implicit Euler: velocity first ...
-            x += h * v      # ... then position with the new velocity
+            x += h * v  # ... then position with the new velocity
         self.x = x
         self.v = v
         f_h = K_h * (x_des - x) - B_h * v

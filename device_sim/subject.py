@@ -102,9 +102,17 @@ class SimulatedOperator:
         self.world, self.params = world, p
         self.omega_max, self.half_width = float(omega_max), float(half_width)
         self.follower = CourseTracker(world.route)
-        self.camera = Camera(fov_deg=p.fov_deg, view_range=p.view_range, latency_s=p.video_latency,
-                             bias=p.dist_bias, noise=p.dist_noise, rays=CAMERA_RAYS, mount_x=0.5 * length,
-                             frame_period_s=FRAME_PERIOD_S, rng=np.random.default_rng([p.seed, SEED_STREAM]))
+        self.camera = Camera(
+            fov_deg=p.fov_deg,
+            view_range=p.view_range,
+            latency_s=p.video_latency,
+            bias=p.dist_bias,
+            noise=p.dist_noise,
+            rays=CAMERA_RAYS,
+            mount_x=0.5 * length,
+            frame_period_s=FRAME_PERIOD_S,
+            rng=np.random.default_rng([p.seed, SEED_STREAM]),
+        )
         self.place = DelayedPlace(p.video_latency)
         self.course_rng = np.random.default_rng([p.seed, SEED_STREAM + 1])
         self.force = ForceResponse(p)

@@ -78,8 +78,7 @@ def subject(name: str) -> dict:
 
 def subject_overrides(name: str) -> list[str]:
     """``--set`` style overrides for subject ``name`` (drive the course once)."""
-    return ["operator.intent=course", "operator.loop=false",
-            *(f"operator.{k}={v}" for k, v in subject(name).items())]
+    return ["operator.intent=course", "operator.loop=false", *(f"operator.{k}={v}" for k, v in subject(name).items())]
 
 
 def population(n: int) -> list[str]:

@@ -34,8 +34,7 @@ class VelocityCommandGenerator:
 
     def __init__(self, V_max: float, Omega_max: float, L_max: float):
         if not (V_max > 0.0 and Omega_max > 0.0 and L_max > 0.0):
-            raise ValueError(
-                f"V_max, Omega_max and L_max must be > 0, got {V_max!r}, {Omega_max!r}, {L_max!r}")
+            raise ValueError(f"V_max, Omega_max and L_max must be > 0, got {V_max!r}, {Omega_max!r}, {L_max!r}")
         self.V_max = float(V_max)
         self.Omega_max = float(Omega_max)
         self.L_max = float(L_max)

@@ -39,8 +39,7 @@ def footprint_corners(pose, D: float, length: float) -> np.ndarray:
     c, s = math.cos(th), math.sin(th)
     hx, hy = 0.5 * length, D
     local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
-    return np.column_stack([x + c * local[:, 0] - s * local[:, 1],
-                            y + s * local[:, 0] + c * local[:, 1]])
+    return np.column_stack([x + c * local[:, 0] - s * local[:, 1], y + s * local[:, 0] + c * local[:, 1]])
 
 
 def _to_local(px, py, pose):
@@ -186,8 +185,7 @@ def clearance(world: World, pose, D: float, length: float) -> float:
     return float(d.min()) if d.size else math.inf
 
 
-def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL, *,
-             compiled: bool = False) -> bool:
+def collides(world: World, pose, D: float, length: float, tol: float = TOUCH_TOL, *, compiled: bool = False) -> bool:
     """Whether the footprint at ``pose`` touches or overlaps an obstacle (within ``tol`` m).
 
     The same answer as ``clearance(world, pose, D, length) <= tol``, which is computed unless
@@ -307,11 +305,14 @@ def path_clearance(world: World, p0, p1) -> float:
         d4 = orient(x0, y0, x1, y1, bx, by)
         # proper or touching crossings (collinear overlaps are caught by the distances below)
         crossing = (d1 * d2 <= 0) & (d3 * d4 <= 0) & ~((d1 == 0) & (d2 == 0))
-        dist = np.minimum.reduce([
-            point_segment_distance(x0, y0, seg), point_segment_distance(x1, y1, seg),
-            point_segment_distance(ax, ay, np.repeat(me, seg.shape[0], axis=0)),
-            point_segment_distance(bx, by, np.repeat(me, seg.shape[0], axis=0)),
-        ])
+        dist = np.minimum.reduce(
+            [
+                point_segment_distance(x0, y0, seg),
+                point_segment_distance(x1, y1, seg),
+                point_segment_distance(ax, ay, np.repeat(me, seg.shape[0], axis=0)),
+                point_segment_distance(bx, by, np.repeat(me, seg.shape[0], axis=0)),
+            ]
+        )
         best = min(best, float(np.where(crossing, 0.0, dist).min()))
     cir = world.circles
     if cir.shape[0]:

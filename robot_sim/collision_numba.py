@@ -34,8 +34,19 @@ def _point_segment(px: float, py: float, ax: float, ay: float, bx: float, by: fl
 
 
 @njit
-def _clearance(x: float, y: float, c: float, s: float, hx: float, hy: float, segments: np.ndarray,
-               circles: np.ndarray, boxes: np.ndarray, box_cos: np.ndarray, box_sin: np.ndarray) -> float:
+def _clearance(
+    x: float,
+    y: float,
+    c: float,
+    s: float,
+    hx: float,
+    hy: float,
+    segments: np.ndarray,
+    circles: np.ndarray,
+    boxes: np.ndarray,
+    box_cos: np.ndarray,
+    box_sin: np.ndarray,
+) -> float:
     for j in range(boxes.shape[0]):  # inside_box
         dx, dy = x - boxes[j, 0], y - boxes[j, 1]
         lx = box_cos[j] * dx + box_sin[j] * dy
@@ -79,10 +90,21 @@ def clearance(world, pose, D: float, length: float) -> float:
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
         return collision.clearance(world, pose, D, length)
     boxes = np.ascontiguousarray(world.boxes, dtype=float).reshape(-1, 5)
-    return float(_clearance(x, y, math.cos(th), math.sin(th), 0.5 * length, float(D),
-                            np.ascontiguousarray(world.segments, dtype=float).reshape(-1, 4),
-                            np.ascontiguousarray(world.circles, dtype=float).reshape(-1, 3),
-                            boxes, np.cos(boxes[:, 4]), np.sin(boxes[:, 4])))
+    return float(
+        _clearance(
+            x,
+            y,
+            math.cos(th),
+            math.sin(th),
+            0.5 * length,
+            float(D),
+            np.ascontiguousarray(world.segments, dtype=float).reshape(-1, 4),
+            np.ascontiguousarray(world.circles, dtype=float).reshape(-1, 3),
+            boxes,
+            np.cos(boxes[:, 4]),
+            np.sin(boxes[:, 4]),
+        )
+    )
 
 
 # The same contract as the readable function, so the same documentation.

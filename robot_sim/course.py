@@ -80,12 +80,15 @@ def validate(world: World, src: str, D: float, length: float) -> np.ndarray:
         raise CourseError(f"{src}: centreline: two consecutive points coincide")
     pose = world.start_pose
     if clearance(world, pose, D, length) <= 0.0:
-        raise CourseError(f"{src}: start_pose: the robot's footprint ({2 * D:g} m x {length:g} m) at "
-                          f"{pose.tolist()} touches an obstacle")
+        raise CourseError(
+            f"{src}: start_pose: the robot's footprint ({2 * D:g} m x {length:g} m) at "
+            f"{pose.tolist()} touches an obstacle"
+        )
     gap = math.hypot(pose[0] - pts[0, 0], pose[1] - pts[0, 1])
     if gap > START_NEAR_M:
-        raise CourseError(f"{src}: start_pose: {gap:.2f} m from the centreline's first point "
-                          f"(at most {START_NEAR_M:g} m)")
+        raise CourseError(
+            f"{src}: start_pose: {gap:.2f} m from the centreline's first point (at most {START_NEAR_M:g} m)"
+        )
     legs = {}
     for key, line in (("start_line", world.start_line), ("finish_line", world.finish_line)):
         crossing = _crossings(line, pts)
@@ -117,7 +120,7 @@ def load_course(name_or_path: str | Path, D: float = 0.19, length: float = 0.45)
     try:
         world = World.from_dict(data, source=src, default_name=path.stem)
     except WorldError as err:
-        field = "centreline" + err.field[len("route"):] if err.field.startswith("route") else err.field
+        field = "centreline" + err.field[len("route") :] if err.field.startswith("route") else err.field
         raise CourseError(f"{src}: {field}: {err.message}") from None
     return Course(world, validate(world, src, D, length))
 
@@ -135,8 +138,10 @@ def _main(argv: list[str]) -> int:
             bad += 1
             continue
         w = c.world
-        print(f"ok: {w.source}: {w.name}: centreline {c.length_m:.1f} m, {len(w.segments)} wall segments, "
-              f"{len(w.circles)} circles")
+        print(
+            f"ok: {w.source}: {w.name}: centreline {c.length_m:.1f} m, {len(w.segments)} wall segments, "
+            f"{len(w.circles)} circles"
+        )
     return 1 if bad else 0
 
 

@@ -94,8 +94,7 @@ def saturate(v_cmd: float, omega_cmd: float, limits: Limits) -> tuple[float, flo
     tuple of float
         ``(v, omega)`` in m/s and rad/s.
     """
-    return (_clip(v_cmd, limits.V_min, limits.V_max),
-            _clip(omega_cmd, limits.Omega_min, limits.Omega_max))
+    return (_clip(v_cmd, limits.V_min, limits.V_max), _clip(omega_cmd, limits.Omega_min, limits.Omega_max))
 
 
 def _sinc(u: float) -> float:
@@ -105,8 +104,7 @@ def _sinc(u: float) -> float:
     return math.sin(u) / u
 
 
-def integrate_arc(x: float, y: float, theta: float, v: float, omega: float,
-                  dt: float) -> tuple[float, float, float]:
+def integrate_arc(x: float, y: float, theta: float, v: float, omega: float, dt: float) -> tuple[float, float, float]:
     """Exact pose after driving constant (v, omega) for dt from (x, y, theta) (eq. 1-6).
 
     Parameters
@@ -130,12 +128,10 @@ def integrate_arc(x: float, y: float, theta: float, v: float, omega: float,
     half = 0.5 * omega * dt
     chord = v * dt * _sinc(half)
     heading = theta + half
-    return (x + chord * math.cos(heading), y + chord * math.sin(heading),
-            wrap_angle(theta + omega * dt))
+    return (x + chord * math.cos(heading), y + chord * math.sin(heading), wrap_angle(theta + omega * dt))
 
 
-def step(state: RobotState, v_cmd: float, omega_cmd: float, dt: float,
-         limits: Limits) -> RobotState:
+def step(state: RobotState, v_cmd: float, omega_cmd: float, dt: float, limits: Limits) -> RobotState:
     """Advance ``state`` by ``dt`` seconds under commands (v_cmd, omega_cmd); see module doc.
 
     Parameters

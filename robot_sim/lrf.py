@@ -83,9 +83,11 @@ def sensor_pose(pose, params: LrfParams) -> tuple[float, float, float]:
     """
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     c, s = math.cos(th), math.sin(th)
-    return (x + c * params.mount_x - s * params.mount_y,
-            y + s * params.mount_x + c * params.mount_y,
-            th + params.mount_yaw)
+    return (
+        x + c * params.mount_x - s * params.mount_y,
+        y + s * params.mount_x + c * params.mount_y,
+        th + params.mount_yaw,
+    )
 
 
 # Angular slack of the culling (rad): far above the rounding of a hit test near a segment's end
@@ -121,18 +123,18 @@ def candidate_pairs(origin, directions: np.ndarray, segments: np.ndarray) -> tup
     two_pi = 2.0 * math.pi
     ox, oy = float(origin[0]), float(origin[1])
     ref = float(directions[0])
-    rel = np.mod(directions - ref, two_pi)                       # bearings in [0, 2 pi)
+    rel = np.mod(directions - ref, two_pi)  # bearings in [0, 2 pi)
     order = np.argsort(rel, kind="stable")
     rel = rel[order]
     phi_a = np.arctan2(segments[:, 1] - oy, segments[:, 0] - ox)
     phi_b = np.arctan2(segments[:, 3] - oy, segments[:, 2] - ox)
-    span = np.mod(phi_b - phi_a, two_pi)                          # arc a -> b, CCW
+    span = np.mod(phi_b - phi_a, two_pi)  # arc a -> b, CCW
     start = np.mod(np.where(span <= math.pi, phi_a, phi_b) - ref, two_pi)
-    width = np.minimum(span, two_pi - span)                       # the shorter arc
+    width = np.minimum(span, two_pi - span)  # the shorter arc
     everything = width > math.pi - CULL_MARGIN
     lo = np.where(everything, -1.0, start - CULL_MARGIN)
     hi = np.where(everything, two_pi + 1.0, start + width + CULL_MARGIN)
-    shift = np.array([-two_pi, 0.0, two_pi])[:, None]            # arcs across the 0 / 2 pi seam
+    shift = np.array([-two_pi, 0.0, two_pi])[:, None]  # arcs across the 0 / 2 pi seam
     first = np.searchsorted(rel, (lo + shift).ravel(), side="left")
     count = np.searchsorted(rel, (hi + shift).ravel(), side="right") - first
     segs = np.repeat(np.tile(np.arange(segments.shape[0]), 3), count)
@@ -140,8 +142,7 @@ def candidate_pairs(origin, directions: np.ndarray, segments: np.ndarray) -> tup
     return order[np.repeat(first, count) + within], segs
 
 
-def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
-               circles: np.ndarray) -> np.ndarray:
+def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray, circles: np.ndarray) -> np.ndarray:
     """Distance along each ray to the first hit; inf if none.
 
     Segments: the pairs of :func:`candidate_pairs` (the others cannot meet); circles: all K x C
@@ -177,10 +178,10 @@ def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
         wy = segments[:, 1] - oy
         ex = segments[:, 2] - segments[:, 0]
         ey = segments[:, 3] - segments[:, 1]
-        num_t = (wx * ey - wy * ex)[j]                 # w x e           (P,)
+        num_t = (wx * ey - wy * ex)[j]  # w x e           (P,)
         dxk, dyk, wx, wy, ex, ey = dx[k], dy[k], wx[j], wy[j], ex[j], ey[j]
-        denom = dxk * ey - dyk * ex                    # d x e           (P,)
-        num_u = wx * dyk - wy * dxk                    # w x d           (P,)
+        denom = dxk * ey - dyk * ex  # d x e           (P,)
+        num_u = wx * dyk - wy * dxk  # w x d           (P,)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = num_t / denom
             u = num_u / denom
@@ -189,8 +190,8 @@ def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
     if circles.shape[0]:
         wx = ox - circles[:, 0]
         wy = oy - circles[:, 1]
-        c = wx * wx + wy * wy - circles[:, 2] ** 2     # (C,)
-        b = dx[:, None] * wx + dy[:, None] * wy        # d . w           (K, C)
+        c = wx * wx + wy * wy - circles[:, 2] ** 2  # (C,)
+        b = dx[:, None] * wx + dy[:, None] * wy  # d . w           (K, C)
         disc = b * b - c
         with np.errstate(invalid="ignore"):
             sq = np.sqrt(disc)
@@ -202,8 +203,7 @@ def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
     return best
 
 
-def cast(world: World, pose_xytheta, params: LrfParams,
-         rng: np.random.Generator | None) -> Scan:
+def cast(world: World, pose_xytheta, params: LrfParams, rng: np.random.Generator | None) -> Scan:
     """One scan of ``world`` from a robot pose; see the module doc.
 
     Parameters
@@ -275,8 +275,7 @@ def make_rng(params: LrfParams) -> np.random.Generator:
     return np.random.default_rng(params.seed)
 
 
-def scan_to_points(angles, ranges, mount_x: float = 0.0, mount_y: float = 0.0,
-                   mount_yaw: float = 0.0) -> np.ndarray:
+def scan_to_points(angles, ranges, mount_x: float = 0.0, mount_y: float = 0.0, mount_yaw: float = 0.0) -> np.ndarray:
     """Sensor-frame returns -> points in the robot frame Sigma_LC (x forward, y left).
 
     Parameters

@@ -19,8 +19,9 @@ __all__ = ["available", "ray_ranges"]
 
 
 @njit
-def _ray_ranges(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, segments: np.ndarray,
-                circles: np.ndarray) -> np.ndarray:
+def _ray_ranges(
+    ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, segments: np.ndarray, circles: np.ndarray
+) -> np.ndarray:
     K = dx.shape[0]
     best = np.full(K, np.inf)
     for k in range(K):
@@ -54,8 +55,7 @@ def _ray_ranges(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, segments: 
     return best
 
 
-def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray,
-               circles: np.ndarray) -> np.ndarray:
+def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray, circles: np.ndarray) -> np.ndarray:
     if not available():
         raise ImportError("numba is not installed: use robot_sim.lrf.ray_ranges")
     d = np.asarray(directions, dtype=float)

@@ -93,8 +93,7 @@ def world_path(name_or_path: str | Path) -> Path:
         cand = WORLDS_DIR / f"{s}.toml"
         if cand.is_file():
             return cand
-        raise FileNotFoundError(
-            f"no shipped world named {s!r} (shipped: {', '.join(shipped_worlds()) or 'none'})")
+        raise FileNotFoundError(f"no shipped world named {s!r} (shipped: {', '.join(shipped_worlds()) or 'none'})")
     if not p.is_file():
         raise FileNotFoundError(f"world file not found: {s}")
     return p
@@ -193,12 +192,22 @@ class World:
         return cls.from_dict(data, source=src, default_name=path.stem)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "<world>",
-                  default_name: str = "") -> "World":
+    def from_dict(cls, data: dict[str, Any], source: str = "<world>", default_name: str = "") -> "World":
         """Build a world from the parsed TOML structure (see the module doc)."""
         p = _Parser(source)
-        known = {"name", "description", "start_pose", "start_line", "finish_line", "route",
-                 "centreline", "segments", "polylines", "boxes", "circles"}
+        known = {
+            "name",
+            "description",
+            "start_pose",
+            "start_line",
+            "finish_line",
+            "route",
+            "centreline",
+            "segments",
+            "polylines",
+            "boxes",
+            "circles",
+        }
         p.no_unknown(data, known, "")
         if "centreline" in data:  # a course file (robot_sim.course): the centreline is the route
             if "route" in data:
@@ -259,31 +268,57 @@ class World:
         return cls(
             segments=_ro(np.vstack(segs) if segs else np.zeros((0, 4))),
             circles=_ro(np.array(circles, dtype=float).reshape(-1, 3)),
-            start_pose=_ro(start_pose), start_line=_ro(start_line),
-            finish_line=_ro(finish_line), route=_ro(route),
+            start_pose=_ro(start_pose),
+            start_line=_ro(start_line),
+            finish_line=_ro(finish_line),
+            route=_ro(route),
             boxes=_ro(np.array(boxes, dtype=float).reshape(-1, 5)),
-            name=name, description=description, source=source)
+            name=name,
+            description=description,
+            source=source,
+        )
 
     @classmethod
-    def from_arrays(cls, segments=(), circles=(), *, start_pose=(0.0, 0.0, 0.0),
-                    start_line=((0.0, -1.0), (0.0, 1.0)), finish_line=((1.0, -1.0), (1.0, 1.0)),
-                    route=((0.0, 0.0), (1.0, 0.0)), name: str = "", description: str = "") -> "World":
+    def from_arrays(
+        cls,
+        segments=(),
+        circles=(),
+        *,
+        start_pose=(0.0, 0.0, 0.0),
+        start_line=((0.0, -1.0), (0.0, 1.0)),
+        finish_line=((1.0, -1.0), (1.0, 1.0)),
+        route=((0.0, 0.0), (1.0, 0.0)),
+        name: str = "",
+        description: str = "",
+    ) -> "World":
         """A world from arrays (tests, generated scenes); no file involved."""
-        return cls(segments=_ro(np.asarray(segments, dtype=float).reshape(-1, 4)),
-                   circles=_ro(np.asarray(circles, dtype=float).reshape(-1, 3)),
-                   start_pose=_ro(np.asarray(start_pose, dtype=float)),
-                   start_line=_ro(np.asarray(start_line, dtype=float)),
-                   finish_line=_ro(np.asarray(finish_line, dtype=float)),
-                   route=_ro(np.asarray(route, dtype=float)), name=name,
-                   description=description, source="<arrays>")
+        return cls(
+            segments=_ro(np.asarray(segments, dtype=float).reshape(-1, 4)),
+            circles=_ro(np.asarray(circles, dtype=float).reshape(-1, 3)),
+            start_pose=_ro(np.asarray(start_pose, dtype=float)),
+            start_line=_ro(np.asarray(start_line, dtype=float)),
+            finish_line=_ro(np.asarray(finish_line, dtype=float)),
+            route=_ro(np.asarray(route, dtype=float)),
+            name=name,
+            description=description,
+            source="<arrays>",
+        )
 
     # -- queries -------------------------------------------------------------------------------
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of all obstacles."""
-        xs = [self.segments[:, 0], self.segments[:, 2],
-              self.circles[:, 0] - self.circles[:, 2], self.circles[:, 0] + self.circles[:, 2]]
-        ys = [self.segments[:, 1], self.segments[:, 3],
-              self.circles[:, 1] - self.circles[:, 2], self.circles[:, 1] + self.circles[:, 2]]
+        xs = [
+            self.segments[:, 0],
+            self.segments[:, 2],
+            self.circles[:, 0] - self.circles[:, 2],
+            self.circles[:, 0] + self.circles[:, 2],
+        ]
+        ys = [
+            self.segments[:, 1],
+            self.segments[:, 3],
+            self.circles[:, 1] - self.circles[:, 2],
+            self.circles[:, 1] + self.circles[:, 2],
+        ]
         x = np.concatenate(xs)
         y = np.concatenate(ys)
         if x.size == 0:
@@ -353,8 +388,12 @@ def _cross(ax: float, ay: float, bx: float, by: float, px: float, py: float, qx:
     if d1 * d2 > 0 or d3 * d4 > 0:
         return False
     if d1 == 0 and d2 == 0:  # collinear: do the projections overlap?
-        return (min(px, qx) <= max(ax, bx) and min(ax, bx) <= max(px, qx)
-                and min(py, qy) <= max(ay, by) and min(ay, by) <= max(py, qy))
+        return (
+            min(px, qx) <= max(ax, bx)
+            and min(ax, bx) <= max(px, qx)
+            and min(py, qy) <= max(ay, by)
+            and min(ay, by) <= max(py, qy)
+        )
     return True
 
 
@@ -388,8 +427,7 @@ class _Parser:
     def no_unknown(self, table: dict, known: set[str], where: str) -> None:
         for k in table:
             if k not in known:
-                self.fail(f"{where}.{k}" if where else k,
-                          f"unknown key (known: {', '.join(sorted(known))})")
+                self.fail(f"{where}.{k}" if where else k, f"unknown key (known: {', '.join(sorted(known))})")
 
     def required(self, table: dict, key: str, where: str) -> Any:
         if key not in table:
@@ -420,8 +458,7 @@ class _Parser:
             self.fail(f, f"expected {exact} points [x, y], got {len(v)}")
         if len(v) < minimum:
             self.fail(f, f"expected at least {minimum} points [x, y], got {len(v)}")
-        return np.array([self.numbers(x, f"{f}[{i}]", 2) for i, x in enumerate(v)],
-                        dtype=float).reshape(-1, 2)
+        return np.array([self.numbers(x, f"{f}[{i}]", 2) for i, x in enumerate(v)], dtype=float).reshape(-1, 2)
 
     def tables(self, data: dict, key: str) -> list[dict]:
         v = data.get(key, [])

@@ -116,8 +116,19 @@ def test_device_measures_scan_to_force_at_the_tick_that_applies_it():
         if k % 5 == 0:  # a force computed from a scan stamped (k + 10) ms ago, arriving now
             age = (k + 10) * MS
             ages.append(age)
-            pub.put(AssistForce(seq=k + 1, t=now, f_v=0.0, f_omega=0.1, case=1, ttc=3.0, state="ok",
-                                method="proposed", scan_t=now - age).to_bytes())
+            pub.put(
+                AssistForce(
+                    seq=k + 1,
+                    t=now,
+                    f_v=0.0,
+                    f_omega=0.1,
+                    case=1,
+                    ttc=3.0,
+                    state="ok",
+                    method="proposed",
+                    scan_t=now - age,
+                ).to_bytes()
+            )
         runner.tick(clock.now_ns(), runner.base_period_s)
     # the in-memory bus delivers at once: each force is applied by the tick right after its put
     e = node.node_status(clock.now_ns())["scan_to_force_ms"]
@@ -130,8 +141,19 @@ def test_stale_and_unstamped_forces_are_not_counted():
     clock, node, runner, pub = in_memory_device()
     for k, (state, scan_t) in enumerate((("stale", 5), ("ok", 0))):
         clock.advance(MS)
-        pub.put(AssistForce(seq=k + 1, t=clock.now_ns(), f_v=0.0, f_omega=0.0, case=0, ttc=math.inf, state=state,
-                            method="proposed", scan_t=scan_t).to_bytes())
+        pub.put(
+            AssistForce(
+                seq=k + 1,
+                t=clock.now_ns(),
+                f_v=0.0,
+                f_omega=0.0,
+                case=0,
+                ttc=math.inf,
+                state=state,
+                method="proposed",
+                scan_t=scan_t,
+            ).to_bytes()
+        )
         clock.advance(MS)
         runner.tick(clock.now_ns(), 0.001)
     assert node.scan_to_force.count == 0
@@ -147,15 +169,19 @@ def test_figure_ratio_and_table():
 
 
 def run_cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "daemon", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "daemon", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
 
 
-@pytest.mark.parametrize("args, message", [
-    (("--only", "system,warp"), "unknown benchmark part(s) warp"),
-    (("--duration", "0"), "--duration: must be > 0"),
-    (("--set", "system.loop_spin_us=5000"), "loop_spin_us"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("--only", "system,warp"), "unknown benchmark part(s) warp"),
+        (("--duration", "0"), "--duration: must be > 0"),
+        (("--set", "system.loop_spin_us=5000"), "loop_spin_us"),
+    ],
+)
 def test_bench_bad_input_is_one_clear_line(args, message):
     r = run_cli("bench", *args, timeout=60)
     assert r.returncode == 2

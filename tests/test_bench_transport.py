@@ -55,7 +55,8 @@ def test_payload_sizes_come_from_real_messages():
 def test_every_transport_delivers_at_every_pacing(quick):
     rows = quick.details["table"]
     assert {(r["transport"], r["payload"], r["pacing"]) for r in rows} == {
-        (t, p, c) for t in transport.TRANSPORTS for p in PAYLOADS for c in PACINGS}
+        (t, p, c) for t in transport.TRANSPORTS for p in PAYLOADS for c in PACINGS
+    }
     for r in rows:
         case = f"{r['transport']} {r['payload']} {r['pacing']}"
         assert r["sent"] > 0 and r["received"] > 0, case
@@ -96,14 +97,18 @@ def test_children_are_reaped_on_error(monkeypatch):
     assert bench_children() == []
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--role", "receiver", "--transport", "carrier-pigeon", "--listen", "7000"], "invalid choice"),
-    (["--role", "receiver", "--transport", "udp"], "--listen is required"),
-    (["--role", "sender", "--transport", "zenoh", "--listen", "70000", "--connect", "7001"], "out of range"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--role", "receiver", "--transport", "carrier-pigeon", "--listen", "7000"], "invalid choice"),
+        (["--role", "receiver", "--transport", "udp"], "--listen is required"),
+        (["--role", "sender", "--transport", "zenoh", "--listen", "70000", "--connect", "7001"], "out of range"),
+    ],
+)
 def test_child_entry_point_rejects_bad_input(argv, needle):
-    p = subprocess.run([sys.executable, "-m", "daemon.bench.transport", *argv], cwd=ROOT,
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "daemon.bench.transport", *argv], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
     assert p.returncode == 2
     assert p.stdout == ""
     assert needle in p.stderr and "Traceback" not in p.stderr
@@ -111,12 +116,29 @@ def test_child_entry_point_rejects_bad_input(argv, needle):
 
 
 def test_child_failure_is_one_line_not_a_traceback():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:  # a UDP port already bound: the receiver cannot bind it
+    with socket.socket(
+        socket.AF_INET, socket.SOCK_DGRAM
+    ) as taken:  # a UDP port already bound: the receiver cannot bind it
         taken.bind(("127.0.0.1", 0))
         port = taken.getsockname()[1]
-        p = subprocess.run([sys.executable, "-m", "daemon.bench.transport", "--role", "receiver",
-                            "--transport", "udp", "--listen", str(port)], cwd=ROOT, stdin=subprocess.DEVNULL,
-                           capture_output=True, text=True, timeout=60)
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "daemon.bench.transport",
+                "--role",
+                "receiver",
+                "--transport",
+                "udp",
+                "--listen",
+                str(port),
+            ],
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert p.returncode == 1
     assert "error" in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1, p.stderr

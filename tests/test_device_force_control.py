@@ -22,8 +22,15 @@ def _run(dev, T, f1, f2, xd1=0.0, xd2=0.0, dt=1e-3):
     outs = []
     for k in range(int(round(T / dt))):
         t = k * dt
-        outs.append(dev.step(dt, f1(t) if callable(f1) else f1, f2(t) if callable(f2) else f2,
-                             xd1(t) if callable(xd1) else xd1, xd2(t) if callable(xd2) else xd2))
+        outs.append(
+            dev.step(
+                dt,
+                f1(t) if callable(f1) else f1,
+                f2(t) if callable(f2) else f2,
+                xd1(t) if callable(xd1) else xd1,
+                xd2(t) if callable(xd2) else xd2,
+            )
+        )
     return outs
 
 
@@ -73,7 +80,7 @@ def test_transparent_when_assist_is_off():
     # f_cmd = 0: the operator steps x_des to 20 mm and the handle follows to it.
     dev = _device()
     outs = _run(dev, 1.5, 0.0, 0.0, 0.02, -0.02)
-    assert dev.axes[0].plant.x == pytest.approx(0.02, abs=1e-4)    # 0.1 mm ↔ 0.03 N of hand force
+    assert dev.axes[0].plant.x == pytest.approx(0.02, abs=1e-4)  # 0.1 mm ↔ 0.03 N of hand force
     assert dev.axes[1].plant.x == pytest.approx(-0.02, abs=1e-4)
     assert abs(outs[-1].f_hand1) < 0.03
     assert outs[-1].v_cmd == pytest.approx(0.45 * 0.02 / P.L_max, rel=0.01)

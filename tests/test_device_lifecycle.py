@@ -16,8 +16,21 @@ def _device(**kw):
 def test_output_fields():
     out = _device().step(1e-3, 0.0, 0.0, 0.0, 0.0)
     assert isinstance(out, DeviceOutput)
-    for name in ("x1", "x2", "dx1", "dx2", "f_hand1", "f_hand2", "f_op_hat1", "f_op_hat2",
-                 "f_cmd1", "f_cmd2", "v_cmd", "omega_cmd", "active"):
+    for name in (
+        "x1",
+        "x2",
+        "dx1",
+        "dx2",
+        "f_hand1",
+        "f_hand2",
+        "f_op_hat1",
+        "f_op_hat2",
+        "f_cmd1",
+        "f_cmd2",
+        "v_cmd",
+        "omega_cmd",
+        "active",
+    ):
         assert hasattr(out, name)
 
 

@@ -17,6 +17,7 @@ P = DeviceParams()
 
 # --- discretisation ----------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3, 1e-2])
 @pytest.mark.parametrize("g", [1.0, 300.0, 600.0])
 def test_lowpass_step_response_is_exact_at_samples(dt, g):
@@ -58,15 +59,14 @@ def test_pseudo_derivative_of_ramp_equals_continuous_response(dt):
 
 # --- helpers -----------------------------------------------------------------------------
 
-def _held_axis(T, f_dist_fn, *, use_dob=True, Kp=400.0, Kd=40.0, dt=1e-3, hand=(0.0, 0.0, 0.0),
-               acc_loop=True):
+
+def _held_axis(T, f_dist_fn, *, use_dob=True, Kp=400.0, Kd=40.0, dt=1e-3, hand=(0.0, 0.0, 0.0), acc_loop=True):
     """One axis under DOB acceleration control with a PD position loop (or ẍ_ref = 0)."""
     plant = LinearMotorAxis(P)
     enc = Encoder(P.encoder_resolution)
     vel = PseudoDerivative(P.g_vel)
     dob = DisturbanceObserver(P.g_dob, P.M_n, P.K_tn)
-    rfob = ReactionForceObserver(P.g_rfob, P.M_n, P.K_tn, P.fric_comp_coulomb,
-                                 P.fric_comp_viscous, P.fric_comp_v_eps)
+    rfob = ReactionForceObserver(P.g_rfob, P.M_n, P.K_tn, P.fric_comp_coulomb, P.fric_comp_viscous, P.fric_comp_v_eps)
     x_des, K_h, B_h = hand
     current = 0.0
     log = []
@@ -88,6 +88,7 @@ def _held_axis(T, f_dist_fn, *, use_dob=True, Kp=400.0, Kd=40.0, dt=1e-3, hand=(
 
 
 # --- DOB ---------------------------------------------------------------------------------
+
 
 def test_dob_rejects_step_disturbance_with_pd_loop():
     F, t0 = 2.0, 0.2
@@ -135,6 +136,7 @@ def test_dob_estimates_inertial_force_without_bias():
     # Constant current on a frictionless plant with M = M_n: constant acceleration A = K_t·I/M,
     # so f_dis = K_tn·I − M_n·A = 0 exactly; the estimate must not keep an inertial bias.
     from dataclasses import replace
+
     p = replace(P, M=0.5, coulomb_friction=0.0, viscous_friction=0.0)
     plant = LinearMotorAxis(p)
     vel = PseudoDerivative(p.g_vel)
@@ -148,6 +150,7 @@ def test_dob_estimates_inertial_force_without_bias():
 
 
 # --- RFOB --------------------------------------------------------------------------------
+
 
 def test_rfob_estimates_constant_hand_force():
     # The axis is held at 0 by the DOB position loop; a stiff hand (3000 N/m) anchored at
@@ -173,9 +176,11 @@ def _fit_sinusoid(ts, ys, w):
     r = [sum(a * y for a, y in zip(u, ys)) for u in (S, C, [1.0] * n)]
 
     def det(q):
-        return (q[0][0] * (q[1][1] * q[2][2] - q[1][2] * q[2][1])
-                - q[0][1] * (q[1][0] * q[2][2] - q[1][2] * q[2][0])
-                + q[0][2] * (q[1][0] * q[2][1] - q[1][1] * q[2][0]))
+        return (
+            q[0][0] * (q[1][1] * q[2][2] - q[1][2] * q[2][1])
+            - q[0][1] * (q[1][0] * q[2][2] - q[1][2] * q[2][0])
+            + q[0][2] * (q[1][0] * q[2][1] - q[1][1] * q[2][0])
+        )
 
     d = det(m)
     coef = []

@@ -17,9 +17,22 @@ def test_defaults_are_valid():
 
 @pytest.mark.parametrize(
     "field, value",
-    [("M", 0.0), ("M_n", -0.5), ("K_t", 0.0), ("g_dob", 0.0), ("g_rfob", -1.0), ("L_max", 0.0),
-     ("encoder_resolution", 0.0), ("f_max", 0.0), ("I_max", -1.0), ("coulomb_friction", -0.1),
-     ("rate_hz", 10.0), ("K_f", 0.0), ("B_v", -1.0), ("ramp_s", -0.01)],
+    [
+        ("M", 0.0),
+        ("M_n", -0.5),
+        ("K_t", 0.0),
+        ("g_dob", 0.0),
+        ("g_rfob", -1.0),
+        ("L_max", 0.0),
+        ("encoder_resolution", 0.0),
+        ("f_max", 0.0),
+        ("I_max", -1.0),
+        ("coulomb_friction", -0.1),
+        ("rate_hz", 10.0),
+        ("K_f", 0.0),
+        ("B_v", -1.0),
+        ("ramp_s", -0.01),
+    ],
 )
 def test_check_rejects_out_of_range_naming_the_field(field, value):
     bad = dataclasses.replace(DeviceParams(), **{field: value})
@@ -39,10 +52,10 @@ def test_operator_check_rejects(field, value):
 @pytest.mark.parametrize(
     "changes, key",
     [
-        ({"I_max": 0.5}, "device.I_max"),                       # 8 N/A·0.5 A < f_max = 5 N
+        ({"I_max": 0.5}, "device.I_max"),  # 8 N/A·0.5 A < f_max = 5 N
         ({"end_stop_stiffness": 1.0e6}, "device.end_stop_stiffness"),  # unstable plant step
         ({"friction_v_eps": 1e-5}, "device.friction_v_eps"),
-        ({"g_dob": 5000.0}, "device.g_dob"),                    # above π·rate_hz
+        ({"g_dob": 5000.0}, "device.g_dob"),  # above π·rate_hz
     ],
 )
 def test_cross_field_validation(changes, key):
@@ -56,8 +69,12 @@ def test_device_constructor_validates():
         HapticDevice(dataclasses.replace(DeviceParams(), g_vel=0.0), V_max=0.45, Omega_max=1.5)
     with pytest.raises(ParamError, match="operator.K_h"):
         # hand + end stop too stiff for the 1 ms plant step even though K_h is in range
-        HapticDevice(dataclasses.replace(DeviceParams(), end_stop_stiffness=9.5e5, M=1.0),
-                     OperatorParams(K_h=1.0e5), V_max=0.45, Omega_max=1.5)
+        HapticDevice(
+            dataclasses.replace(DeviceParams(), end_stop_stiffness=9.5e5, M=1.0),
+            OperatorParams(K_h=1.0e5),
+            V_max=0.45,
+            Omega_max=1.5,
+        )
 
 
 def test_build_from_config_values():

@@ -26,7 +26,7 @@ def test_constant_current_frictionless_matches_semi_implicit_euler():
         assert ax.v == pytest.approx(n * A * h, rel=1e-12)
         assert ax.x == pytest.approx(A * h * h * n * (n + 1) / 2, rel=1e-12)
     # and the continuous answer ½·A·t² within the O(h) error of the scheme
-    assert ax.x == pytest.approx(0.5 * A * 0.05 ** 2, rel=0.03)
+    assert ax.x == pytest.approx(0.5 * A * 0.05**2, rel=0.03)
 
 
 def test_viscous_terminal_velocity():
@@ -70,7 +70,7 @@ def _max_penetration_bound(K_h, x_des, L, k):
     lo, hi = 0.0, 1.0
     for _ in range(80):
         p = 0.5 * (lo + hi)
-        if 0.5 * k * p * p <= 0.5 * K_h * (x_des ** 2 - (x_des - L - p) ** 2):
+        if 0.5 * k * p * p <= 0.5 * K_h * (x_des**2 - (x_des - L - p) ** 2):
             lo = p
         else:
             hi = p
@@ -132,8 +132,7 @@ def test_device_reports_quantised_positions():
     dev.activate()
     res = P.encoder_resolution
     for _ in range(300):
-        out = dev.step(1e-3, rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.03, 0.03),
-                       rng.uniform(-0.03, 0.03))
+        out = dev.step(1e-3, rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03))
         for x, xt in ((out.x1, dev.axes[0].plant.x), (out.x2, dev.axes[1].plant.x)):
             assert abs(x / res - round(x / res)) < 1e-6
             assert abs(x - xt) <= 0.5 * res * (1 + 1e-9)

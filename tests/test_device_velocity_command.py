@@ -18,11 +18,11 @@ def gen():
     "x1, x2, v, w",
     [
         (0.0, 0.0, 0.0, 0.0),
-        (0.025, 0.0, 0.225, 0.0),        # half stroke → half V_max: 0.45·0.025/0.05
-        (0.01, -0.01, 0.09, -0.3),       # 0.45·0.2, 1.5·(−0.2)
-        (0.05, 0.05, 0.45, 1.5),         # full stroke → the maxima
-        (-0.02, 0.04, -0.18, 1.2),       # reverse is passed through (the robot clips at V_min)
-        (0.0512, -0.06, 0.45, -1.5),     # beyond the stroke (end-stop pad) → saturated
+        (0.025, 0.0, 0.225, 0.0),  # half stroke → half V_max: 0.45·0.025/0.05
+        (0.01, -0.01, 0.09, -0.3),  # 0.45·0.2, 1.5·(−0.2)
+        (0.05, 0.05, 0.45, 1.5),  # full stroke → the maxima
+        (-0.02, 0.04, -0.18, 1.2),  # reverse is passed through (the robot clips at V_min)
+        (0.0512, -0.06, 0.45, -1.5),  # beyond the stroke (end-stop pad) → saturated
         (-1.0, 1.0, -0.45, 1.5),
     ],
 )

@@ -19,8 +19,14 @@ PACKAGES = ["daemon.assist", "robot_sim", "device_sim"]
 NOT_YET = {"daemon.assist.compensation"}  # latency compensation: its numpydoc is still to be written
 # the simulated subject (hand, operator, perception, subject, subjects) and the course validator:
 # their numpydoc is still to be written
-NOT_YET |= {"device_sim.hand", "device_sim.operator", "device_sim.perception", "device_sim.subject",
-            "device_sim.subjects", "robot_sim.course"}
+NOT_YET |= {
+    "device_sim.hand",
+    "device_sim.operator",
+    "device_sim.perception",
+    "device_sim.subject",
+    "device_sim.subjects",
+    "robot_sim.course",
+}
 
 
 def modules():
@@ -96,8 +102,12 @@ OBJECTS = dict(public_objects())
 
 
 def test_the_packages_have_public_objects_to_check():
-    assert {"daemon.assist.proposed.ProposedAssist", "daemon.assist.conventional.ConventionalAssist",
-            "daemon.assist.conventional.NoAssist", "daemon.assist.lpf.FirstOrderLowPass"} <= set(OBJECTS)
+    assert {
+        "daemon.assist.proposed.ProposedAssist",
+        "daemon.assist.conventional.ConventionalAssist",
+        "daemon.assist.conventional.NoAssist",
+        "daemon.assist.lpf.FirstOrderLowPass",
+    } <= set(OBJECTS)
 
 
 @pytest.mark.parametrize("name", sorted(OBJECTS))

@@ -19,8 +19,11 @@ DEADEND = str(ROOT / "tests" / "data" / "deadend.toml")
 
 def same(a: dict, b: dict) -> bool:
     """Equal metrics (NaN equals NaN); the wall-clock time of the run is not a result."""
-    return all((a[k] == b[k]) or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
-               for k in a if k != "wall_s")
+    return all(
+        (a[k] == b[k]) or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+        for k in a
+        if k != "wall_s"
+    )
 
 
 def test_same_seed_gives_identical_metrics_and_another_seed_does_not():
@@ -32,9 +35,18 @@ def test_same_seed_gives_identical_metrics_and_another_seed_does_not():
 
 
 def drive_at_the_dead_end(method: str, yield_gain: float, seconds: float = 25.0):
-    cfg = config.load(None, [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3",
-                             f"operator.yield_gain={yield_gain}", "operator.force_threshold=0.2",
-                             f"assist.method={method}", "lrf.noise_sigma=0.0"])
+    cfg = config.load(
+        None,
+        [
+            f"robot.world={DEADEND}",
+            "operator.intent=hold",
+            "operator.hold_v=0.3",
+            f"operator.yield_gain={yield_gain}",
+            "operator.force_threshold=0.2",
+            f"assist.method={method}",
+            "lrf.noise_sigma=0.0",
+        ],
+    )
     system = VirtualSystem(cfg, seed=0)
     rec = system.recorder(0.01)
     system.run(seconds)
@@ -71,10 +83,17 @@ def test_metrics_of_a_hand_checkable_run():
     from daemon.experiment import events_from
     from daemon.report.trace import RunTrace
 
-    cols = {**data, "collided": data["in_contact"] > 0.5, "clearance": np.full(data["t"].shape, np.nan),
-            "case": data["case"].astype(int)}
-    m = run_metrics(RunTrace.from_columns({"subject": "X", "method": "none", "world": "deadend", "T_th": 10.0,
-                                           "seed": 0}, cols, events_from(data)))
+    cols = {
+        **data,
+        "collided": data["in_contact"] > 0.5,
+        "clearance": np.full(data["t"].shape, np.nan),
+        "case": data["case"].astype(int),
+    }
+    m = run_metrics(
+        RunTrace.from_columns(
+            {"subject": "X", "method": "none", "world": "deadend", "T_th": 10.0, "seed": 0}, cols, events_from(data)
+        )
+    )
     v = float(np.median(data["v"][(data["x"] > 1.0) & (data["x"] < 3.0)]))  # cruise speed
     assert m["completed"] and m["time_s"] == pytest.approx(3.0 / v, abs=0.03)
     assert m["collisions"] == 1 and m["contact_s"] > 0.0
@@ -84,9 +103,29 @@ def test_metrics_of_a_hand_checkable_run():
 
 def test_the_experiment_command_writes_csv_table_and_figures(tmp_path):
     out = tmp_path / "exp"
-    proc = subprocess.run([sys.executable, "-m", "daemon", "experiment", "--subjects", "B,C",
-                           "--methods", "conventional,proposed", "--time-limit", "8", "--workers", "2", "--record",
-                           "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "daemon",
+            "experiment",
+            "--subjects",
+            "B,C",
+            "--methods",
+            "conventional,proposed",
+            "--time-limit",
+            "8",
+            "--workers",
+            "2",
+            "--record",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     csv_text = (out / "metrics.csv").read_text()
     assert csv_text.count("\n") == 5 and "reversals_cmd" in csv_text
@@ -111,23 +150,34 @@ def test_the_experiment_command_writes_csv_table_and_figures(tmp_path):
 
 def test_bad_experiment_arguments_are_one_line():
     for args in (["--subjects", "a"], ["--methods", "magic"], ["--latency-sweep", "abc"]):
-        proc = subprocess.run([sys.executable, "-m", "daemon", "experiment", *args], capture_output=True, text=True,
-                              cwd=ROOT)
+        proc = subprocess.run(
+            [sys.executable, "-m", "daemon", "experiment", *args], capture_output=True, text=True, cwd=ROOT
+        )
         assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
 
 
 def test_virtual_and_real_time_agree_on_the_dead_end(make_system):
     from system import wait_for
 
-    overrides = [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3", "operator.yield_gain=2.0",
-                 "operator.force_threshold=0.2", "assist.method=proposed", "lrf.noise_sigma=0.0"]
+    overrides = [
+        f"robot.world={DEADEND}",
+        "operator.intent=hold",
+        "operator.hold_v=0.3",
+        "operator.yield_gain=2.0",
+        "operator.force_threshold=0.2",
+        "assist.method=proposed",
+        "lrf.noise_sigma=0.0",
+    ]
     virtual, data = drive_at_the_dead_end("proposed", 2.0)
     virtual_cases = {int(c) for c in np.unique(data["case"])}
     sut = make_system(*overrides)
     sut.run_nodes()
     wait_for(lambda: sut.node("robot")["distance_m"] > 3.0, timeout_s=60, what="robot near the wall")
-    wait_for(lambda: (r := sut.node("robot"))["v"] < 0.005 and r["distance_m"] > 3.0, timeout_s=60,
-             what="robot stopped before the wall")
+    wait_for(
+        lambda: (r := sut.node("robot"))["v"] < 0.005 and r["distance_m"] > 3.0,
+        timeout_s=60,
+        what="robot stopped before the wall",
+    )
     robot = sut.node("robot")
     assist = sut.node("assist")
     real_cases = {int(c) for c, t in assist["case_time_s"].items() if t > 0.0}
@@ -141,12 +191,22 @@ def test_latency_compensation_at_400_ms_makes_the_dead_end_contact_later_and_slo
     compensation the proposed assist's contact comes later and slower than without."""
     results = {}
     for comp in (False, True):
-        cfg = config.load(None, [f"robot.world={DEADEND}", "operator.intent=hold", "operator.hold_v=0.3",
-                                 "operator.yield_gain=2.0", "operator.force_threshold=0.2",
-                                 "assist.method=proposed", "lrf.noise_sigma=0.0",
-                                 "latency.robot/scan.delay_ms=400", "latency.assist/force.delay_ms=400",
-                                 f"assist.latency_compensation={'true' if comp else 'false'}",
-                                 "assist.force_delay_ms=400"])
+        cfg = config.load(
+            None,
+            [
+                f"robot.world={DEADEND}",
+                "operator.intent=hold",
+                "operator.hold_v=0.3",
+                "operator.yield_gain=2.0",
+                "operator.force_threshold=0.2",
+                "assist.method=proposed",
+                "lrf.noise_sigma=0.0",
+                "latency.robot/scan.delay_ms=400",
+                "latency.assist/force.delay_ms=400",
+                f"assist.latency_compensation={'true' if comp else 'false'}",
+                "assist.force_delay_ms=400",
+            ],
+        )
         system = VirtualSystem(cfg, seed=0)
         rec = system.recorder(0.01)
         system.run(30.0)

@@ -24,10 +24,23 @@ CFG = config.load()
 EXAMPLES = 2600  # per key: 4 keys x 2600 + queryables > 10 000 payloads
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-hostile_float = st.one_of(finite, st.just(math.nan), st.just(math.inf), st.just(-math.inf),
-                          st.floats(min_value=-1e300, max_value=1e300), st.just(1e308))
-anything = st.one_of(st.none(), st.booleans(), st.integers(min_value=-2**63, max_value=2**64 - 1), hostile_float,
-                     st.text(max_size=8), st.binary(max_size=64), st.lists(st.integers(min_value=-2**63, max_value=2**63 - 1), max_size=4))
+hostile_float = st.one_of(
+    finite,
+    st.just(math.nan),
+    st.just(math.inf),
+    st.just(-math.inf),
+    st.floats(min_value=-1e300, max_value=1e300),
+    st.just(1e308),
+)
+anything = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**63), max_value=2**64 - 1),
+    hostile_float,
+    st.text(max_size=8),
+    st.binary(max_size=64),
+    st.lists(st.integers(min_value=-(2**63), max_value=2**63 - 1), max_size=4),
+)
 
 
 def f32(values) -> bytes:
@@ -45,13 +58,28 @@ def field_maps(msg_type):
 
 def scan_maps():
     n = st.integers(min_value=0, max_value=2000)
-    return n.flatmap(lambda k: st.fixed_dictionaries({
-        "n": st.integers(min_value=-5, max_value=2**40), "t": st.integers(min_value=-5, max_value=2**63),
-        "i": st.integers(min_value=0, max_value=2**64 - 1), "ck": st.sampled_from([CLOCK_DOMAIN, 0, 2**63]),
-        "a": st.one_of(st.just(f32(np.linspace(-2, 2, k))), st.binary(max_size=64)),
-        "r": st.one_of(st.just(f32(np.full(k, 1.0))), st.just(f32(np.full(k, np.nan))), st.just(f32(np.zeros(k))),
-                       st.just(f32(-np.ones(k))), st.just(f32(np.ones(k + 1))), st.binary(max_size=64)),
-        "mx": hostile_float, "my": hostile_float, "mth": hostile_float}))
+    return n.flatmap(
+        lambda k: st.fixed_dictionaries(
+            {
+                "n": st.integers(min_value=-5, max_value=2**40),
+                "t": st.integers(min_value=-5, max_value=2**63),
+                "i": st.integers(min_value=0, max_value=2**64 - 1),
+                "ck": st.sampled_from([CLOCK_DOMAIN, 0, 2**63]),
+                "a": st.one_of(st.just(f32(np.linspace(-2, 2, k))), st.binary(max_size=64)),
+                "r": st.one_of(
+                    st.just(f32(np.full(k, 1.0))),
+                    st.just(f32(np.full(k, np.nan))),
+                    st.just(f32(np.zeros(k))),
+                    st.just(f32(-np.ones(k))),
+                    st.just(f32(np.ones(k + 1))),
+                    st.binary(max_size=64),
+                ),
+                "mx": hostile_float,
+                "my": hostile_float,
+                "mth": hostile_float,
+            }
+        )
+    )
 
 
 def payloads(msg_type):
@@ -60,7 +88,7 @@ def payloads(msg_type):
         field_maps(msg_type).map(lambda d: msgpack.packb(d, use_bin_type=True)),
         field_maps(msg_type).map(lambda d: msgpack.packb(d, use_bin_type=True)[: max(1, len(d))]),  # truncated
         st.lists(anything, max_size=5).map(lambda x: msgpack.packb(x, use_bin_type=True)),  # not a map
-        *( [scan_maps().map(lambda d: msgpack.packb(d, use_bin_type=True))] if msg_type is Scan else []),
+        *([scan_maps().map(lambda d: msgpack.packb(d, use_bin_type=True))] if msg_type is Scan else []),
     )
 
 
@@ -98,8 +126,12 @@ def check_plant_and_motion(h):
 
 
 # (node, key, message, base ticks until the task that polls the key has run: robot motion is 10 ms)
-CASES = [("robot", "device/cmd_vel", CmdVel, 2), ("device", "assist/force", AssistForce, 1),
-         ("assist", "robot/scan", Scan, 1), ("assist", "robot/odom", Odom, 1)]
+CASES = [
+    ("robot", "device/cmd_vel", CmdVel, 2),
+    ("device", "assist/force", AssistForce, 1),
+    ("assist", "robot/scan", Scan, 1),
+    ("assist", "robot/odom", Odom, 1),
+]
 
 
 @pytest.mark.parametrize("node_name, link, msg_type, ticks", CASES, ids=[c[1] for c in CASES])
@@ -110,8 +142,9 @@ def test_fuzz_every_subscribed_key(node_name, link, msg_type, ticks):
     h.tick(3)
     counts = {"rejected": 0, "accepted": 0}
 
-    @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=EXAMPLES, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck)
+    )
     @given(payloads(msg_type))
     def one(payload):
         try:
@@ -190,17 +223,43 @@ def test_fuzz_every_queryable(node_name):
     h = Harness(node_name)
     h.tick(3)
     ns, name = h.node.ns, h.node.name
-    segments = st.sampled_from(["assist", "proposed", "conventional", "timeouts", "operator", "latency", "robot",
-                                "T_th", "method", "delay_ms", "scan", "**", "", "x" * 50, "..", "é"])
-    keys = st.one_of(st.just(f"{ns}/{name}/status"),
-                     st.lists(segments, min_size=0, max_size=5).map(lambda p: f"{ns}/{name}/config/" + "/".join(p)),
-                     st.lists(segments, min_size=0, max_size=4).map(lambda p: f"{ns}/*/config/" + "/".join(p)))
-    bodies = st.one_of(st.none(), st.binary(max_size=40), st.sampled_from(
-        [b"5.0", b"-1", b"nan", b"inf", b"1e400", b"proposed", b"magic", b"true", b"[1,2]", b'"x"', b"\xff\xfe"]))
+    segments = st.sampled_from(
+        [
+            "assist",
+            "proposed",
+            "conventional",
+            "timeouts",
+            "operator",
+            "latency",
+            "robot",
+            "T_th",
+            "method",
+            "delay_ms",
+            "scan",
+            "**",
+            "",
+            "x" * 50,
+            "..",
+            "é",
+        ]
+    )
+    keys = st.one_of(
+        st.just(f"{ns}/{name}/status"),
+        st.lists(segments, min_size=0, max_size=5).map(lambda p: f"{ns}/{name}/config/" + "/".join(p)),
+        st.lists(segments, min_size=0, max_size=4).map(lambda p: f"{ns}/*/config/" + "/".join(p)),
+    )
+    bodies = st.one_of(
+        st.none(),
+        st.binary(max_size=40),
+        st.sampled_from(
+            [b"5.0", b"-1", b"nan", b"inf", b"1e400", b"proposed", b"magic", b"true", b"[1,2]", b'"x"', b"\xff\xfe"]
+        ),
+    )
     before = CFG.to_dict()
 
-    @settings(max_examples=1200, deadline=None, database=None, derandomize=True,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=1200, deadline=None, database=None, derandomize=True, suppress_health_check=list(HealthCheck)
+    )
     @given(keys, bodies)
     def one(key, body):
         try:
@@ -234,14 +293,27 @@ def test_a_scan_with_invalid_ranges_is_dropped_whole_not_a_phantom_obstacle(bad)
     odom.put(Odom(seq=1, t=h.clock.now_ns(), x=0.0, y=0.0, theta=0.0, v=0.4, omega=0.0, collided=False).to_bytes())
     ranges = np.full(n, 20.0)
     ranges[n // 2] = bad  # one bad beam straight ahead
-    raw = msgpack.packb({"n": 1, "t": h.clock.now_ns(), "i": INCARNATION, "ck": CLOCK_DOMAIN, "a": f32(angles),
-                         "r": f32(ranges), "mx": 0.0, "my": 0.0, "mth": 0.0}, use_bin_type=True)
+    raw = msgpack.packb(
+        {
+            "n": 1,
+            "t": h.clock.now_ns(),
+            "i": INCARNATION,
+            "ck": CLOCK_DOMAIN,
+            "a": f32(angles),
+            "r": f32(ranges),
+            "mx": 0.0,
+            "my": 0.0,
+            "mth": 0.0,
+        },
+        use_bin_type=True,
+    )
     pub.put(raw)
     h.tick()
     assert h.node.links["robot/scan"].rejected == 1 and h.node.out is None
     assert "Scan.ranges" in h.node.links["robot/scan"].last_error
-    good = Scan(seq=2, t=h.clock.now_ns(), angles=angles, ranges=np.full(n, 20.0), mount_x=0.0, mount_y=0.0,
-                mount_yaw=0.0)
+    good = Scan(
+        seq=2, t=h.clock.now_ns(), angles=angles, ranges=np.full(n, 20.0), mount_x=0.0, mount_y=0.0, mount_yaw=0.0
+    )
     pub.put(good.to_bytes())
     h.tick()
     assert h.node.out.case == 0 and h.node.out.f_v == 0.0
@@ -254,10 +326,14 @@ def test_more_beams_than_configured_are_accepted_and_used():
     angles = np.linspace(-2.35, 2.35, n)
     ranges = np.where(np.abs(angles) < 0.3, 1.0, 20.0)  # something 1 m ahead
     h.sender.publisher(h.node.key("robot/odom")).put(
-        Odom(seq=1, t=h.clock.now_ns(), x=0.0, y=0.0, theta=0.0, v=0.4, omega=0.0, collided=False).to_bytes())
+        Odom(seq=1, t=h.clock.now_ns(), x=0.0, y=0.0, theta=0.0, v=0.4, omega=0.0, collided=False).to_bytes()
+    )
     h.tick()
-    pub.put(Scan(seq=1, t=h.clock.now_ns(), angles=angles, ranges=ranges, mount_x=0.15, mount_y=0.0,
-                 mount_yaw=0.0).to_bytes())
+    pub.put(
+        Scan(
+            seq=1, t=h.clock.now_ns(), angles=angles, ranges=ranges, mount_x=0.15, mount_y=0.0, mount_yaw=0.0
+        ).to_bytes()
+    )
     h.tick()
     assert h.node.links["robot/scan"].rejected == 0
     # the nearest point in the |y| < D band of the 1 m arc, from the front edge, at 0.4 m/s
@@ -265,8 +341,9 @@ def test_more_beams_than_configured_are_accepted_and_used():
 
     a32, r32 = angles.astype("<f4").astype(float), ranges.astype("<f4").astype(float)
     pts = [(0.15 + r * math.cos(a), r * math.sin(a)) for a, r in zip(a32, r32)]
-    assert h.node.out.ttc == pytest.approx(time_to_collision(pts, 0.4, 0.0, half_width=CFG.robot.D, omega_th=0.01,
-                                                             length=CFG.robot.length), rel=1e-6)
+    assert h.node.out.ttc == pytest.approx(
+        time_to_collision(pts, 0.4, 0.0, half_width=CFG.robot.D, omega_th=0.01, length=CFG.robot.length), rel=1e-6
+    )
     assert h.node.out.ttc < (1.15 - CFG.robot.length / 2) / 0.4  # the arc's sides are nearer than its middle
 
 
@@ -277,7 +354,19 @@ def test_scan_to_force_is_measured_only_when_the_scan_stamp_is_on_the_device_clo
     pub = h.sender.publisher(h.node.key("assist/force"))
     for k, clock in enumerate((CLOCK_DOMAIN ^ 1, CLOCK_DOMAIN)):
         now = h.clock.now_ns()
-        pub.put(AssistForce(seq=k + 1, t=now, f_v=0.0, f_omega=0.1, case=1, ttc=3.0, state="ok", method="proposed",
-                            scan_t=now - 10**9, scan_clock=clock).to_bytes())
+        pub.put(
+            AssistForce(
+                seq=k + 1,
+                t=now,
+                f_v=0.0,
+                f_omega=0.1,
+                case=1,
+                ttc=3.0,
+                state="ok",
+                method="proposed",
+                scan_t=now - 10**9,
+                scan_clock=clock,
+            ).to_bytes()
+        )
         h.tick(2)
         assert h.node.scan_to_force.count == k  # the foreign-clock scan is not counted, ours is

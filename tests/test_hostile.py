@@ -538,7 +538,10 @@ def test_oversized_scans_at_rate_do_not_stall_the_assist_or_starve_real_scans(at
     while (got := scans.try_recv()) is not None:
         if len(got[1]) < 100_000:  # the robot's own scans (the oversized ones are 512 kB)
             real += 1
-    got_n = attack.link("assist", "robot/scan")["received"] - s0["nodes"]["assist"]["status"]["links"]["robot/scan"]["received"]
+    got_n = (
+        attack.link("assist", "robot/scan")["received"]
+        - s0["nodes"]["assist"]["status"]["links"]["robot/scan"]["received"]
+    )
     assert real > 60 and got_n >= 0.9 * real, (got_n, real)
     assert attack.sut.node("assist")["rejected"]["robot/scan"] - rejected0 >= 60
     attack.held()

@@ -29,15 +29,32 @@ NAN = math.nan
 
 SAMPLES = [
     CmdVel(seq=1, t=1_000_000, v=0.25, omega=-0.5),
-    DeviceState(seq=2, t=2_000_000, x1=0.01, x2=-0.02, f_cmd_v=1.5, f_cmd_omega=-0.25,
-                f_op_v=0.75, f_op_omega=0.125, v_cmd=0.3, omega_cmd=-0.1),
+    DeviceState(
+        seq=2,
+        t=2_000_000,
+        x1=0.01,
+        x2=-0.02,
+        f_cmd_v=1.5,
+        f_cmd_omega=-0.25,
+        f_op_v=0.75,
+        f_op_omega=0.125,
+        v_cmd=0.3,
+        omega_cmd=-0.1,
+    ),
     Odom(seq=3, t=3_000_000, x=1.0, y=-2.0, theta=0.5, v=0.2, omega=0.0, collided=True),
-    Scan(seq=4, t=4_000_000, angles=np.linspace(-1.5, 1.5, 7), ranges=np.arange(1, 8) * 0.5,
-         mount_x=0.1, mount_y=0.0, mount_yaw=0.0),
-    AssistForce(seq=5, t=5_000_000, f_v=-1.25, f_omega=0.5, case=2, ttc=1.5, state="ok",
-                method="proposed", scan_t=4_000_000),
-    AssistForce(seq=6, t=6_000_000, f_v=0.0, f_omega=0.0, case=0, ttc=INF, state="stale",
-                method="none", scan_t=0),
+    Scan(
+        seq=4,
+        t=4_000_000,
+        angles=np.linspace(-1.5, 1.5, 7),
+        ranges=np.arange(1, 8) * 0.5,
+        mount_x=0.1,
+        mount_y=0.0,
+        mount_yaw=0.0,
+    ),
+    AssistForce(
+        seq=5, t=5_000_000, f_v=-1.25, f_omega=0.5, case=2, ttc=1.5, state="ok", method="proposed", scan_t=4_000_000
+    ),
+    AssistForce(seq=6, t=6_000_000, f_v=0.0, f_omega=0.0, case=0, ttc=INF, state="stale", method="none", scan_t=0),
     AssistDebug(seq=7, t=7_000_000, arc_omega=[-1.0, 0.0, 1.0], arc_ttc=[0.5, INF, 2.0], chosen=1),
     AssistDebug(seq=8, t=8_000_000, arc_omega=[], arc_ttc=[], chosen=-1),
     RobotEvent(seq=9, t=9_000_000, kind="finish_line", x=10.0, y=0.5),
@@ -163,7 +180,13 @@ REJECT = [
     ("list-for-array", Scan, with_(SCAN, a=[0.0] * 7), "<payload>", "max_array_len"),
     ("str-for-array", Scan, with_(SCAN, a="abcd" * 7), "angles", "float32 bytes"),
     ("array-odd-bytes", Scan, with_(SCAN, a=f32(*range(7)) + b"\x00"), "angles", "multiple of 4"),
-    ("array-too-long", Scan, with_(SCAN, a=f32(*[0.0] * (MAX_ARRAY_LEN + 1)), r=f32(*[1.0] * (MAX_ARRAY_LEN + 1))), "<payload>", "exceeds"),
+    (
+        "array-too-long",
+        Scan,
+        with_(SCAN, a=f32(*[0.0] * (MAX_ARRAY_LEN + 1)), r=f32(*[1.0] * (MAX_ARRAY_LEN + 1))),
+        "<payload>",
+        "exceeds",
+    ),
     ("seq-2^63", CmdVel, with_(CMD, n=2**63), "seq", "<= 9223372036854775807"),
     ("stamp-2^64-1", CmdVel, with_(CMD, t=2**64 - 1), "t", "<= 9223372036854775807"),
     ("scan-stamp-2^63", AssistForce, with_(FORCE, sct=2**63), "scan_t", "<="),
@@ -238,8 +261,17 @@ def test_the_largest_valid_message_fits_its_bound():
     """``max_bytes`` is checked before parsing: it must not refuse a valid message."""
     n = MAX_ARRAY_LEN
     top = 2**63 - 1
-    big = Scan(seq=top, t=top, angles=np.zeros(n), ranges=np.full(n, 1e30), mount_x=-1e300,
-               mount_y=1e300, mount_yaw=0.1, incarnation=top, clock=top)
+    big = Scan(
+        seq=top,
+        t=top,
+        angles=np.zeros(n),
+        ranges=np.full(n, 1e30),
+        mount_x=-1e300,
+        mount_y=1e300,
+        mount_yaw=0.1,
+        incarnation=top,
+        clock=top,
+    )
     assert len(big.to_bytes()) <= Scan.max_bytes
     assert len(Scan.from_bytes(big.to_bytes()).ranges) == n
     for msg in SAMPLES:
@@ -254,8 +286,24 @@ def _smallest_map(cls) -> dict:
         if cls is AssistDebug and key == "ch":
             d[key] = -1  # no arcs, none chosen
         elif kind.name == "str":
-            d[key] = min((c for c in ("ok", "none", "collision", "start_line", "finish_line", "stale", "off",
-                                      "proposed", "conventional") if _accepts(kind, c)), key=len)
+            d[key] = min(
+                (
+                    c
+                    for c in (
+                        "ok",
+                        "none",
+                        "collision",
+                        "start_line",
+                        "finish_line",
+                        "stale",
+                        "off",
+                        "proposed",
+                        "conventional",
+                    )
+                    if _accepts(kind, c)
+                ),
+                key=len,
+            )
         else:
             d[key] = smallest[kind.name]
     return d
@@ -327,7 +375,9 @@ def _random_value(rng: random.Random, depth=0):
     ]
     if depth < 2:
         choices.append(lambda: [_random_value(rng, depth + 1) for _ in range(rng.randint(0, 3))])
-        choices.append(lambda: {str(rng.randint(0, 9)): _random_value(rng, depth + 1) for _ in range(rng.randint(0, 3))})
+        choices.append(
+            lambda: {str(rng.randint(0, 9)): _random_value(rng, depth + 1) for _ in range(rng.randint(0, 3))}
+        )
     return choices[int(r * len(choices))]()
 
 
@@ -365,7 +415,7 @@ def test_fuzz_mutated_valid_payloads(msg):
             if op < 0.6 and b:
                 b[rng.randrange(len(b))] = rng.getrandbits(8)
             elif op < 0.8 and b:
-                del b[rng.randrange(len(b)):]
+                del b[rng.randrange(len(b)) :]
             else:
                 b.insert(rng.randrange(len(b) + 1), rng.getrandbits(8))
         _only_decode_errors(type(msg), bytes(b))

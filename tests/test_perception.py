@@ -11,8 +11,17 @@ from robot_sim.world import World
 
 
 def camera(**kw):
-    args = dict(fov_deg=60.0, view_range=5.0, latency_s=0.15, bias=0.0, noise=0.0, rays=61, mount_x=0.0,
-                frame_period_s=1 / 30, rng=np.random.default_rng(1))
+    args = dict(
+        fov_deg=60.0,
+        view_range=5.0,
+        latency_s=0.15,
+        bias=0.0,
+        noise=0.0,
+        rays=61,
+        mount_x=0.0,
+        frame_period_s=1 / 30,
+        rng=np.random.default_rng(1),
+    )
     args.update(kw)
     return Camera(**args)
 

@@ -9,8 +9,10 @@ from test_report_trace import synth_experiment
 
 def test_cli(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(F, "_save", lambda fig, path: Path(path))  # build, don't render (speed)
-    runs = [tr.to_npz(tmp_path / "runs" / f"{tr.subject}_{tr.method}.npz")
-            for tr in synth_experiment("ABC", duration=10.0, latency_ms=0)]
+    runs = [
+        tr.to_npz(tmp_path / "runs" / f"{tr.subject}_{tr.method}.npz")
+        for tr in synth_experiment("ABC", duration=10.0, latency_ms=0)
+    ]
     runs += [synth_experiment("A", duration=10.0, latency_ms=100)[0].to_npz(tmp_path / "runs" / "lat.npz")]
     assert main([*map(str, runs), "--out", str(tmp_path / "out"), "--per-run", "--exclude", "C"]) == 0
     out = capsys.readouterr().out.split()

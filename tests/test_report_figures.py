@@ -62,14 +62,19 @@ def test_plot_experiment(tmp_path, experiment):
     tests = paired_tests(rows, ["reversals_cmd", "time_s"])
     paths = F.plot_experiment(rows, experiment, course(), tests, tmp_path)
     assert [p.name for p in paths] == [
-        "fig09_conventional_forces.png", "fig09_conventional_velocities.png",
-        "fig10_proposed_forces.png", "fig10_proposed_ttc.png", "fig10_proposed_velocities.png",
-        "fig11a_conventional_trajectories.png", "fig11b_proposed_trajectories.png",
+        "fig09_conventional_forces.png",
+        "fig09_conventional_velocities.png",
+        "fig10_proposed_forces.png",
+        "fig10_proposed_ttc.png",
+        "fig10_proposed_velocities.png",
+        "fig11a_conventional_trajectories.png",
+        "fig11b_proposed_trajectories.png",
         "fig11c_subjectB_trajectories.png",
-        "fig12_reversals_per_subject.png", "fig13_time_per_subject.png"]
+        "fig12_reversals_per_subject.png",
+        "fig13_time_per_subject.png",
+    ]
     for p in paths:
         check_png(p)
-
 
 
 def test_plot_experiment_subject_fallback(tmp_path, experiment, monkeypatch):
@@ -88,8 +93,8 @@ def test_plot_experiment_subject_fallback(tmp_path, experiment, monkeypatch):
 
 def test_plot_per_subject_variants(tmp_path, experiment):
     rows = experiment_rows(experiment)
-    rows[0] = dict(rows[0], time_s=float("nan"), completed=False)   # an unfinished run
-    rows.append(dict(rows[1], method="none"))                       # a third method
+    rows[0] = dict(rows[0], time_s=float("nan"), completed=False)  # an unfinished run
+    rows.append(dict(rows[1], method="none"))  # a third method
     check_png(F.plot_per_subject(rows, "time_s", tmp_path / "t.png", "Time [s]"))
     tests = paired_tests(rows, ["reversals_cmd"])
     assert tests["reversals_cmd"]["significant"]

@@ -9,8 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from daemon.report.metrics import (METRIC_KEYS, experiment_rows, hold_weights, integrate,
-                                   reversal_indices, rising_edges, run_metrics)
+from daemon.report.metrics import (
+    METRIC_KEYS,
+    experiment_rows,
+    hold_weights,
+    integrate,
+    reversal_indices,
+    rising_edges,
+    run_metrics,
+)
 from daemon.report.trace import ARRAY_FIELDS, RunTrace
 
 DT = 1.0 / 128
@@ -21,24 +28,24 @@ def hand_trace(**over):
     t = np.arange(N) * DT
     c = {k: np.zeros(N) for k in ARRAY_FIELDS}
     c["t"] = t
-    c["x"] = 0.25 * t          # straight line at 0.25 m/s: polyline length 2.5 m
+    c["x"] = 0.25 * t  # straight line at 0.25 m/s: polyline length 2.5 m
     c["v"] = np.full(N, 0.25)  # path 2.5 m
     v_cmd = np.full(N, 0.3)
-    v_cmd[300:310] = -0.05     # one reversal ...
-    v_cmd[310] = 0.005         # ... with an in-band sample (no re-arm) ...
-    v_cmd[311:320] = -0.05     # ... so this is the same reversal
-    v_cmd[500:511] = -0.005    # a shallow dip inside the band: not a reversal
+    v_cmd[300:310] = -0.05  # one reversal ...
+    v_cmd[310] = 0.005  # ... with an in-band sample (no re-arm) ...
+    v_cmd[311:320] = -0.05  # ... so this is the same reversal
+    v_cmd[500:511] = -0.005  # a shallow dip inside the band: not a reversal
     c["v_cmd"] = v_cmd
     collided = np.zeros(N, bool)
-    collided[640:704] = True   # 64 samples = 0.5 s of contact, one onset
+    collided[640:704] = True  # 64 samples = 0.5 s of contact, one onset
     c["collided"] = collided
     case = np.zeros(N, int)
-    case[128:384] = 1          # 256 samples = 2 s in Case 1
-    case[768:896] = 2          # 128 samples = 1 s in Case 2
+    case[128:384] = 1  # 256 samples = 2 s in Case 1
+    case[768:896] = 2  # 128 samples = 1 s in Case 2
     c["case"] = case
-    c["f_cmd_v"] = np.where(case == 2, -2.0, 0.0)                 # ∫|f_v| = 2 N·s, peak 2 N
+    c["f_cmd_v"] = np.where(case == 2, -2.0, 0.0)  # ∫|f_v| = 2 N·s, peak 2 N
     fw = np.where(case == 1, 1.5, np.where(case == 2, -0.5, 0.0))  # ∫|f_w| = 3 + 0.5 = 3.5 N·s
-    fw[-1] = 3.0               # the last sample has zero weight but sets the peak
+    fw[-1] = 3.0  # the last sample has zero weight but sets the peak
     c["f_cmd_omega"] = fw
     c["f_hand_v"] = np.full(N, 1.0)
     c["f_hand_omega"] = np.full(N, -0.25)  # effort = 1.25 N * 10 s
@@ -47,13 +54,14 @@ def hand_trace(**over):
     clr = np.full(N, np.nan)
     clr[[10, 650, 900]] = [0.4, 0.12, 0.3]
     c["clearance"] = clr
-    events = [{"t": 0.5, "kind": "finish_line", "x": 0, "y": 0},   # before the start: ignored
-              {"t": 1.0, "kind": "start_line", "x": 0.25, "y": 0},
-              {"t": 5.0, "kind": "collision", "x": 1.25, "y": 0},
-              {"t": 8.25, "kind": "finish_line", "x": 2.0625, "y": 0},
-              {"t": 9.0, "kind": "finish_line", "x": 2.25, "y": 0}]
-    meta = {"subject": "B", "method": "proposed", "world": "course", "T_th": 10.0, "seed": 7,
-            "operator": "sim"}
+    events = [
+        {"t": 0.5, "kind": "finish_line", "x": 0, "y": 0},  # before the start: ignored
+        {"t": 1.0, "kind": "start_line", "x": 0.25, "y": 0},
+        {"t": 5.0, "kind": "collision", "x": 1.25, "y": 0},
+        {"t": 8.25, "kind": "finish_line", "x": 2.0625, "y": 0},
+        {"t": 9.0, "kind": "finish_line", "x": 2.25, "y": 0},
+    ]
+    meta = {"subject": "B", "method": "proposed", "world": "course", "T_th": 10.0, "seed": 7, "operator": "sim"}
     c.update(over.pop("cols", {}))
     return RunTrace.from_columns({**meta, **over.pop("meta", {})}, c, over.pop("events", events))
 
@@ -64,14 +72,28 @@ def test_hand_checked_metrics():
     assert (m["subject"], m["method"], m["seed"], m["latency_ms"], m["operator"]) == ("B", "proposed", 7, None, "sim")
     assert set(METRIC_KEYS) <= set(m)
     expected = {
-        "completed": True, "t_start_s": 1.0, "t_finish_s": 8.25, "time_s": 7.25,
-        "reversals_cmd": 1, "reversals_res": 0,
-        "collisions": 1, "collision_events": 1, "contact_s": 0.5,
-        "min_clearance_m": 0.12, "min_ttc_s": 7.5,
-        "case1_s": 2.0, "case2_s": 1.0,
-        "mean_abs_f_v": 0.2, "peak_abs_f_v": 2.0, "mean_abs_f_omega": 0.35, "peak_abs_f_omega": 3.0,
-        "effort_Ns": 12.5, "path_m": 2.5, "path_xy_m": 2.5,
-        "n_samples": N, "duration_s": 10.0,
+        "completed": True,
+        "t_start_s": 1.0,
+        "t_finish_s": 8.25,
+        "time_s": 7.25,
+        "reversals_cmd": 1,
+        "reversals_res": 0,
+        "collisions": 1,
+        "collision_events": 1,
+        "contact_s": 0.5,
+        "min_clearance_m": 0.12,
+        "min_ttc_s": 7.5,
+        "case1_s": 2.0,
+        "case2_s": 1.0,
+        "mean_abs_f_v": 0.2,
+        "peak_abs_f_v": 2.0,
+        "mean_abs_f_omega": 0.35,
+        "peak_abs_f_omega": 3.0,
+        "effort_Ns": 12.5,
+        "path_m": 2.5,
+        "path_xy_m": 2.5,
+        "n_samples": N,
+        "duration_s": 10.0,
     }
     for k, v in expected.items():
         assert m[k] == v, (k, m[k], v)
@@ -82,8 +104,11 @@ def test_not_completed_and_contact_at_start():
     collided = np.zeros(N, bool)
     collided[:10] = True
     collided[20:30] = True
-    m = run_metrics(hand_trace(cols={"collided": collided},
-                               events=[{"t": 1.0, "kind": "start_line"}, {"t": 0.5, "kind": "finish_line"}]))
+    m = run_metrics(
+        hand_trace(
+            cols={"collided": collided}, events=[{"t": 1.0, "kind": "start_line"}, {"t": 0.5, "kind": "finish_line"}]
+        )
+    )
     assert m["completed"] is False and math.isnan(m["time_s"]) and math.isnan(m["t_finish_s"])
     assert m["t_start_s"] == 1.0
     assert m["collisions"] == 2 and m["contact_s"] == 20 * DT and m["collision_events"] == 0

@@ -76,9 +76,11 @@ def test_constant_difference():
 
 def test_nan_repeats_exclusion_and_direction():
     rows = rows_from("time_s", [50, np.nan, 40, 45], [55, 60, 50, 44], subjects="ABCD")
-    rows += [{"subject": "A", "method": "proposed", "time_s": 52.0},        # repeat: averaged
-             {"subject": "E", "method": "proposed", "time_s": 30.0},        # unpaired
-             {"subject": "A", "method": "none", "time_s": 1.0}]              # other method
+    rows += [
+        {"subject": "A", "method": "proposed", "time_s": 52.0},  # repeat: averaged
+        {"subject": "E", "method": "proposed", "time_s": 30.0},  # unpaired
+        {"subject": "A", "method": "none", "time_s": 1.0},
+    ]  # other method
     assert per_subject_values(rows, "time_s", "proposed")["A"] == 51.0
     res = paired_tests(rows, ["time_s"])["time_s"]
     assert res["subjects"] == ["A", "C", "D"] and res["dropped"] == ["B"]

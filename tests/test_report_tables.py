@@ -16,15 +16,31 @@ def make_rows():
     for k, s in enumerate(SUBJ):
         for j, m in enumerate(("proposed", "conventional", "none")):
             done = not (m == "none" and k == 3)
-            rows.append({
-                "subject": s, "method": m, "world": "course", "T_th": 10.0, "seed": k,
-                "latency_ms": None, "completed": done,
-                "time_s": 60.0 + 5 * j + k if done else math.nan,
-                "reversals_cmd": (k % 3) + j, "reversals_res": 0, "collisions": j * (k % 2),
-                "contact_s": 0.1 * j, "min_clearance_m": 0.2, "case1_s": 3.0, "case2_s": 1.0,
-                "mean_abs_f_v": 0.5, "peak_abs_f_v": 2.0 + j, "mean_abs_f_omega": 0.3,
-                "peak_abs_f_omega": 1.0 + 0.1 * k, "effort_Ns": 100.0 + k, "path_m": 20.0,
-            })
+            rows.append(
+                {
+                    "subject": s,
+                    "method": m,
+                    "world": "course",
+                    "T_th": 10.0,
+                    "seed": k,
+                    "latency_ms": None,
+                    "completed": done,
+                    "time_s": 60.0 + 5 * j + k if done else math.nan,
+                    "reversals_cmd": (k % 3) + j,
+                    "reversals_res": 0,
+                    "collisions": j * (k % 2),
+                    "contact_s": 0.1 * j,
+                    "min_clearance_m": 0.2,
+                    "case1_s": 3.0,
+                    "case2_s": 1.0,
+                    "mean_abs_f_v": 0.5,
+                    "peak_abs_f_v": 2.0 + j,
+                    "mean_abs_f_omega": 0.3,
+                    "peak_abs_f_omega": 1.0 + 0.1 * k,
+                    "effort_Ns": 100.0 + k,
+                    "path_m": 20.0,
+                }
+            )
     return rows
 
 
@@ -52,8 +68,8 @@ def test_markdown_has_every_subject_method_and_tests():
     for head in ("## Per subject", "## Per method", "## Paired tests: proposed vs conventional"):
         assert head in md
     assert "proposed (n = 10)" in md and "conventional (n = 10)" in md and "none (n = 10)" in md
-    assert "9/10" in md and "10/10" in md          # completed k/n
-    assert "(9 of 10)" in md                       # time mean over finished runs only
+    assert "9/10" in md and "10/10" in md  # completed k/n
+    assert "(9 of 10)" in md  # time mean over finished runs only
     sig = md.split("## Paired tests")[1]
     assert "time start→finish [s]" in sig and "| 10 | 10 / 0 / 0 |" in sig and "| yes |" in sig
     # every table row has the same number of cells as its header
@@ -65,7 +81,7 @@ def test_markdown_has_every_subject_method_and_tests():
 
 def test_markdown_defaults_and_repeats():
     rows = make_rows()[:6] + [dict(make_rows()[0], seed=99)]
-    md = summary_markdown(rows)                    # tests computed
+    md = summary_markdown(rows)  # tests computed
     assert "| Seed |" in md.replace("Subject | Method | Seed", "| Seed |")
     assert "reversals of v_cmd" in md
     assert set(METRIC_KEYS) >= {"time_s", "reversals_cmd"}

@@ -20,8 +20,20 @@ def course():
     return _COURSE
 
 
-def synth_trace(subject="B", method="proposed", seed=0, *, duration=60.0, dt=0.01, speed=0.4,
-                reversal_times=(), collision_times=(), latency_ms=None, world=None, T_th=10.0):
+def synth_trace(
+    subject="B",
+    method="proposed",
+    seed=0,
+    *,
+    duration=60.0,
+    dt=0.01,
+    speed=0.4,
+    reversal_times=(),
+    collision_times=(),
+    latency_ms=None,
+    world=None,
+    T_th=10.0,
+):
     """A plausible run along the course route: v_cmd dips below 0 at ``reversal_times``,
     contact for 0.3 s at ``collision_times``, Case 1/2 blocks with TTC dips, forces in them."""
     world = world or course()
@@ -78,19 +90,35 @@ def synth_trace(subject="B", method="proposed", seed=0, *, duration=60.0, dt=0.0
             break
     for i in np.flatnonzero(collided & ~np.concatenate([[False], collided[:-1]])):
         events.append({"t": t[i], "kind": "collision", "x": x[i], "y": y[i]})
-    meta = {"subject": subject, "method": method, "world": world.name or "course", "T_th": T_th,
-            "seed": seed}
+    meta = {"subject": subject, "method": method, "world": world.name or "course", "T_th": T_th, "seed": seed}
     if latency_ms is not None:
         meta["latency_ms"] = latency_ms
-    cols = dict(t=t, x=x, y=y, theta=theta, v=v, omega=omega, v_cmd=v_cmd, omega_cmd=omega_cmd,
-                f_cmd_v=f_cmd_v, f_cmd_omega=f_cmd_omega, f_op_v=f_op_v, f_op_omega=f_op_omega,
-                f_hand_v=f_hand_v, f_hand_omega=f_hand_omega, case=case, ttc=ttc,
-                collided=collided, clearance=clearance)
+    cols = dict(
+        t=t,
+        x=x,
+        y=y,
+        theta=theta,
+        v=v,
+        omega=omega,
+        v_cmd=v_cmd,
+        omega_cmd=omega_cmd,
+        f_cmd_v=f_cmd_v,
+        f_cmd_omega=f_cmd_omega,
+        f_op_v=f_op_v,
+        f_op_omega=f_op_omega,
+        f_hand_v=f_hand_v,
+        f_hand_omega=f_hand_omega,
+        case=case,
+        ttc=ttc,
+        collided=collided,
+        clearance=clearance,
+    )
     return RunTrace.from_columns(meta, cols, events)
 
 
-def synth_experiment(subjects="ABCDEF", methods=("proposed", "conventional"), *, duration=62.0,
-                     latency_ms=None, seed0=0):
+def synth_experiment(
+    subjects="ABCDEF", methods=("proposed", "conventional"), *, duration=62.0, latency_ms=None, seed0=0
+):
     """One run per subject and method; conventional gets more reversals and a collision."""
     out = []
     for k, s in enumerate(subjects):
@@ -99,8 +127,18 @@ def synth_experiment(subjects="ABCDEF", methods=("proposed", "conventional"), *,
             rev = tuple(8.0 + 6.0 * i for i in range(nrev))
             col = (20.0,) if (m == "conventional" and k % 2 == 0) else ()
             sp = 0.42 if m == "proposed" else 0.36
-            out.append(synth_trace(s, m, seed0 + 10 * k + j, duration=duration, speed=sp,
-                                   reversal_times=rev, collision_times=col, latency_ms=latency_ms))
+            out.append(
+                synth_trace(
+                    s,
+                    m,
+                    seed0 + 10 * k + j,
+                    duration=duration,
+                    speed=sp,
+                    reversal_times=rev,
+                    collision_times=col,
+                    latency_ms=latency_ms,
+                )
+            )
     return out
 
 
@@ -116,10 +154,17 @@ def test_synth_trace_is_a_plausible_run():
 
 
 def test_npz_round_trip(tmp_path):
-    tr = synth_trace("C", "conventional", 3, duration=5.0, latency_ms=150,
-                     reversal_times=(2.0,), collision_times=(3.0,))
-    tr2 = RunTrace(**{**{k: getattr(tr, k) for k in ARRAY_FIELDS}, "meta": {**tr.meta, "note": np.float64(1.5)},
-                      "events": tr.events, "extra": {"assist_state": np.arange(len(tr))}})
+    tr = synth_trace(
+        "C", "conventional", 3, duration=5.0, latency_ms=150, reversal_times=(2.0,), collision_times=(3.0,)
+    )
+    tr2 = RunTrace(
+        **{
+            **{k: getattr(tr, k) for k in ARRAY_FIELDS},
+            "meta": {**tr.meta, "note": np.float64(1.5)},
+            "events": tr.events,
+            "extra": {"assist_state": np.arange(len(tr))},
+        }
+    )
     p = tr2.to_npz(tmp_path / "run")
     assert p.name == "run.npz" and p.is_file()
     back = RunTrace.from_npz(p)
@@ -137,20 +182,26 @@ def test_npz_round_trip(tmp_path):
 
 def test_from_records_and_events_sorted():
     recs = [{k: (0 if k in ("case", "collided") else float(i)) for k in ARRAY_FIELDS} for i in range(3)]
-    tr = RunTrace.from_records({"subject": "A", "method": "none", "world": "w", "T_th": 10, "seed": 1},
-                               recs, [{"t": 2, "kind": "finish_line", "x": None}, {"t": 1, "kind": "start_line"}])
+    tr = RunTrace.from_records(
+        {"subject": "A", "method": "none", "world": "w", "T_th": 10, "seed": 1},
+        recs,
+        [{"t": 2, "kind": "finish_line", "x": None}, {"t": 1, "kind": "start_line"}],
+    )
     assert [e["kind"] for e in tr.events] == ["start_line", "finish_line"]
     assert math.isnan(tr.events[0]["x"])
     assert tr.label == "subject A, none"
 
 
-@pytest.mark.parametrize("bad, msg", [
-    ({"meta": {"subject": "A"}}, "missing"),
-    ({"x": np.zeros(4)}, "length"),
-    ({"t": np.array([0.0, 0.2, 0.1])}, "non-decreasing"),
-    ({"y": np.zeros((3, 1))}, "1-D"),
-    ({"events": [{"kind": "collision"}]}, "events"),
-])
+@pytest.mark.parametrize(
+    "bad, msg",
+    [
+        ({"meta": {"subject": "A"}}, "missing"),
+        ({"x": np.zeros(4)}, "length"),
+        ({"t": np.array([0.0, 0.2, 0.1])}, "non-decreasing"),
+        ({"y": np.zeros((3, 1))}, "1-D"),
+        ({"events": [{"kind": "collision"}]}, "events"),
+    ],
+)
 def test_validation(bad, msg):
     base = {k: np.zeros(3) for k in ARRAY_FIELDS}
     base["t"] = np.array([0.0, 0.01, 0.02])

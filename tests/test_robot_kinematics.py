@@ -32,8 +32,7 @@ LIMITS = [
 ]
 
 
-@pytest.mark.parametrize("v0, w0, vc, wc, dt, v_exp, w_exp, what", LIMITS,
-                         ids=[row[-1] for row in LIMITS])
+@pytest.mark.parametrize("v0, w0, vc, wc, dt, v_exp, w_exp, what", LIMITS, ids=[row[-1] for row in LIMITS])
 def test_table1_limits(v0, w0, vc, wc, dt, v_exp, w_exp, what):
     s = step(RobotState(0.0, 0.0, 0.0, v0, w0), vc, wc, dt, P)
     assert s.v == pytest.approx(v_exp, abs=1e-12)
@@ -87,9 +86,16 @@ def test_stop_spin_takes_omega_max_over_domega_max():
     assert math.hypot(s.x, s.y) == 0.0  # spinning in place never translates
 
 
-@pytest.mark.parametrize("v, w, theta0", [
-    (0.3, 0.5, 0.0), (0.45, -1.5, 1.0), (0.2, 1.5, -2.5), (0.1, 0.05, 3.0), (0.45, -0.01, 0.7),
-])
+@pytest.mark.parametrize(
+    "v, w, theta0",
+    [
+        (0.3, 0.5, 0.0),
+        (0.45, -1.5, 1.0),
+        (0.2, 1.5, -2.5),
+        (0.1, 0.05, 3.0),
+        (0.45, -0.01, 0.7),
+    ],
+)
 def test_exact_arc(v, w, theta0):
     x0, y0, T, n = 1.0, -2.0, 10.0, 1000
     s = RobotState(x0, y0, theta0, v, w)

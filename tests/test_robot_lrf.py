@@ -64,9 +64,14 @@ def random_world(rng, n_seg=30, n_circ=6):
 def test_vectorised_matches_reference_loop(seed):
     rng = np.random.default_rng(seed)
     world = random_world(rng)
-    p = exact(beams=361, fov_deg=float(rng.choice([180.0, 270.0, 360.0])), range_max=6.0,
-              mount_x=float(rng.uniform(-0.2, 0.2)), mount_y=float(rng.uniform(-0.1, 0.1)),
-              mount_yaw=float(rng.uniform(-1, 1)))
+    p = exact(
+        beams=361,
+        fov_deg=float(rng.choice([180.0, 270.0, 360.0])),
+        range_max=6.0,
+        mount_x=float(rng.uniform(-0.2, 0.2)),
+        mount_y=float(rng.uniform(-0.1, 0.1)),
+        mount_yaw=float(rng.uniform(-1, 1)),
+    )
     pose = (*rng.uniform(-3, 3, 2), rng.uniform(-math.pi, math.pi))
     ref = reference_cast(world, pose, p)
     scan = cast(world, pose, p, None)
@@ -98,12 +103,15 @@ def test_perpendicular_wall_2m():
     assert scan.ranges[scan.angles == 0.0] == pytest.approx(2.0, abs=1e-15)
 
 
-@pytest.mark.parametrize("d, alpha, pose", [
-    (2.0, 0.0, (0.0, 0.0, 0.4)),
-    (1.5, 0.7, (0.0, 0.0, 0.0)),
-    (3.0, -2.0, (0.0, 0.0, -1.2)),
-    (0.8, math.pi, (0.0, 0.0, 2.5)),
-])
+@pytest.mark.parametrize(
+    "d, alpha, pose",
+    [
+        (2.0, 0.0, (0.0, 0.0, 0.4)),
+        (1.5, 0.7, (0.0, 0.0, 0.0)),
+        (3.0, -2.0, (0.0, 0.0, -1.2)),
+        (0.8, math.pi, (0.0, 0.0, 2.5)),
+    ],
+)
 def test_wall_at_known_distance_and_angle(d, alpha, pose):
     # infinite-ish wall whose normal from the sensor points at angle alpha, at distance d:
     # a beam at global angle psi hits it at d / cos(psi - alpha) when cos(psi - alpha) > 0
@@ -157,8 +165,7 @@ def test_far_and_near_returns_dropped_never_zero():
     assert np.all(scan.ranges >= 0.02)
     far = cast(World.from_arrays([[40.0, -1.0, 40.0, 1.0]]), (0.0, 0.0, 0.0), exact(), None)
     assert len(far) == 0  # 40 m > range_max
-    near_max = cast(World.from_arrays([[40.0, -1.0, 40.0, 1.0]]), (0.0, 0.0, 0.0),
-                    exact(range_max=45.0), None)
+    near_max = cast(World.from_arrays([[40.0, -1.0, 40.0, 1.0]]), (0.0, 0.0, 0.0), exact(range_max=45.0), None)
     assert len(near_max) > 0
 
 
@@ -277,8 +284,10 @@ def test_compiled_ray_caster_is_bit_identical_to_the_readable_one():
     for _ in range(50):
         origin = tuple(rng.uniform(world.bounds()[:2], world.bounds()[2:]))
         d = rng.uniform(-4, 4) + beam_angles(EXACT)
-        assert np.array_equal(lrf_numba.ray_ranges(origin, d, world.segments, world.circles),
-                              ray_ranges(origin, d, world.segments, world.circles))
+        assert np.array_equal(
+            lrf_numba.ray_ranges(origin, d, world.segments, world.circles),
+            ray_ranges(origin, d, world.segments, world.circles),
+        )
     assert hits > 10_000  # the scenes do hit things
 
 
@@ -303,7 +312,7 @@ def test_culling_keeps_every_hit_pair_and_drops_most_others():
         k, j = candidate_pairs(o, d, segs)
         kept = set(zip(k.tolist(), j.tolist()))
         for jj, (ax, ay, bx, by) in enumerate(segs):  # every pair that meets is a candidate
-            r = lrf_numba.ray_ranges(o, d, segs[jj:jj + 1], np.zeros((0, 3)))
+            r = lrf_numba.ray_ranges(o, d, segs[jj : jj + 1], np.zeros((0, 3)))
             assert all((kk, jj) in kept for kk in np.flatnonzero(np.isfinite(r)).tolist())
         assert len(kept) < d.size * segs.shape[0] / 4  # walls behind one another, not all of them
 

@@ -7,8 +7,7 @@ import pytest
 
 from robot_sim.collision import clearance, collides, path_clearance
 from robot_sim.params import RobotParams
-from robot_sim.world import (World, WorldError, load_world, segments_cross, shipped_worlds,
-                             signed_area, world_path)
+from robot_sim.world import World, WorldError, load_world, segments_cross, shipped_worlds, signed_area, world_path
 
 P = RobotParams()
 
@@ -48,8 +47,9 @@ def test_course_has_a_centreline_not_a_route():
 
     assert np.array_equal(load_course("course").centreline, course_route())
     a, b = course_route()[:2]  # the top corridor's middle runs 0.1 m from the cabinet's edge
-    assert any(collides(load_world("course"), (*(a + s * (b - a)), 0.0), P.D, P.length)
-               for s in np.linspace(0.0, 1.0, 61))
+    assert any(
+        collides(load_world("course"), (*(a + s * (b - a)), 0.0), P.D, P.length) for s in np.linspace(0.0, 1.0, 61)
+    )
 
 
 def course_route():
@@ -69,8 +69,13 @@ def test_route_crosses_start_then_finish_once_each(course):
 def test_course_passages_at_least_0p8m(course):
     """Each obstacle is passable: a 0.8 m wide square-ended probe fits beside it."""
     probe_half = 0.4
-    probes = [((4.0, 4.7), 0.0), ((7.45, 3.0), math.pi / 2), ((5.0, 1.3), math.pi),
-              ((3.2, 0.5), math.pi), ((1.35, 2.7), math.pi / 2)]
+    probes = [
+        ((4.0, 4.7), 0.0),
+        ((7.45, 3.0), math.pi / 2),
+        ((5.0, 1.3), math.pi),
+        ((3.2, 0.5), math.pi),
+        ((1.35, 2.7), math.pi / 2),
+    ]
     for (x, y), h in probes:
         assert not collides(course, (x, y, h), probe_half, 0.5), (x, y)
 
@@ -78,11 +83,11 @@ def test_course_passages_at_least_0p8m(course):
 def test_segments_cross():
     line = [[0.0, -1.0], [0.0, 1.0]]
     assert segments_cross(line, (-1, 0), (1, 0))
-    assert segments_cross(line, (-1, 1), (0, 1))        # touching an end point
+    assert segments_cross(line, (-1, 1), (0, 1))  # touching an end point
     assert not segments_cross(line, (0.1, 0), (1, 0))
     assert not segments_cross(line, (-1, 2), (1, 2))
-    assert segments_cross(line, (0, 0.5), (0, 3))       # collinear overlap
-    assert not segments_cross(line, (0, 2), (0, 3))     # collinear, disjoint
+    assert segments_cross(line, (0, 0.5), (0, 3))  # collinear overlap
+    assert not segments_cross(line, (0, 2), (0, 3))  # collinear, disjoint
 
 
 GOOD = """
@@ -120,12 +125,11 @@ def test_good_file_loads(tmp_path):
 
 
 BAD = [  # (replace old -> new in GOOD, field the message must name)
-    ('start_pose = [0.0, 0.0, 0.0]\n', "", "start_pose"),
+    ("start_pose = [0.0, 0.0, 0.0]\n", "", "start_pose"),
     ("[0.0, 0.0, 0.0]", "[0.0, 0.0]", "start_pose"),
     ("[0.0, 0.0, 0.0]", '[0.0, "x", 0.0]', "start_pose[1]"),
     ("route = [[0.0, 0.0], [3.0, 0.0]]", "route = [[0.0, 0.0]]", "route"),
-    ("finish_line = [[2.0, -1.0], [2.0, 1.0]]", "finish_line = [[2.0, 1.0], [2.0, 1.0]]",
-     "finish_line"),
+    ("finish_line = [[2.0, -1.0], [2.0, 1.0]]", "finish_line = [[2.0, 1.0], [2.0, 1.0]]", "finish_line"),
     ("size = [1.0, 2.0]", "size = [1.0, -2.0]", "boxes[0].size"),
     ("size = [1.0, 2.0]", "size = [1.0]", "boxes[0].size"),
     ("yaw = 0.3", 'yaw = "north"', "boxes[0].yaw"),

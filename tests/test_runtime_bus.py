@@ -85,7 +85,11 @@ def test_inbox_fifo_drops_oldest_when_full(net):
     for i in range(5):
         a.put(f"ns/robot/config/p{i}", b"%d" % i)
     assert len(box) == 3 and box.dropped == 2
-    assert [box.try_recv()[:2] for _ in range(3)] == [("ns/robot/config/p2", b"2"), ("ns/robot/config/p3", b"3"), ("ns/robot/config/p4", b"4")]
+    assert [box.try_recv()[:2] for _ in range(3)] == [
+        ("ns/robot/config/p2", b"2"),
+        ("ns/robot/config/p3", b"3"),
+        ("ns/robot/config/p4", b"4"),
+    ]
     assert box.try_recv() is None
     a.put("ns/robot/other", b"x")  # does not match
     assert box.try_recv() is None

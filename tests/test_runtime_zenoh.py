@@ -178,7 +178,9 @@ def test_liveliness_token_visible_then_gone_after_close(make_bus, ns):
     node = make_bus({"connect": [f"tcp/127.0.0.1:{pa}"]})
     node.liveliness_token(f"{ns}/alive/robot")
     tok = node.liveliness_token(f"{ns}/alive/extra")
-    assert wait_for(lambda: a.liveliness_get(f"{ns}/alive/**", timeout_s=1.0) == [f"{ns}/alive/extra", f"{ns}/alive/robot"])
+    assert wait_for(
+        lambda: a.liveliness_get(f"{ns}/alive/**", timeout_s=1.0) == [f"{ns}/alive/extra", f"{ns}/alive/robot"]
+    )
     tok.close()
     assert wait_for(lambda: a.liveliness_get(f"{ns}/alive/**", timeout_s=1.0) == [f"{ns}/alive/robot"])
     node.close()
@@ -221,7 +223,12 @@ def test_mesh_any_start_order_and_restart(make_bus, ns):
     for name, bus in (("device", device), ("robot", robot2), ("assist", assist)):
         bus.liveliness_token(f"{ns}/alive/{name}")
     cli = make_bus(mesh_config(None, ports))
-    assert wait_for(lambda: cli.liveliness_get(f"{ns}/alive/*", timeout_s=1.0) == [f"{ns}/alive/{n}" for n in ("assist", "device", "robot")])
+    assert wait_for(
+        lambda: (
+            cli.liveliness_get(f"{ns}/alive/*", timeout_s=1.0)
+            == [f"{ns}/alive/{n}" for n in ("assist", "device", "robot")]
+        )
+    )
 
 
 def test_endpoints_derived_from_port_base(make_bus, ns):
@@ -355,8 +362,11 @@ def test_stamps_and_seq_beyond_int64_on_every_key_are_refused_and_no_node_dies(r
     """Issue: one put of t = 2**64-1 raised OverflowError in the latency window and ended the
     loop.  Now the decoder bounds t and seq to [0, 2**63) and names the field."""
     sut, procs = running
-    hostile = {"device/cmd_vel": dict(v=0.0, w=0.0), "assist/force": dict(fv=5.0, fw=5.0, k=1, ttc=0.0, st="ok",
-               m="proposed", sct=0, sck=CLOCK_DOMAIN), "robot/odom": dict(x=0.0, y=0.0, th=0.0, v=0.0, w=0.0, c=False)}
+    hostile = {
+        "device/cmd_vel": dict(v=0.0, w=0.0),
+        "assist/force": dict(fv=5.0, fw=5.0, k=1, ttc=0.0, st="ok", m="proposed", sct=0, sck=CLOCK_DOMAIN),
+        "robot/odom": dict(x=0.0, y=0.0, th=0.0, v=0.0, w=0.0, c=False),
+    }
     pubs = {k: sut.bus.publisher(sut.key(k)) for k in hostile}
     for k, body in hostile.items():
         for stamp in (dict(n=1, t=2**64 - 1), dict(n=2**64 - 1, t=1), dict(n=2**63, t=2**63)):
@@ -364,7 +374,9 @@ def test_stamps_and_seq_beyond_int64_on_every_key_are_refused_and_no_node_dies(r
     receivers = {"device/cmd_vel": ("robot", "assist"), "assist/force": ("device",), "robot/odom": ("device", "assist")}
     for k, nodes in receivers.items():
         for n in nodes:
-            got = wait_until(lambda: (lk := _link(sut, n, k)).get("rejected", 0) >= 3 and lk, what=f"{n} rejects on {k}")
+            got = wait_until(
+                lambda: (lk := _link(sut, n, k)).get("rejected", 0) >= 3 and lk, what=f"{n} rejects on {k}"
+            )
             assert "must be <= 9223372036854775807" in got["last_error"] and got["errors"] == 0
     assert all(p.poll() is None for p in procs.values()), "a node exited"
     before = _link(sut, "robot", "device/cmd_vel")["received"]
@@ -380,8 +392,10 @@ def test_a_decode_bomb_is_refused_before_parsing_and_memory_stays_flat(running):
     bomb = b"\x81\xa1a" * 3_500_000 + b"\x80"  # ~10 MB, 3.5 M nested maps
     for _ in range(5):
         pub.put(bomb)
-    got = wait_until(lambda: "exceeds the bound" in (lk := _link(sut, "device", "assist/force")).get("last_error", "")
-                     and lk, what="the device refuses the bomb")
+    got = wait_until(
+        lambda: "exceeds the bound" in (lk := _link(sut, "device", "assist/force")).get("last_error", "") and lk,
+        what="the device refuses the bomb",
+    )
     assert got["errors"] == 0 and procs["device"].poll() is None
     assert _rss_kb(pid) - rss0 < 100_000, "device RSS grew by more than 100 MB"
 
@@ -392,11 +406,15 @@ def test_a_forged_incarnation_with_maximal_seq_and_stamp_does_not_lock_the_real_
     pub = sut.bus.publisher(sut.key("device/cmd_vel"))
     for _ in range(50):
         pub.put(CmdVel(seq=TOP, t=TOP, v=0.0, omega=0.0, incarnation=0xBAD).to_bytes())
-    lk = wait_until(lambda: (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2 and x,
-                    what="the forged incarnation is seen")
+    lk = wait_until(
+        lambda: (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2 and x,
+        what="the forged incarnation is seen",
+    )
     received = lk["received"]
     # the real device keeps being accepted: its commands keep arriving and stay fresh
-    wait_until(lambda: _link(sut, "robot", "device/cmd_vel")["received"] > received + 20, what="the real sender accepted")
+    wait_until(
+        lambda: _link(sut, "robot", "device/cmd_vel")["received"] > received + 20, what="the real sender accepted"
+    )
     assert sut.node("robot")["cmd_fresh"] is True
 
 
@@ -404,8 +422,17 @@ def _junk(msg_type) -> list[bytes]:
     """Invalid payloads of a plausible shape: garbage, a NaN field, an oversized payload."""
     n = 181
     if msg_type is Scan:
-        nan = _raw(n=1, t=1, i=9, ck=CLOCK_DOMAIN, a=np.zeros(n, "<f4").tobytes(), r=np.full(n, np.nan, "<f4").tobytes(),
-                   mx=0.0, my=0.0, mth=0.0)
+        nan = _raw(
+            n=1,
+            t=1,
+            i=9,
+            ck=CLOCK_DOMAIN,
+            a=np.zeros(n, "<f4").tobytes(),
+            r=np.full(n, np.nan, "<f4").tobytes(),
+            mx=0.0,
+            my=0.0,
+            mth=0.0,
+        )
     else:
         nan = _raw(n=1, t=1, i=9, ck=CLOCK_DOMAIN, v=math.nan, w=0.0)
     return [b"\xc1" * 40, nan, b"\x00" * (msg_type.max_bytes + 1)]
@@ -469,7 +496,9 @@ def test_an_invalid_flood_does_not_starve_valid_data(running, link, receiver, ms
     assert procs[receiver].poll() is None
 
 
-@pytest.mark.skipif(os.system("unshare -U -T --monotonic=1 true 2>/dev/null") != 0, reason="time namespaces unavailable")
+@pytest.mark.skipif(
+    os.system("unshare -U -T --monotonic=1 true 2>/dev/null") != 0, reason="time namespaces unavailable"
+)
 def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensation():
     """Issue: with the assist's clock 1000 s off and compensation on, compensation_s became 1000 s
     and latencies +-10**6 ms.  The assist runs in a time namespace 1000 s ahead: stamps of the
@@ -487,8 +516,10 @@ def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensatio
         for name in ("device", "robot"):
             sut.start("run", name)
         sut.start("run", "assist", prefix=("unshare", "-U", "-T", "--monotonic=1000"))
-        lk = wait_until(lambda: (x := _link(sut, "assist", "robot/scan")).get("received", 0) > 20 and x,
-                        what="scans reach the assist")
+        lk = wait_until(
+            lambda: (x := _link(sut, "assist", "robot/scan")).get("received", 0) > 20 and x,
+            what="scans reach the assist",
+        )
         st = sut.node("assist")
         assert st["latency_compensation"] is True
         assert st["compensation_s"] == pytest.approx(0.020)  # force_delay only: the scan age is unknown
@@ -503,7 +534,9 @@ def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensatio
         sut.close()
 
 
-@pytest.mark.skipif(os.system("unshare -U -T --monotonic=-1 true 2>/dev/null") != 0, reason="time namespaces unavailable")
+@pytest.mark.skipif(
+    os.system("unshare -U -T --monotonic=-1 true 2>/dev/null") != 0, reason="time namespaces unavailable"
+)
 def test_a_restarted_sender_with_a_lower_clock_and_seq_is_accepted_at_once():
     """Issue: a device restarted with a lower monotonic clock (a rebooted host) was rejected for as
     long as its predecessor had run.  Its new incarnation is accepted from its first message."""
@@ -516,9 +549,14 @@ def test_a_restarted_sender_with_a_lower_clock_and_seq_is_accepted_at_once():
         before = _link(sut, "robot", "device/cmd_vel")
         behind = int(min(600.0, time.monotonic() - 5.0))
         sut.start("run", "device", prefix=("unshare", "-U", "-T", f"--monotonic=-{behind}"))
-        lk = wait_until(lambda: (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2
-                        and x["received"] > before["received"] + 20 and x,
-                        what="the restarted device's commands accepted")
+        lk = wait_until(
+            lambda: (
+                (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2
+                and x["received"] > before["received"] + 20
+                and x
+            ),
+            what="the restarted device's commands accepted",
+        )
         ooo = before["out_of_order"]
         assert lk["out_of_order"] == ooo  # not one of its messages was taken for a replay
         assert sut.node("robot")["cmd_fresh"] is True

@@ -77,8 +77,19 @@ def corridor(obstacles=(), circles=(), length=8.0):
 
 
 def subject(world, **kw):
-    base = dict(fov_deg=80.0, view_range=4.0, video_latency=0.1, dist_bias=0.0, dist_noise=0.1,
-                reaction_delay=0.3, surprise_delay=1.2, correction_period=0.3, panic_dist=0.3, loop=False, seed=3)
+    base = dict(
+        fov_deg=80.0,
+        view_range=4.0,
+        video_latency=0.1,
+        dist_bias=0.0,
+        dist_noise=0.1,
+        reaction_delay=0.3,
+        surprise_delay=1.2,
+        correction_period=0.3,
+        panic_dist=0.3,
+        loop=False,
+        seed=3,
+    )
     base.update(kw)
     return SimulatedOperator(world, OperatorParams(**base), omega_max=1.5, half_width=0.19, length=0.45)
 

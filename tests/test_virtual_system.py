@@ -33,8 +33,12 @@ def drain(box) -> list[tuple[str, bytes, int]]:
 
 # ------------------------------------------------------------------ determinism
 def test_same_seed_and_config_give_bit_identical_runs():
-    overrides = ('latency."robot/scan".jitter_ms=7', 'latency."assist/force".loss=0.2',
-                 'latency."device/cmd_vel".delay_ms=3', 'latency."robot/odom".jitter_ms=4')
+    overrides = (
+        'latency."robot/scan".jitter_ms=7',
+        'latency."assist/force".loss=0.2',
+        'latency."device/cmd_vel".delay_ms=3',
+        'latency."robot/odom".jitter_ms=4',
+    )
     runs = []
     for _ in range(2):
         vs = make(*overrides, seed=7)
@@ -194,9 +198,14 @@ def test_robot_stops_when_cmd_vel_is_cut():
     vs.run(t_cut + 0.5 * timeout)
     assert vs.robot.state_xy.v > 0.1 and vs.status("robot")["cmd_fresh"]
     stopped_at = []
-    vs.run(t_cut + timeout + period + decel + 0.5,
-           stop=lambda s: (s.robot.state_xy.v == 0.0 and s.robot.state_xy.omega == 0.0 and stopped_at.append(s.t_s))
-           or bool(stopped_at), stop_period_s=0.001)
+    vs.run(
+        t_cut + timeout + period + decel + 0.5,
+        stop=lambda s: (
+            (s.robot.state_xy.v == 0.0 and s.robot.state_xy.omega == 0.0 and stopped_at.append(s.t_s))
+            or bool(stopped_at)
+        ),
+        stop_period_s=0.001,
+    )
     assert stopped_at, "the robot did not stop"
     assert stopped_at[0] <= t_cut + timeout + period + decel + 1e-6
     assert not vs.status("robot")["cmd_fresh"]

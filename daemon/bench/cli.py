@@ -18,19 +18,31 @@ def cmd_bench(args, cfg) -> int:
     if not (args.duration > 0):
         raise UsageError(f"--duration: must be > 0 s; got {args.duration}")
     try:
-        out = run_bench(parts, quick=args.quick, duration_s=args.duration, config_path=args.config,
-                        overrides=args.overrides, echo=lambda s: print(s, file=sys.stderr))
+        out = run_bench(
+            parts,
+            quick=args.quick,
+            duration_s=args.duration,
+            config_path=args.config,
+            overrides=args.overrides,
+            echo=lambda s: print(s, file=sys.stderr),
+        )
     except ValueError as e:
         raise UsageError(str(e)) from None
     sections = out["sections"]
     if args.json:
-        json.dump({"machine": out["machine"], "sections": [s.to_dict() for s in sections]}, sys.stdout, indent=1,
-                  default=float)
+        json.dump(
+            {"machine": out["machine"], "sections": [s.to_dict() for s in sections]},
+            sys.stdout,
+            indent=1,
+            default=float,
+        )
         print()
     else:
         m = out["machine"]
-        print(f"# {m['cpus']} CPUs, Python {m['python']}, load average {m['loadavg_before'][0]:.2f} -> "
-              f"{m['loadavg_after'][0]:.2f}, {m['wall_s']:.0f} s{' (quick)' if m['quick'] else ''}\n")
+        print(
+            f"# {m['cpus']} CPUs, Python {m['python']}, load average {m['loadavg_before'][0]:.2f} -> "
+            f"{m['loadavg_after'][0]:.2f}, {m['wall_s']:.0f} s{' (quick)' if m['quick'] else ''}\n"
+        )
         print(format_sections(sections))
     return 0
 

@@ -23,8 +23,14 @@ from daemon.runtime.loop import LoopRunner
 
 def run_reference_loop(period_s: float, duration_s: float, spin_us: int, rt_priority: int = 0) -> dict:
     """Run the empty loop for ``duration_s`` and return its stats (window = the whole run)."""
-    loop = LoopRunner(RealClock(spin_ns=spin_us * 1000), period_s, lambda t_ns, dt: None, name="ref-loop",
-                      window_s=duration_s + 1.0, rt_priority=rt_priority)
+    loop = LoopRunner(
+        RealClock(spin_ns=spin_us * 1000),
+        period_s,
+        lambda t_ns, dt: None,
+        name="ref-loop",
+        window_s=duration_s + 1.0,
+        rt_priority=rt_priority,
+    )
     stop = threading.Event()
     cpu0, wall0 = time.process_time(), time.monotonic()
     thread = loop.start_thread(stop)
@@ -43,10 +49,13 @@ def main(argv=None) -> int:
     ap.add_argument("--spin-us", type=int, default=0)
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the loop thread (0: normal)")
     args = ap.parse_args(argv)
-    if not (args.period_us > 0 and args.duration > 0 and 0 <= args.spin_us < args.period_us
-            and 0 <= args.rt_priority <= 99):
-        print("refloop: need --period-us > 0, --duration > 0, 0 <= --spin-us < --period-us, "
-              "0 <= --rt-priority <= 99", file=sys.stderr)
+    if not (
+        args.period_us > 0 and args.duration > 0 and 0 <= args.spin_us < args.period_us and 0 <= args.rt_priority <= 99
+    ):
+        print(
+            "refloop: need --period-us > 0, --duration > 0, 0 <= --spin-us < --period-us, 0 <= --rt-priority <= 99",
+            file=sys.stderr,
+        )
         return 2
     json.dump(run_reference_loop(args.period_us * 1e-6, args.duration, args.spin_us, args.rt_priority), sys.stdout)
     print()

@@ -54,8 +54,12 @@ class Section:
         return f
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "figures": [f.to_dict() for f in self.figures], "notes": list(self.notes),
-                "details": self.details}
+        return {
+            "name": self.name,
+            "figures": [f.to_dict() for f in self.figures],
+            "notes": list(self.notes),
+            "details": self.details,
+        }
 
 
 def _num(x: float | None) -> str:

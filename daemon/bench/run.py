@@ -21,22 +21,24 @@ def virtual_section(quick: bool, overrides=(), echo=None) -> Section:
     r = compare_kernels(sim_s, repeats, overrides, echo=echo)
     s = Section("virtual time: full closed loop, 1 kHz device physics included")
     for kind, goal in VIRTUAL_GOALS.items():
-        f = s.add(f"{kind} speed per CPU second", r[kind]["median_cpu_speed"], "x", "real time", 1.0,
-                  f">= {goal:.0f}x")
+        f = s.add(f"{kind} speed per CPU second", r[kind]["median_cpu_speed"], "x", "real time", 1.0, f">= {goal:.0f}x")
         f.met = r[kind]["median_cpu_speed"] >= goal
         s.add(f"{kind} speed per wall second", r[kind]["median_speed"], "x", "real time", 1.0)
     s.add("compiled / readable (CPU)", r["ratio"], "x", "readable", 1.0)
     for part, t in compare_parts().items():
         s.add(f"{part}, compiled", t["compiled_us"], "us", "readable", t["readable_us"])
     s.details = r
-    s.notes.append(f"{repeats} rounds of one readable and one compiled fresh system x {sim_s:.0f} simulated s, "
-                   f"default config; readable = {', '.join(READABLE)}; compiled (the default) = {', '.join(COMPILED)}; same final pose: {r['same_pose']}; "
-                   f"load average {r['loadavg_before'][0]:.2f} before, {r['loadavg_after'][0]:.2f} after")
+    s.notes.append(
+        f"{repeats} rounds of one readable and one compiled fresh system x {sim_s:.0f} simulated s, "
+        f"default config; readable = {', '.join(READABLE)}; compiled (the default) = {', '.join(COMPILED)}; same final pose: {r['same_pose']}; "
+        f"load average {r['loadavg_before'][0]:.2f} before, {r['loadavg_after'][0]:.2f} after"
+    )
     return s
 
 
-def run_bench(parts=PARTS, quick: bool = False, duration_s: float = 20.0, config_path=None, overrides=(),
-              echo=None) -> dict:
+def run_bench(
+    parts=PARTS, quick: bool = False, duration_s: float = 20.0, config_path=None, overrides=(), echo=None
+) -> dict:
     """Run ``parts`` (sequentially: each must have the machine to itself) and return
     ``{"machine": {...}, "sections": [Section, ...]}``."""
     unknown = [p for p in parts if p not in PARTS]
@@ -62,7 +64,13 @@ def run_bench(parts=PARTS, quick: bool = False, duration_s: float = 20.0, config
             sections.append(transport.run(quick=quick, echo=echo))
         else:
             sections.append(virtual_section(quick, overrides, echo=echo))
-    machine = {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-               "loadavg_before": load0, "loadavg_after": os.getloadavg(), "wall_s": time.monotonic() - t0,
-               "quick": quick}
+    machine = {
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "loadavg_before": load0,
+        "loadavg_after": os.getloadavg(),
+        "wall_s": time.monotonic() - t0,
+        "quick": quick,
+    }
     return {"machine": machine, "sections": sections}

@@ -81,8 +81,15 @@ def cyclictest_command(duration_s: float, rt_priority: int = 0, hist_us: int = 2
     exe = shutil.which("cyclictest")
     if exe is None:
         return None
-    return [exe, "-q", "-t1", "-i1000", f"-D{max(1, round(duration_s))}s", f"-h{hist_us}",
-            *([f"-p{rt_priority}"] if rt_priority else [])]
+    return [
+        exe,
+        "-q",
+        "-t1",
+        "-i1000",
+        f"-D{max(1, round(duration_s))}s",
+        f"-h{hist_us}",
+        *([f"-p{rt_priority}"] if rt_priority else []),
+    ]
 
 
 def parse_cyclictest(text: str) -> dict:
@@ -119,8 +126,12 @@ class BenchSystem:
 
     def __init__(self, overrides=(), window_s: float = 20.0, config_path=None):
 
-        self.overrides = [f"zenoh.port_base={free_port_base()}", f"system.namespace=bench/{uuid.uuid4().hex[:8]}",
-                          f"system.loop_window_s={window_s}", *overrides]
+        self.overrides = [
+            f"zenoh.port_base={free_port_base()}",
+            f"system.namespace=bench/{uuid.uuid4().hex[:8]}",
+            f"system.loop_window_s={window_s}",
+            *overrides,
+        ]
         self.config_args = [f"--config={config_path}"] if config_path else []
         self.config = config_mod.load(config_path, self.overrides)
         self.procs: dict[str, subprocess.Popen] = {}
@@ -134,9 +145,13 @@ class BenchSystem:
         args = [*self.config_args, *(f"--set={o}" for o in self.overrides)]
         for name in NODES:
             self.logs[name] = tempfile.TemporaryFile(mode="w+")
-            self.procs[name] = subprocess.Popen([sys.executable, "-m", "daemon", "run", name, *args],
-                                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                                stderr=self.logs[name], start_new_session=True)
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, "-m", "daemon", "run", name, *args],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=self.logs[name],
+                start_new_session=True,
+            )
         self.bus = ZenohBus(zenoh_settings(self.config, None))
 
     def status(self) -> dict:
@@ -231,15 +246,20 @@ def run_beside(system: BenchSystem, command: list[str], duration_s: float) -> di
             proc.wait()
     wall = time.monotonic() - wall0
     if proc.returncode != 0:
-        raise RuntimeError(f"{Path(command[0]).name} {' '.join(command[1:3])} exited with {proc.returncode}: "
-                           f"{out.strip()[-300:]}")
+        raise RuntimeError(
+            f"{Path(command[0]).name} {' '.join(command[1:3])} exited with {proc.returncode}: {out.strip()[-300:]}"
+        )
     cpu = {n: 100.0 * (cpu_seconds(pid) - cpu0[n]) / wall for n, pid in pids.items()}
     loop_cpu = 100.0 * (cpu_seconds(pids["device"], loop_tid) - loop_cpu0) / wall if loop_tid else None
     return {"output": out, "device": system.node("device")["loop"], "cpu_pct": cpu, "loop_thread_cpu_pct": loop_cpu}
 
 
-LATENCY_KEYS = (("latency_p50_us", "p50"), ("latency_p99_us", "p99"), ("latency_p999_us", "p99.9"),
-                ("latency_max_us", "max"))
+LATENCY_KEYS = (
+    ("latency_p50_us", "p50"),
+    ("latency_p99_us", "p99"),
+    ("latency_p999_us", "p99.9"),
+    ("latency_max_us", "max"),
+)
 
 
 def measure_loop(system: BenchSystem, duration_s: float, spin_us: int, say) -> Section:
@@ -248,9 +268,23 @@ def measure_loop(system: BenchSystem, duration_s: float, spin_us: int, say) -> S
     and then the references measure mostly themselves)."""
     say(f"device loop: {duration_s:.0f} s next to the reference loop")
     rt = system.config.system.device_rt_priority
-    a = run_beside(system, [sys.executable, "-m", "daemon.bench.refloop", "--period-us", "1000",
-                            "--duration", str(duration_s), "--spin-us", str(spin_us), "--rt-priority", str(rt)],
-                   duration_s)
+    a = run_beside(
+        system,
+        [
+            sys.executable,
+            "-m",
+            "daemon.bench.refloop",
+            "--period-us",
+            "1000",
+            "--duration",
+            str(duration_s),
+            "--spin-us",
+            str(spin_us),
+            "--rt-priority",
+            str(rt),
+        ],
+        duration_s,
+    )
     dev, r, cpu, loop_cpu = a["device"], json.loads(a["output"]), a["cpu_pct"], a["loop_thread_cpu_pct"]
 
     s = Section("device loop (1 kHz, three processes running)")
@@ -265,19 +299,35 @@ def measure_loop(system: BenchSystem, duration_s: float, spin_us: int, say) -> S
     s.add("ticks kept", kept, "%", "reference loop", ref_kept)
     s.add("step p50 (all device tasks of a tick)", dev["step_p50_us"], "us")
     s.add("step p99", dev["step_p99_us"], "us")
-    f = s.add("CPU, device process", cpu["device"], "% of a core", "reference loop process", r["cpu_pct"],
-              f"< {LOOP_CPU_GOAL_PCT:.0f} %")
+    f = s.add(
+        "CPU, device process",
+        cpu["device"],
+        "% of a core",
+        "reference loop process",
+        r["cpu_pct"],
+        f"< {LOOP_CPU_GOAL_PCT:.0f} %",
+    )
     f.met = cpu["device"] < LOOP_CPU_GOAL_PCT
     if loop_cpu is not None:
         s.add("CPU, device loop thread only", loop_cpu, "% of a core", "reference loop process", r["cpu_pct"])
     s.add("CPU, robot process", cpu["robot"], "% of a core")
     s.add("CPU, assist process", cpu["assist"], "% of a core")
-    s.details = {"device_loop": dev, "reference_loop": r, "cpu_pct": cpu, "loop_thread_cpu_pct": loop_cpu,
-                 "spin_us": spin_us, "duration_s": duration_s, "loadavg": os.getloadavg(),
-                 "namespace": system.config.system.namespace, "pids": {n: p.pid for n, p in system.procs.items()}}
-    s.notes.append(f"window {duration_s:.0f} s; wake-up latency = wake time - deadline; the reference loop is the same "
-                   f"LoopRunner + RealClock (spin {spin_us} us, 1 ns timer slack, scheduling {dev.get('sched')} like the "
-                   f"device loop; reference got {r.get('sched')}) with an empty step, in its own process")
+    s.details = {
+        "device_loop": dev,
+        "reference_loop": r,
+        "cpu_pct": cpu,
+        "loop_thread_cpu_pct": loop_cpu,
+        "spin_us": spin_us,
+        "duration_s": duration_s,
+        "loadavg": os.getloadavg(),
+        "namespace": system.config.system.namespace,
+        "pids": {n: p.pid for n, p in system.procs.items()},
+    }
+    s.notes.append(
+        f"window {duration_s:.0f} s; wake-up latency = wake time - deadline; the reference loop is the same "
+        f"LoopRunner + RealClock (spin {spin_us} us, 1 ns timer slack, scheduling {dev.get('sched')} like the "
+        f"device loop; reference got {r.get('sched')}) with an empty step, in its own process"
+    )
     ct_cmd = cyclictest_command(duration_s, rt)
     if ct_cmd is None:
         s.notes.append("cyclictest not installed (Debian: apt install rt-tests): compared with the reference loop only")
@@ -291,10 +341,18 @@ def measure_loop(system: BenchSystem, duration_s: float, spin_us: int, say) -> S
         return s
     s.details.update(cyclictest=c, device_loop_beside_cyclictest=b["device"])
     for key, label in LATENCY_KEYS:
-        s.add(f"wake-up latency {label}, second window", b["device"][key], "us", "cyclictest", c[key.replace("latency_", "")])
-    s.notes.append("second window: cyclictest -t1 -i1000 (rt-tests) instead of the reference loop, under the device "
-                   "loop's policy (-p when device_rt_priority > 0), its default 50 us timer slack (the nodes set 1 ns), "
-                   "no busy-wait")
+        s.add(
+            f"wake-up latency {label}, second window",
+            b["device"][key],
+            "us",
+            "cyclictest",
+            c[key.replace("latency_", "")],
+        )
+    s.notes.append(
+        "second window: cyclictest -t1 -i1000 (rt-tests) instead of the reference loop, under the device "
+        "loop's policy (-p when device_rt_priority > 0), its default 50 us timer slack (the nodes set 1 ns), "
+        "no busy-wait"
+    )
     return s
 
 
@@ -320,19 +378,36 @@ def measure_end_to_end(system: BenchSystem, say) -> Section:
     ref = scan_link["latency_ms_p50"] + force_link["latency_ms_p50"]
     f = s.add("p50, nothing injected", e0["p50"], "ms", "scan link + force link p50", ref, "<= 1.3x reference")
     f.met = f.ratio is not None and f.ratio <= 1.3  # the assist runs on the scan's arrival: little beyond the links
-    s.add("p99, nothing injected", e0["p99"], "ms", "scan link + force link p99",
-          scan_link["latency_ms_p99"] + force_link["latency_ms_p99"])
+    s.add(
+        "p99, nothing injected",
+        e0["p99"],
+        "ms",
+        "scan link + force link p99",
+        scan_link["latency_ms_p99"] + force_link["latency_ms_p99"],
+    )
     s.add(f"p50, {INJECTED_MS:.0f} ms on robot/scan", e1["p50"], "ms", "p50, nothing injected", e0["p50"])
     s.add(f"p99, {INJECTED_MS:.0f} ms on robot/scan", e1["p99"], "ms", "p99, nothing injected", e0["p99"])
     shift = e1["p50"] - e0["p50"]
     f = s.add("p50 shift", shift, "ms", "injected", INJECTED_MS, f"= injected +- {E2E_SHIFT_TOLERANCE_MS:.0f} ms")
     f.met = abs(shift - INJECTED_MS) <= E2E_SHIFT_TOLERANCE_MS
-    s.add("scan link p50 with injection (assist's view)", scan_link_shifted["latency_ms_p50"], "ms",
-          "injected", INJECTED_MS)
-    s.details = {"nothing_injected": e0, "injected": e1, "scan_link": scan_link, "force_link": force_link,
-                 "scan_link_injected": scan_link_shifted}
-    s.notes.append(f"last {E2E_SAMPLES} forces at the device each; between scan and force: the scan link, the "
-                   "assist's step (run on the scan's arrival), the force link and the device's next 1 ms tick")
+    s.add(
+        "scan link p50 with injection (assist's view)",
+        scan_link_shifted["latency_ms_p50"],
+        "ms",
+        "injected",
+        INJECTED_MS,
+    )
+    s.details = {
+        "nothing_injected": e0,
+        "injected": e1,
+        "scan_link": scan_link,
+        "force_link": force_link,
+        "scan_link_injected": scan_link_shifted,
+    }
+    s.notes.append(
+        f"last {E2E_SAMPLES} forces at the device each; between scan and force: the scan link, the "
+        "assist's step (run on the scan's arrival), the force link and the device's next 1 ms tick"
+    )
     return s
 
 

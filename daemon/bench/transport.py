@@ -90,10 +90,18 @@ def payload_sizes() -> dict[str, int]:
 
     t = time.monotonic_ns()
     n = 1081
-    scan = Scan(seq=100_000, t=t, angles=np.linspace(-2.356, 2.356, n, dtype=np.float32),
-                ranges=np.full(n, 4.0, np.float32), mount_x=0.2, mount_y=0.0, mount_yaw=0.0)
-    force = AssistForce(seq=100_000, t=t, f_v=-1.25, f_omega=0.5, case=1, ttc=1.5, state="ok",
-                        method="proposed", scan_t=t)
+    scan = Scan(
+        seq=100_000,
+        t=t,
+        angles=np.linspace(-2.356, 2.356, n, dtype=np.float32),
+        ranges=np.full(n, 4.0, np.float32),
+        mount_x=0.2,
+        mount_y=0.0,
+        mount_yaw=0.0,
+    )
+    force = AssistForce(
+        seq=100_000, t=t, f_v=-1.25, f_omega=0.5, case=1, ttc=1.5, state="ok", method="proposed", scan_t=t
+    )
     return {"scan": len(scan.to_bytes()), "force": len(force.to_bytes())}
 
 
@@ -265,8 +273,13 @@ class _Collector:
     def reply(self, dropped: int) -> dict:
         out = {"state": self.state}
         if self.state == "ended":
-            out.update(latencies=self.latencies, received=len(self.latencies), cpu_ns=self.cpu_ns,
-                       bad_size=self.bad_size, dropped=dropped)
+            out.update(
+                latencies=self.latencies,
+                received=len(self.latencies),
+                cpu_ns=self.cpu_ns,
+                bad_size=self.bad_size,
+                dropped=dropped,
+            )
         return out
 
 
@@ -338,8 +351,10 @@ def _port(text: str) -> int:
 
 
 def _parse(argv) -> argparse.Namespace:
-    ap = _Parser(prog="python -m daemon.bench.transport",
-                 description="one end of a transport benchmark pair (driven by `ttc-assist bench`)")
+    ap = _Parser(
+        prog="python -m daemon.bench.transport",
+        description="one end of a transport benchmark pair (driven by `ttc-assist bench`)",
+    )
     ap.add_argument("--role", required=True, choices=("sender", "receiver"))
     ap.add_argument("--transport", required=True, choices=TRANSPORTS)
     ap.add_argument("--listen", type=_port, help="own port (zenoh transports; the udp receiver)")
@@ -375,14 +390,31 @@ class _Child:
 
     def __init__(self, role: str, transport: str, listen: int | None, connect: int | None, queue_size: int):
         self.name = f"{transport} {role}"
-        cmd = [sys.executable, "-m", "daemon.bench.transport", "--role", role, "--transport", transport,
-               "--queue", str(queue_size)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "daemon.bench.transport",
+            "--role",
+            role,
+            "--transport",
+            transport,
+            "--queue",
+            str(queue_size),
+        ]
         cmd += [] if listen is None else ["--listen", str(listen)]
         cmd += [] if connect is None else ["--connect", str(connect)]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
         self._err = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._err,
-                                     text=True, bufsize=1, env=env, cwd=str(ROOT))
+        self.proc = subprocess.Popen(
+            cmd,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._err,
+            text=True,
+            bufsize=1,
+            env=env,
+            cwd=str(ROOT),
+        )
         self._lines: queue.Queue = queue.Queue()
         self._reader = threading.Thread(target=self._read, name=f"bench-{self.name}", daemon=True)
         self._reader.start()
@@ -510,15 +542,18 @@ def _handshake(pair: _Pair, kind: int, batch: int, size: int, expect: int = 0) -
     retry_s, last, stalls = 0.0005, -1, 0
     while True:
         pair.sender.request({"op": "mark", "kind": kind, "batch": batch, "size": size})
-        rep = pair.receiver.request({"op": "poll", "batch": batch, "size": size, "expect": expect,
-                                     "force": stalls >= STALLED_POLLS})
+        rep = pair.receiver.request(
+            {"op": "poll", "batch": batch, "size": size, "expect": expect, "force": stalls >= STALLED_POLLS}
+        )
         if rep["state"] == want:
             return rep
         if "queued" in rep:
             stalls, last = (stalls + 1 if rep["queued"] <= last + 1 else 0), rep["queued"]
         if time.monotonic() > deadline:
-            raise BenchError(f"{pair.transport}: receiver never confirmed a {'BEGIN' if kind == BEGIN else 'END'} "
-                             f"marker within {HANDSHAKE_TIMEOUT_S:.0f} s (batch {batch}, last reply {rep})")
+            raise BenchError(
+                f"{pair.transport}: receiver never confirmed a {'BEGIN' if kind == BEGIN else 'END'} "
+                f"marker within {HANDSHAKE_TIMEOUT_S:.0f} s (batch {batch}, last reply {rep})"
+            )
         time.sleep(retry_s)  # retry interval between markers, not a synchronisation
         retry_s = min(2 * retry_s, 0.05)
 
@@ -527,12 +562,19 @@ def _run_batch(pair: _Pair, batch: int, size: int, count: int, period_ns: int) -
     """One bracketed batch: BEGIN confirmed, ``count`` messages, END confirmed."""
     _handshake(pair, BEGIN, batch, size)
     timeout = REPLY_TIMEOUT_S + count * period_ns * 1e-9
-    sent = pair.sender.request({"op": "send", "batch": batch, "size": size, "count": count,
-                                "period_ns": period_ns}, timeout)
+    sent = pair.sender.request(
+        {"op": "send", "batch": batch, "size": size, "count": count, "period_ns": period_ns}, timeout
+    )
     got = _handshake(pair, END, batch, size, expect=count + 1)
-    return {"sent": sent["sent"], "sender_cpu_ns": sent["cpu_ns"], "received": got["received"],
-            "receiver_cpu_ns": got["cpu_ns"], "latencies": got["latencies"], "bad_size": got["bad_size"],
-            "dropped": got["dropped"]}
+    return {
+        "sent": sent["sent"],
+        "sender_cpu_ns": sent["cpu_ns"],
+        "received": got["received"],
+        "receiver_cpu_ns": got["cpu_ns"],
+        "latencies": got["latencies"],
+        "bad_size": got["bad_size"],
+        "dropped": got["dropped"],
+    }
 
 
 @dataclass
@@ -562,11 +604,19 @@ class _Acc:
         lat = np.asarray(self.latencies, dtype=np.float64) / 1e3  # us
         q = (lambda p: float(np.percentile(lat, p))) if lat.size else (lambda p: float("nan"))
         per = lambda ns, n: ns / n / 1e3 if n else float("nan")  # noqa: E731
-        return {"sent": self.sent, "received": self.received, "lost": self.sent - self.received,
-                "p50_us": q(50), "p99_us": q(99), "min_us": q(0), "max_us": q(100),
-                "sender_cpu_us_per_msg": per(self.sender_cpu_ns, self.sent),
-                "receiver_cpu_us_per_msg": per(self.receiver_cpu_ns, self.received),
-                "bad_size": self.bad_size, "mailbox_dropped": self.dropped}
+        return {
+            "sent": self.sent,
+            "received": self.received,
+            "lost": self.sent - self.received,
+            "p50_us": q(50),
+            "p99_us": q(99),
+            "min_us": q(0),
+            "max_us": q(100),
+            "sender_cpu_us_per_msg": per(self.sender_cpu_ns, self.sent),
+            "receiver_cpu_us_per_msg": per(self.receiver_cpu_ns, self.received),
+            "bad_size": self.bad_size,
+            "mailbox_dropped": self.dropped,
+        }
 
 
 def _plan(quick: bool) -> dict:
@@ -601,14 +651,22 @@ def _figures(section: Section, rows: dict, sizes: dict) -> None:
             if pacing == "b2b":  # queueing, not latency (see the notes): reported without a goal
                 section.add(f"{tag} bus p50", bus["p50_us"], "us", "raw zenoh p50", zen["p50_us"])
             else:
-                section.add(f"{tag} bus p50", bus["p50_us"], "us", "raw zenoh p50", zen["p50_us"], goal,
-                            bool(r50 <= GOAL_RATIO))
+                section.add(
+                    f"{tag} bus p50", bus["p50_us"], "us", "raw zenoh p50", zen["p50_us"], goal, bool(r50 <= GOAL_RATIO)
+                )
             section.add(f"{tag} bus p99", bus["p99_us"], "us", "raw zenoh p99", zen["p99_us"])
             section.add(f"{tag} raw zenoh p50", zen["p50_us"], "us", "udp p50 (floor)", udp["p50_us"])
             bus_cpu = bus["sender_cpu_us_per_msg"] + bus["receiver_cpu_us_per_msg"]
             zen_cpu = zen["sender_cpu_us_per_msg"] + zen["receiver_cpu_us_per_msg"]
-            section.add(f"{tag} bus cpu/msg", bus_cpu, "us", "raw zenoh cpu/msg", zen_cpu, goal,
-                        bool(bus_cpu <= GOAL_RATIO * zen_cpu))
+            section.add(
+                f"{tag} bus cpu/msg",
+                bus_cpu,
+                "us",
+                "raw zenoh cpu/msg",
+                zen_cpu,
+                goal,
+                bool(bus_cpu <= GOAL_RATIO * zen_cpu),
+            )
 
 
 def _notes(sizes: dict, plan: dict, rows: dict) -> list[str]:
@@ -656,19 +714,37 @@ def run(quick: bool = False, echo: Callable[[str], None] | None = None) -> Secti
     _figures(section, rows, sizes)
     section.notes.extend(_notes(sizes, plan, rows))
     section.details = {
-        "payload_bytes": sizes, "plan": plan, "quick": quick,
-        "loadavg_before": load0, "loadavg_after": os.getloadavg(), "wall_s": time.monotonic() - t0,
+        "payload_bytes": sizes,
+        "plan": plan,
+        "quick": quick,
+        "loadavg_before": load0,
+        "loadavg_after": os.getloadavg(),
+        "wall_s": time.monotonic() - t0,
         "children": [{"name": c.name, "pid": c.proc.pid, "returncode": c.proc.returncode} for c in children],
-        "table": [{"transport": t, "payload": p, "pacing": c, **rows[(t, p, c)]}
-                  for p in sizes for c in PACINGS for t in TRANSPORTS],
+        "table": [
+            {"transport": t, "payload": p, "pacing": c, **rows[(t, p, c)]}
+            for p in sizes
+            for c in PACINGS
+            for t in TRANSPORTS
+        ],
     }
     return section
 
 
 def format_table(section: Section) -> str:
     """The full (transport, payload, pacing) table of a section's details, as text."""
-    cols = ("payload", "pacing", "transport", "sent", "lost", "p50_us", "p99_us", "max_us",
-            "sender_cpu_us_per_msg", "receiver_cpu_us_per_msg")
+    cols = (
+        "payload",
+        "pacing",
+        "transport",
+        "sent",
+        "lost",
+        "p50_us",
+        "p99_us",
+        "max_us",
+        "sender_cpu_us_per_msg",
+        "receiver_cpu_us_per_msg",
+    )
     heads = ("payload", "pacing", "transport", "sent", "lost", "p50 us", "p99 us", "max us", "tx cpu us", "rx cpu us")
     fmt = lambda v: f"{v:.1f}" if isinstance(v, float) else str(v)  # noqa: E731
     rows = [heads] + [tuple(fmt(r[c]) for c in cols) for r in section.details["table"]]

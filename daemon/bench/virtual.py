@@ -29,8 +29,13 @@ def _one_run(cfg, sim_s: float, seed: int):
     return system, system.run(sim_s)
 
 
-def benchmark_virtual(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable[str] = (),
-                      seed: int = 0, echo: Callable[[str], None] | None = print) -> dict:
+def benchmark_virtual(
+    sim_s: float = 30.0,
+    repeats: int = 5,
+    overrides: Iterable[str] = (),
+    seed: int = 0,
+    echo: Callable[[str], None] | None = print,
+) -> dict:
     """Simulated seconds per wall second of ``repeats`` fresh systems of ``sim_s`` virtual
     seconds each (one configuration).
 
@@ -62,20 +67,36 @@ def benchmark_virtual(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable
         speeds.append(r.speed)
         cpu_speeds.append(r.cpu_speed)
         if echo:
-            echo(f"run {i + 1}/{repeats}: {r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s wall "
-                 f"= {r.speed:.1f}x real time ({r.cpu_speed:.1f}x per CPU second; {r.events} events; robot travelled "
-                 f"{system.robot.distance_m:.1f} m)")
-    out = {"sim_s": sim_s, "speeds": speeds, "median_speed": statistics.median(speeds),
-           "cpu_speeds": cpu_speeds, "median_cpu_speed": statistics.median(cpu_speeds),
-           "loadavg_before": load0, "loadavg_after": os.getloadavg(), "cpus": os.cpu_count()}
+            echo(
+                f"run {i + 1}/{repeats}: {r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s wall "
+                f"= {r.speed:.1f}x real time ({r.cpu_speed:.1f}x per CPU second; {r.events} events; robot travelled "
+                f"{system.robot.distance_m:.1f} m)"
+            )
+    out = {
+        "sim_s": sim_s,
+        "speeds": speeds,
+        "median_speed": statistics.median(speeds),
+        "cpu_speeds": cpu_speeds,
+        "median_cpu_speed": statistics.median(cpu_speeds),
+        "loadavg_before": load0,
+        "loadavg_after": os.getloadavg(),
+        "cpus": os.cpu_count(),
+    }
     if echo:
-        echo(f"median {out['median_speed']:.1f}x real time ({out['median_cpu_speed']:.1f}x per CPU second) over "
-             f"{repeats} runs; load average {load0[0]:.2f} before, {out['loadavg_after'][0]:.2f} after")
+        echo(
+            f"median {out['median_speed']:.1f}x real time ({out['median_cpu_speed']:.1f}x per CPU second) over "
+            f"{repeats} runs; load average {load0[0]:.2f} before, {out['loadavg_after'][0]:.2f} after"
+        )
     return out
 
 
-def compare_kernels(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable[str] = (), seed: int = 0,
-                    echo: Callable[[str], None] | None = print) -> dict:
+def compare_kernels(
+    sim_s: float = 30.0,
+    repeats: int = 5,
+    overrides: Iterable[str] = (),
+    seed: int = 0,
+    echo: Callable[[str], None] | None = print,
+) -> dict:
     """Readable vs compiled, interleaved: ``repeats`` rounds of one readable and one compiled
     run of ``sim_s`` virtual seconds each.
 
@@ -93,8 +114,10 @@ def compare_kernels(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable[s
     """
     from daemon import config as cfgmod
 
-    cfgs = {"readable": cfgmod.load(None, [*READABLE, *overrides]),
-            "compiled": cfgmod.load(None, [*COMPILED, *overrides])}
+    cfgs = {
+        "readable": cfgmod.load(None, [*READABLE, *overrides]),
+        "compiled": cfgmod.load(None, [*COMPILED, *overrides]),
+    }
     _one_run(cfgs["compiled"], min(1.0, sim_s), seed)  # warm-up: numba compiles or loads its cache
     runs: dict[str, list] = {k: [] for k in cfgs}
     poses: dict[str, tuple] = {}
@@ -105,20 +128,32 @@ def compare_kernels(sim_s: float = 30.0, repeats: int = 5, overrides: Iterable[s
             runs[kind].append(r)
             poses[kind] = tuple(system.robot.state_xy)
             if echo:
-                echo(f"round {i + 1}/{repeats} {kind:8s}: {r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s wall = "
-                     f"{r.speed:.1f}x real time ({r.cpu_speed:.1f}x per CPU second)")
-    out = {"sim_s": sim_s, "repeats": repeats, "loadavg_before": load0, "loadavg_after": os.getloadavg(),
-           "cpus": os.cpu_count()}
+                echo(
+                    f"round {i + 1}/{repeats} {kind:8s}: {r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s wall = "
+                    f"{r.speed:.1f}x real time ({r.cpu_speed:.1f}x per CPU second)"
+                )
+    out = {
+        "sim_s": sim_s,
+        "repeats": repeats,
+        "loadavg_before": load0,
+        "loadavg_after": os.getloadavg(),
+        "cpus": os.cpu_count(),
+    }
     for kind, rs in runs.items():
-        out[kind] = {"speeds": [r.speed for r in rs], "cpu_speeds": [r.cpu_speed for r in rs],
-                     "median_speed": statistics.median(r.speed for r in rs),
-                     "median_cpu_speed": statistics.median(r.cpu_speed for r in rs)}
+        out[kind] = {
+            "speeds": [r.speed for r in rs],
+            "cpu_speeds": [r.cpu_speed for r in rs],
+            "median_speed": statistics.median(r.speed for r in rs),
+            "median_cpu_speed": statistics.median(r.cpu_speed for r in rs),
+        }
     out["ratio"] = out["compiled"]["median_cpu_speed"] / out["readable"]["median_cpu_speed"]
     out["same_pose"] = poses["readable"] == poses["compiled"]
     if echo:
-        echo(f"median per CPU second: readable {out['readable']['median_cpu_speed']:.1f}x, compiled "
-             f"{out['compiled']['median_cpu_speed']:.1f}x real time (ratio {out['ratio']:.2f}); same final pose: "
-             f"{out['same_pose']}; load average {load0[0]:.2f} before, {out['loadavg_after'][0]:.2f} after")
+        echo(
+            f"median per CPU second: readable {out['readable']['median_cpu_speed']:.1f}x, compiled "
+            f"{out['compiled']['median_cpu_speed']:.1f}x real time (ratio {out['ratio']:.2f}); same final pose: "
+            f"{out['same_pose']}; load average {load0[0]:.2f} before, {out['loadavg_after'][0]:.2f} after"
+        )
     return out
 
 
@@ -159,10 +194,14 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
         impl((sx, sy), sth + angles, world.segments, world.circles)
 
     parts = {
-        f"LRF ray caster ({p.beams} beams, {world.segments.shape[0]} segments, {world.circles.shape[0]} circles)":
-            (lambda pose: rays(lrf.ray_ranges, pose), lambda pose: rays(lrf_numba.ray_ranges, pose)),
-        "footprint clearance": (lambda pose: collision.clearance(world, pose, r.D, r.length),
-                                lambda pose: collision_numba.clearance(world, pose, r.D, r.length)),
+        f"LRF ray caster ({p.beams} beams, {world.segments.shape[0]} segments, {world.circles.shape[0]} circles)": (
+            lambda pose: rays(lrf.ray_ranges, pose),
+            lambda pose: rays(lrf_numba.ray_ranges, pose),
+        ),
+        "footprint clearance": (
+            lambda pose: collision.clearance(world, pose, r.D, r.length),
+            lambda pose: collision_numba.clearance(world, pose, r.D, r.length),
+        ),
     }
     out = {}
     for name, (readable, compiled) in parts.items():
@@ -174,17 +213,22 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
                 fn(pose)
                 times[kind].append((time.thread_time_ns() - c0) * 1e-3)
         med = {k: statistics.median(v) for k, v in times.items()}
-        out[name] = {"readable_us": med["readable"], "compiled_us": med["compiled"],
-                     "ratio": med["readable"] / med["compiled"] if med["compiled"] > 0 else float("inf"),
-                     "calls": calls}
+        out[name] = {
+            "readable_us": med["readable"],
+            "compiled_us": med["compiled"],
+            "ratio": med["readable"] / med["compiled"] if med["compiled"] > 0 else float("inf"),
+            "calls": calls,
+        }
     return out
 
 
 def _main(argv=None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m daemon.bench.virtual",
-                                 description="Virtual-time speed of the closed loop: readable vs compiled kernels.")
+    ap = argparse.ArgumentParser(
+        prog="python -m daemon.bench.virtual",
+        description="Virtual-time speed of the closed loop: readable vs compiled kernels.",
+    )
     ap.add_argument("--sim-s", type=float, default=30.0, help="virtual seconds per run")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--set", dest="overrides", action="append", default=[], help="config override a.b=value")

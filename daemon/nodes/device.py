@@ -40,8 +40,13 @@ class DeviceNode(Node):
         self.odom_in = self.subscribe("robot/odom", Odom)
         self.cmd_out = self.publisher("device/cmd_vel")
         self.state_out = self.publisher("device/state")
-        self.operator = SimulatedOperator(load_world(c.robot.world), c.operator, omega_max=c.robot.Omega_max,
-                                          half_width=c.robot.D, length=c.robot.length)
+        self.operator = SimulatedOperator(
+            load_world(c.robot.world),
+            c.operator,
+            omega_max=c.robot.Omega_max,
+            half_width=c.robot.D,
+            length=c.robot.length,
+        )
         self.follower = self.operator.follower
         self.x_des = (0.0, 0.0)
         self.f_target = (0.0, 0.0)  # latest assist force command
@@ -120,9 +125,20 @@ class DeviceNode(Node):
         self.seq += 1
         v, w = (out.v_cmd, out.omega_cmd) if math.isfinite(out.v_cmd + out.omega_cmd) else (0.0, 0.0)
         self.cmd_out.put(CmdVel(seq=self.seq, t=t_ns, v=v, omega=w).to_bytes())
-        self.state_out.put(DeviceState(seq=self.seq, t=t_ns, x1=out.x1, x2=out.x2, f_cmd_v=out.f_cmd1,
-                                       f_cmd_omega=out.f_cmd2, f_op_v=out.f_op_hat1, f_op_omega=out.f_op_hat2,
-                                       v_cmd=v, omega_cmd=w).to_bytes())
+        self.state_out.put(
+            DeviceState(
+                seq=self.seq,
+                t=t_ns,
+                x1=out.x1,
+                x2=out.x2,
+                f_cmd_v=out.f_cmd1,
+                f_cmd_omega=out.f_cmd2,
+                f_op_v=out.f_op_hat1,
+                f_op_omega=out.f_op_hat2,
+                v_cmd=v,
+                omega_cmd=w,
+            ).to_bytes()
+        )
 
     # ---- the simulated world across a restart ---------------------------------------------------
     def sim_state(self) -> dict:
@@ -147,24 +163,36 @@ class DeviceNode(Node):
         out = self.out
         fresh = self.force_in.age_s(now_ns) <= self.config.timeouts.force
         p50, p99 = self.scan_to_force.percentiles_ms()
-        d = {"assist": "fresh" if fresh else "stale", "force_scale": self.force_scale,
-             "scan_to_force_ms": {"p50": p50, "p99": p99, "count": self.scan_to_force.count},
-             "operator": {"intent": self.config.operator.intent, "laps": self.follower.laps,
-                          "route_progress_m": self.follower.progress, "backoffs": self.operator.backoffs}}
+        d = {
+            "assist": "fresh" if fresh else "stale",
+            "force_scale": self.force_scale,
+            "scan_to_force_ms": {"p50": p50, "p99": p99, "count": self.scan_to_force.count},
+            "operator": {
+                "intent": self.config.operator.intent,
+                "laps": self.follower.laps,
+                "route_progress_m": self.follower.progress,
+                "backoffs": self.operator.backoffs,
+            },
+        }
         if out is not None:
-            d.update({
-                "handle_m": [out.x1, out.x2],
-                "force_cmd_N": [out.f_cmd1, out.f_cmd2],
-                "force_target_N": list(self.f_target),
-                "operator_force_est_N": [out.f_op_hat1, out.f_op_hat2],
-                "hand_force_N": [out.f_hand1, out.f_hand2],
-                "v_cmd": json_float(out.v_cmd), "omega_cmd": json_float(out.omega_cmd),
-            })
+            d.update(
+                {
+                    "handle_m": [out.x1, out.x2],
+                    "force_cmd_N": [out.f_cmd1, out.f_cmd2],
+                    "force_target_N": list(self.f_target),
+                    "operator_force_est_N": [out.f_op_hat1, out.f_op_hat2],
+                    "hand_force_N": [out.f_hand1, out.f_hand2],
+                    "v_cmd": json_float(out.v_cmd),
+                    "omega_cmd": json_float(out.omega_cmd),
+                }
+            )
         return d
 
     def summary(self) -> str:
         out = self.out
         if out is None:
             return self.state
-        return (f"{self.state} v_cmd={out.v_cmd:+.2f} w_cmd={out.omega_cmd:+.2f} "
-                f"f=({out.f_cmd1:+.2f},{out.f_cmd2:+.2f})N assist={'ok' if self.force_scale > 0 else 'stale'}")
+        return (
+            f"{self.state} v_cmd={out.v_cmd:+.2f} w_cmd={out.omega_cmd:+.2f} "
+            f"f=({out.f_cmd1:+.2f},{out.f_cmd2:+.2f})N assist={'ok' if self.force_scale > 0 else 'stale'}"
+        )

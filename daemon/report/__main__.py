@@ -40,8 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     md = a.out / "summary.md"
     md.write_text(summary_markdown(rows, tests), encoding="utf-8")
     written.append(md)
-    written += figures.plot_experiment(rows, traces, world, tests, a.out, subject=a.subject,
-                                       reversal_eps=a.reversal_eps)
+    written += figures.plot_experiment(
+        rows, traces, world, tests, a.out, subject=a.subject, reversal_eps=a.reversal_eps
+    )
     if len({r.get("latency_ms") or 0.0 for r in rows}) > 1:
         written.append(figures.plot_sweep(rows, a.out / "sweep.png"))
     if a.per_run:

@@ -34,8 +34,20 @@ CASE_COLORS = {1: "tab:blue", 2: "tab:orange"}
 CASE_ALPHA = 0.22
 TTC_MAX_S = 14.0
 METHOD_COLORS = {"proposed": "tab:red", "conventional": "tab:blue", "none": "tab:gray"}
-_TRACE_COLORS = ("tab:blue", "tab:orange", "tab:cyan", "tab:brown", "tab:pink", "tab:olive",
-                 "tab:gray", "navy", "darkgoldenrod", "teal", "indigo", "salmon")
+_TRACE_COLORS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:cyan",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:gray",
+    "navy",
+    "darkgoldenrod",
+    "teal",
+    "indigo",
+    "salmon",
+)
 
 #: Files written by :func:`plot_run`.
 RUN_FILES = ("forces.png", "ttc.png", "velocities.png", "trajectory.png")
@@ -81,8 +93,10 @@ def _shade_cases(ax, trace: RunTrace) -> bool:
 
 
 def _case_handles() -> list:
-    return [Patch(color=CASE_COLORS[1], alpha=CASE_ALPHA + 0.1, label="Case 1"),
-            Patch(color=CASE_COLORS[2], alpha=CASE_ALPHA + 0.1, label="Case 2")]
+    return [
+        Patch(color=CASE_COLORS[1], alpha=CASE_ALPHA + 0.1, label="Case 1"),
+        Patch(color=CASE_COLORS[2], alpha=CASE_ALPHA + 0.1, label="Case 2"),
+    ]
 
 
 STARTUP_S = 1.0  # the device's start-up transient (force fade-in, observers settling)
@@ -95,8 +109,12 @@ def _legend(ax, shaded: bool, **kw) -> None:
         h += extra
         lab += [p.get_label() for p in extra]
     if h:
-        ax.legend(h, lab, fontsize=8, **{"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "ncol": len(h),
-                                         "frameon": False, **kw})  # above the axes, never over the data
+        ax.legend(
+            h,
+            lab,
+            fontsize=8,
+            **{"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "ncol": len(h), "frameon": False, **kw},
+        )  # above the axes, never over the data
 
 
 def _run_title(trace: RunTrace, what: str) -> str:
@@ -124,8 +142,10 @@ def plot_forces(trace: RunTrace, path: str | Path, *, show_hand: bool = False) -
     fig, (a1, a2) = _time_axes(trace, 2, 5.5)
     fig.suptitle(_run_title(trace, "Force response"), fontsize=10)
     sh = False
-    for ax, cmd, op, hand, name in ((a1, trace.f_cmd_v, trace.f_op_v, trace.f_hand_v, "v"),
-                                    (a2, trace.f_cmd_omega, trace.f_op_omega, trace.f_hand_omega, "ω")):
+    for ax, cmd, op, hand, name in (
+        (a1, trace.f_cmd_v, trace.f_op_v, trace.f_hand_v, "v"),
+        (a2, trace.f_cmd_omega, trace.f_op_omega, trace.f_hand_omega, "ω"),
+    ):
         sh = _shade_cases(ax, trace)
         ax.plot(trace.t, cmd, color="tab:red", lw=1.2, label=f"command $f_{name}^{{cmd}}$")
         ax.plot(trace.t, op, color="black", lw=0.9, ls="--", label=f"response $\\hat f_{name}^{{op}}$ (RFOB)")
@@ -165,11 +185,22 @@ def plot_ttc(trace: RunTrace, path: str | Path, *, ttc_max: float = TTC_MAX_S) -
     finite = np.where(beyond, np.nan, ttc)
     ax.plot(trace.t, finite, color="black", lw=1.0, label="$t_{ttc}^{res}$")
     top = np.where(beyond, ttc_max * 0.97, np.nan)
-    ax.plot(trace.t, top, color="0.45", lw=3.0, solid_capstyle="butt",
-            label=f"∞ or > {ttc_max:g} s (no collision predicted)")
+    ax.plot(
+        trace.t,
+        top,
+        color="0.45",
+        lw=3.0,
+        solid_capstyle="butt",
+        label=f"∞ or > {ttc_max:g} s (no collision predicted)",
+    )
     if trace.meta.get("T_th") is not None:
-        ax.axhline(float(trace.meta["T_th"]), color="tab:red", ls="--", lw=1.0,
-                   label=f"$T_{{th}}$ = {float(trace.meta['T_th']):g} s")
+        ax.axhline(
+            float(trace.meta["T_th"]),
+            color="tab:red",
+            ls="--",
+            lw=1.0,
+            label=f"$T_{{th}}$ = {float(trace.meta['T_th']):g} s",
+        )
     ax.set_ylim(0.0, ttc_max)
     ax.set_ylabel("TTC [s]")
     _legend(ax, sh)
@@ -187,8 +218,7 @@ def plot_velocities(trace: RunTrace, path: str | Path, *, reversal_eps: float = 
     a1.plot(trace.t, trace.v, color="black", lw=0.9, ls="--", label="response $v^{res}$")
     ri = reversal_indices(trace.v_cmd, reversal_eps)
     if ri.size:
-        a1.plot(trace.t[ri], trace.v_cmd[ri], "o", ms=8, mfc="none", mec="black",
-                label="reversal ($v^{cmd}$ < 0)")
+        a1.plot(trace.t[ri], trace.v_cmd[ri], "o", ms=8, mfc="none", mec="black", label="reversal ($v^{cmd}$ < 0)")
     a2.plot(trace.t, trace.omega_cmd, color="tab:red", lw=1.1, label="command $\\omega^{cmd}$")
     a2.plot(trace.t, trace.omega, color="black", lw=0.9, ls="--", label="response $\\omega^{res}$")
     for ax in (a1, a2):
@@ -204,6 +234,7 @@ def _resolve_world(world):
     if world is None or hasattr(world, "segments"):
         return world
     from robot_sim.world import load_world
+
     return load_world(world)
 
 
@@ -215,6 +246,7 @@ def draw_world(ax, world) -> None:
     if segs.size:
         ax.add_collection(LineCollection(segs.reshape(-1, 2, 2), colors="black", lw=1.4, zorder=2))
     from robot_sim.world import box_segments
+
     for cx, cy, sx, sy, yaw in np.asarray(getattr(world, "boxes", np.zeros((0, 5)))).reshape(-1, 5):
         corners = box_segments(cx, cy, sx, sy, yaw)[:, :2]
         ax.add_patch(Polygon(corners, closed=True, fc="0.75", ec="black", lw=1.0, zorder=1))
@@ -226,9 +258,15 @@ def draw_world(ax, world) -> None:
     ax.plot(fl[:, 0], fl[:, 1], color="tab:purple", lw=3, zorder=3, label="finish line")
 
 
-def plot_trajectories(traces: Sequence[RunTrace] | RunTrace, world, path: str | Path, *,
-                      title: str | None = None, labels: Sequence[str] | None = None,
-                      reversal_eps: float = 0.01) -> Path:
+def plot_trajectories(
+    traces: Sequence[RunTrace] | RunTrace,
+    world,
+    path: str | Path,
+    *,
+    title: str | None = None,
+    labels: Sequence[str] | None = None,
+    reversal_eps: float = 0.01,
+) -> Path:
     """Fig. 11: trajectories (x, y) of several runs over the map.
 
     ``world`` is a :class:`robot_sim.world.World`, a name/path for ``load_world``, or None (no
@@ -249,22 +287,49 @@ def plot_trajectories(traces: Sequence[RunTrace] | RunTrace, world, path: str | 
     rev_done = col_done = False
     xs, ys = [], []
     for i, tr in enumerate(traces):
-        lab = labels[i] if labels is not None else (
-            tr.method + (f" ({tr.meta['latency_ms']:g} ms)" if tr.meta.get("latency_ms") is not None else "")
-            if one_subject else f"subject {tr.subject}" if one_method else tr.label)
-        color = _method_color(tr.method, i) if one_subject and len(traces) <= 3 else \
-            _TRACE_COLORS[i % len(_TRACE_COLORS)]
+        lab = (
+            labels[i]
+            if labels is not None
+            else (
+                tr.method + (f" ({tr.meta['latency_ms']:g} ms)" if tr.meta.get("latency_ms") is not None else "")
+                if one_subject
+                else f"subject {tr.subject}"
+                if one_method
+                else tr.label
+            )
+        )
+        color = (
+            _method_color(tr.method, i) if one_subject and len(traces) <= 3 else _TRACE_COLORS[i % len(_TRACE_COLORS)]
+        )
         ax.plot(tr.x, tr.y, color=color, lw=1.3, zorder=4, label=lab)
-        xs.append(np.asarray(tr.x)); ys.append(np.asarray(tr.y))
+        xs.append(np.asarray(tr.x))
+        ys.append(np.asarray(tr.y))
         ri = reversal_indices(tr.v_cmd, reversal_eps)
         if ri.size:
-            ax.plot(tr.x[ri], tr.y[ri], "o", ms=11, mfc="none", mec="black", mew=1.6, zorder=6,
-                    label=None if rev_done else "reversal ($v^{cmd}$ < 0)")
+            ax.plot(
+                tr.x[ri],
+                tr.y[ri],
+                "o",
+                ms=11,
+                mfc="none",
+                mec="black",
+                mew=1.6,
+                zorder=6,
+                label=None if rev_done else "reversal ($v^{cmd}$ < 0)",
+            )
             rev_done = True
         ci = rising_edges(tr.collided)
         if ci.size:
-            ax.plot(tr.x[ci], tr.y[ci], "x", ms=10, mew=2.2, color="crimson", zorder=7,
-                    label=None if col_done else "collision onset")
+            ax.plot(
+                tr.x[ci],
+                tr.y[ci],
+                "x",
+                ms=10,
+                mew=2.2,
+                color="crimson",
+                zorder=7,
+                label=None if col_done else "collision onset",
+            )
             col_done = True
     lo = [np.nanmin(a) for a in xs if a.size], [np.nanmin(a) for a in ys if a.size]
     hi = [np.nanmax(a) for a in xs if a.size], [np.nanmax(a) for a in ys if a.size]
@@ -296,8 +361,14 @@ def plot_trajectories(traces: Sequence[RunTrace] | RunTrace, world, path: str | 
     h, lab = ax.get_legend_handles_labels()
     rank = {"start line": 3, "finish line": 4, "reversal ($v^{cmd}$ < 0)": 1, "collision onset": 2}
     order = sorted(range(len(lab)), key=lambda i: (rank.get(lab[i], 0), i))
-    ax.legend([h[i] for i in order], [lab[i] for i in order], loc="upper left",
-              bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
+    ax.legend(
+        [h[i] for i in order],
+        [lab[i] for i in order],
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        borderaxespad=0.0,
+        fontsize=8,
+    )
     return _save(fig, path)
 
 
@@ -311,10 +382,12 @@ def plot_run(trace: RunTrace, world, out_dir: str | Path, *, reversal_eps: float
             world = _resolve_world(trace.meta.get("world"))
         except (FileNotFoundError, ValueError, TypeError):
             world = None
-    return [plot_forces(trace, out / RUN_FILES[0]),
-            plot_ttc(trace, out / RUN_FILES[1]),
-            plot_velocities(trace, out / RUN_FILES[2], reversal_eps=reversal_eps),
-            plot_trajectories([trace], world, out / RUN_FILES[3], reversal_eps=reversal_eps)]
+    return [
+        plot_forces(trace, out / RUN_FILES[0]),
+        plot_ttc(trace, out / RUN_FILES[1]),
+        plot_velocities(trace, out / RUN_FILES[2], reversal_eps=reversal_eps),
+        plot_trajectories([trace], world, out / RUN_FILES[3], reversal_eps=reversal_eps),
+    ]
 
 
 # -- experiment --------------------------------------------------------------------------------
@@ -331,10 +404,19 @@ def test_ran(res: Mapping) -> bool:
     return res["n"] >= 2 and any(d != 0 for d in res["diffs"])
 
 
-def plot_per_subject(rows: Sequence[Mapping], metric: str, path: str | Path, ylabel: str | None = None,
-                     *, tests: Mapping[str, Mapping] | None = None, methods: Sequence[str] | None = None,
-                     a: str = "proposed", b: str = "conventional", title: str | None = None,
-                     exclude_subjects: Iterable[str] = ()) -> Path:
+def plot_per_subject(
+    rows: Sequence[Mapping],
+    metric: str,
+    path: str | Path,
+    ylabel: str | None = None,
+    *,
+    tests: Mapping[str, Mapping] | None = None,
+    methods: Sequence[str] | None = None,
+    a: str = "proposed",
+    b: str = "conventional",
+    title: str | None = None,
+    exclude_subjects: Iterable[str] = (),
+) -> Path:
     """Fig. 12/13: bars per subject (one per method; repeated runs averaged; a missing value —
     e.g. an unfinished run's time — is marked "n/a"), and mean ± sd (over subjects) per method
     on the right.  A bracket between methods ``a`` and ``b`` carries "*" when
@@ -361,24 +443,33 @@ def plot_per_subject(rows: Sequence[Mapping], metric: str, path: str | Path, yla
         hs = np.array([vals[m].get(s, math.nan) for s in subjects], dtype=float)
         pos = x - 0.4 + width * (j + 0.5)
         ok = np.isfinite(hs)
-        ax.bar(pos[ok], hs[ok], width=width * 0.95, color=_method_color(m, j), label=m,
-               edgecolor="black", lw=0.5)
+        ax.bar(pos[ok], hs[ok], width=width * 0.95, color=_method_color(m, j), label=m, edgecolor="black", lw=0.5)
         for p_, s in zip(pos[~ok], np.array(subjects)[~ok]):
             if s in vals[m]:
-                ax.annotate("n/a", xy=(p_, 0), xytext=(0, 3), textcoords="offset points",
-                            rotation=90, ha="center", va="bottom", fontsize=8, color="0.3")
+                ax.annotate(
+                    "n/a",
+                    xy=(p_, 0),
+                    xytext=(0, 3),
+                    textcoords="offset points",
+                    rotation=90,
+                    ha="center",
+                    va="bottom",
+                    fontsize=8,
+                    color="0.3",
+                )
     ax.set_xticks(x, subjects)
     ax.set_xlabel("Subject")
     ax.set_ylabel(ylabel)
-    ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(methods), frameon=False)  # above the data
+    ax.legend(
+        fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=len(methods), frameon=False
+    )  # above the data
     ax.grid(True, axis="y", lw=0.4, alpha=0.5)
 
     top = 0.0
     for j, m in enumerate(methods):
         mu, sd, n = _mean_sd(vals[m].values())
         if n:
-            axm.bar(j, mu, yerr=sd, capsize=5, width=0.6, color=_method_color(m, j),
-                    edgecolor="black", lw=0.5)
+            axm.bar(j, mu, yerr=sd, capsize=5, width=0.6, color=_method_color(m, j), edgecolor="black", lw=0.5)
             top = max(top, mu + sd)
     for v in vals.values():
         f = [u for u in v.values() if math.isfinite(u)]
@@ -395,10 +486,10 @@ def plot_per_subject(rows: Sequence[Mapping], metric: str, path: str | Path, yla
         txt = ("*" if res["significant"] else "n.s.") + (f"\np = {p:.3g}" if math.isfinite(p) else "")
         axm.text((i + jj) / 2, h, txt, ha="center", va="bottom", fontsize=9 if res["significant"] else 7)
         ax.set_ylim(top=h * 1.3 if h > 0 else 1.0)
-    ax.set_ylim(bottom=0.0 if all(u >= 0 for v in vals.values() for u in v.values()
-                                  if math.isfinite(u)) else None)
-    fig.suptitle(title or f"{METRIC_LABELS.get(metric, metric)} per subject "
-                 f"({a} vs {b}: Wilcoxon, n = {res['n']})", fontsize=10)
+    ax.set_ylim(bottom=0.0 if all(u >= 0 for v in vals.values() for u in v.values() if math.isfinite(u)) else None)
+    fig.suptitle(
+        title or f"{METRIC_LABELS.get(metric, metric)} per subject ({a} vs {b}: Wilcoxon, n = {res['n']})", fontsize=10
+    )
     return _save(fig, path)
 
 
@@ -408,9 +499,18 @@ def _pick(traces: Sequence[RunTrace], subject: str, method: str) -> RunTrace | N
     return c[0] if c else None
 
 
-def plot_experiment(rows: Sequence[Mapping] | None, traces: Sequence[RunTrace], world, tests,
-                    out_dir: str | Path, *, subject: str = "B", a: str = "proposed",
-                    b: str = "conventional", reversal_eps: float = 0.01) -> list[Path]:
+def plot_experiment(
+    rows: Sequence[Mapping] | None,
+    traces: Sequence[RunTrace],
+    world,
+    tests,
+    out_dir: str | Path,
+    *,
+    subject: str = "B",
+    a: str = "proposed",
+    b: str = "conventional",
+    reversal_eps: float = 0.01,
+) -> list[Path]:
     """The Fig. 9–13 set of an experiment in ``out_dir``; returns the files written.
 
     The example subject is ``subject`` (default B, as in the paper) if it has traces for both
@@ -447,26 +547,55 @@ def plot_experiment(rows: Sequence[Mapping] | None, traces: Sequence[RunTrace], 
     for tag, m in (("fig11a", b), ("fig11b", a)):
         sel = [t for t in (_pick(traces, s, m) for s in subjects) if t is not None]
         if sel:
-            written.append(plot_trajectories(sel, world, out / f"{tag}_{m}_trajectories.png",
-                                             title=f"Trajectories — {m} method, all subjects",
-                                             reversal_eps=reversal_eps))
+            written.append(
+                plot_trajectories(
+                    sel,
+                    world,
+                    out / f"{tag}_{m}_trajectories.png",
+                    title=f"Trajectories — {m} method, all subjects",
+                    reversal_eps=reversal_eps,
+                )
+            )
     methods = method_order(tr.method for tr in traces if tr.subject == subj)
     sel = [t for t in (_pick(traces, subj, m) for m in methods) if t is not None]
     if sel:
-        written.append(plot_trajectories(sel, world, out / f"fig11c_subject{subj}_trajectories.png",
-                                         reversal_eps=reversal_eps))
+        written.append(
+            plot_trajectories(sel, world, out / f"fig11c_subject{subj}_trajectories.png", reversal_eps=reversal_eps)
+        )
     if rows:
-        written.append(plot_per_subject(rows, "reversals_cmd", out / "fig12_reversals_per_subject.png",
-                                        "Number of times $v^{cmd}$ < 0 [-]", tests=tests, a=a, b=b,
-                                        title="Number of times the translational velocity fell below 0 m/s"))
-        written.append(plot_per_subject(rows, "time_s", out / "fig13_time_per_subject.png",
-                                        "Time from start to finish [s]", tests=tests, a=a, b=b,
-                                        title="Time from start to finish"))
+        written.append(
+            plot_per_subject(
+                rows,
+                "reversals_cmd",
+                out / "fig12_reversals_per_subject.png",
+                "Number of times $v^{cmd}$ < 0 [-]",
+                tests=tests,
+                a=a,
+                b=b,
+                title="Number of times the translational velocity fell below 0 m/s",
+            )
+        )
+        written.append(
+            plot_per_subject(
+                rows,
+                "time_s",
+                out / "fig13_time_per_subject.png",
+                "Time from start to finish [s]",
+                tests=tests,
+                a=a,
+                b=b,
+                title="Time from start to finish",
+            )
+        )
     return written
 
 
-SWEEP_PANELS = (("collisions", "Collisions [-]"), ("reversals_cmd", "Reversals of $v^{cmd}$ [-]"),
-                ("time_s", "Time start→finish [s]"), ("peak", "Peak |force command| [N]"))
+SWEEP_PANELS = (
+    ("collisions", "Collisions [-]"),
+    ("reversals_cmd", "Reversals of $v^{cmd}$ [-]"),
+    ("time_s", "Time start→finish [s]"),
+    ("peak", "Peak |force command| [N]"),
+)
 
 
 def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequence[str] | None = None) -> Path:
@@ -491,27 +620,36 @@ def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequen
             sub = [r for r in rows if lat(r) == L]
             v = per_subject_values(sub, metric, m)
             a_, s_, n = _mean_sd(v.values())
-            mu.append(a_); sd.append(s_ if n else math.nan)
+            mu.append(a_)
+            sd.append(s_ if n else math.nan)
         return np.array(mu), np.array(sd)
 
     for ax, (metric, ylabel) in zip(axs, SWEEP_PANELS):
         drawn = False
         for j, m in enumerate(methods):
             c = _method_color(m, j)
-            series = ((("peak_abs_f_v", "-"), ("peak_abs_f_omega", "--")) if metric == "peak"
-                      else ((metric, "-"),))
+            series = (("peak_abs_f_v", "-"), ("peak_abs_f_omega", "--")) if metric == "peak" else ((metric, "-"),)
             for met, ls in series:
                 mu, sd = curve(m, met)
                 drawn |= bool(np.isfinite(mu).any())
                 ax.errorbar(lats, mu, yerr=sd, color=c, ls=ls, marker="o", ms=4, capsize=3)
-        handles = [Line2D([], [], color=_method_color(m, j), marker="o", ms=4, label=m)
-                   for j, m in enumerate(methods)]
+        handles = [Line2D([], [], color=_method_color(m, j), marker="o", ms=4, label=m) for j, m in enumerate(methods)]
         if metric == "peak":
-            handles += [Line2D([], [], color="black", ls="-", label="$|f_v^{cmd}|$"),
-                        Line2D([], [], color="black", ls="--", label="$|f_\\omega^{cmd}|$")]
+            handles += [
+                Line2D([], [], color="black", ls="-", label="$|f_v^{cmd}|$"),
+                Line2D([], [], color="black", ls="--", label="$|f_\\omega^{cmd}|$"),
+            ]
         if not drawn:
-            ax.text(0.5, 0.5, "no data (e.g. no finished runs)", transform=ax.transAxes,
-                    ha="center", va="center", fontsize=9, color="0.4")
+            ax.text(
+                0.5,
+                0.5,
+                "no data (e.g. no finished runs)",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                fontsize=9,
+                color="0.4",
+            )
         ax.set_ylabel(ylabel)
         ax.grid(True, lw=0.4, alpha=0.5)
         ax.legend(handles=handles, fontsize=7)

@@ -55,30 +55,62 @@ from .trace import RunTrace
 
 META_KEYS: tuple[str, ...] = ("subject", "method", "world", "T_th", "seed", "latency_ms")
 METRIC_KEYS: tuple[str, ...] = (
-    "completed", "t_start_s", "t_finish_s", "time_s",
-    "reversals_cmd", "reversals_res",
-    "collisions", "collision_events", "contact_s",
-    "min_clearance_m", "min_ttc_s",
-    "case1_s", "case2_s",
-    "mean_abs_f_v", "peak_abs_f_v", "mean_abs_f_omega", "peak_abs_f_omega",
-    "effort_Ns", "path_m", "path_xy_m",
-    "time_censored_s", "against_assist_Ns", "pullbacks", "stuck_pullbacks", "reversals_other",
-    "n_samples", "duration_s",
+    "completed",
+    "t_start_s",
+    "t_finish_s",
+    "time_s",
+    "reversals_cmd",
+    "reversals_res",
+    "collisions",
+    "collision_events",
+    "contact_s",
+    "min_clearance_m",
+    "min_ttc_s",
+    "case1_s",
+    "case2_s",
+    "mean_abs_f_v",
+    "peak_abs_f_v",
+    "mean_abs_f_omega",
+    "peak_abs_f_omega",
+    "effort_Ns",
+    "path_m",
+    "path_xy_m",
+    "time_censored_s",
+    "against_assist_Ns",
+    "pullbacks",
+    "stuck_pullbacks",
+    "reversals_other",
+    "n_samples",
+    "duration_s",
 )
 #: Human-readable names with units (tables, axis labels).
 METRIC_LABELS: dict[str, str] = {
-    "completed": "completed", "t_start_s": "start-line time [s]", "t_finish_s": "finish-line time [s]",
+    "completed": "completed",
+    "t_start_s": "start-line time [s]",
+    "t_finish_s": "finish-line time [s]",
     "time_s": "time start→finish [s]",
-    "reversals_cmd": "reversals of v_cmd [-]", "reversals_res": "reversals of v [-]",
-    "collisions": "collisions [-]", "collision_events": "collision events [-]",
-    "contact_s": "time in contact [s]", "min_clearance_m": "min clearance [m]",
-    "min_ttc_s": "min TTC [s]", "case1_s": "time in Case 1 [s]", "case2_s": "time in Case 2 [s]",
-    "mean_abs_f_v": "mean |f_v cmd| [N]", "peak_abs_f_v": "peak |f_v cmd| [N]",
-    "mean_abs_f_omega": "mean |f_ω cmd| [N]", "peak_abs_f_omega": "peak |f_ω cmd| [N]",
-    "effort_Ns": "hand effort [N·s]", "path_m": "path ∫|v|dt [m]", "path_xy_m": "path (x, y) [m]",
-    "n_samples": "samples [-]", "duration_s": "duration [s]",
-    "time_censored_s": "time, unfinished = limit [s]", "against_assist_Ns": "force against the assist [N·s]",
-    "pullbacks": "pull-backs [-]", "stuck_pullbacks": "stuck pull-backs [-]",
+    "reversals_cmd": "reversals of v_cmd [-]",
+    "reversals_res": "reversals of v [-]",
+    "collisions": "collisions [-]",
+    "collision_events": "collision events [-]",
+    "contact_s": "time in contact [s]",
+    "min_clearance_m": "min clearance [m]",
+    "min_ttc_s": "min TTC [s]",
+    "case1_s": "time in Case 1 [s]",
+    "case2_s": "time in Case 2 [s]",
+    "mean_abs_f_v": "mean |f_v cmd| [N]",
+    "peak_abs_f_v": "peak |f_v cmd| [N]",
+    "mean_abs_f_omega": "mean |f_ω cmd| [N]",
+    "peak_abs_f_omega": "peak |f_ω cmd| [N]",
+    "effort_Ns": "hand effort [N·s]",
+    "path_m": "path ∫|v|dt [m]",
+    "path_xy_m": "path (x, y) [m]",
+    "n_samples": "samples [-]",
+    "duration_s": "duration [s]",
+    "time_censored_s": "time, unfinished = limit [s]",
+    "against_assist_Ns": "force against the assist [N·s]",
+    "pullbacks": "pull-backs [-]",
+    "stuck_pullbacks": "stuck pull-backs [-]",
     "reversals_other": "other reversals of v_cmd [-]",
 }
 #: Metrics for which a larger value is better (all others: smaller is better).
@@ -109,7 +141,7 @@ def reversal_indices(v: np.ndarray, eps: float = 0.01) -> np.ndarray:
     idx = np.flatnonzero(low | high)
     if idx.size == 0:
         return idx
-    lab = low[idx]                                 # True: a "low" sample, False: a "high" one
+    lab = low[idx]  # True: a "low" sample, False: a "high" one
     prev_low = np.concatenate([[False], lab[:-1]])  # the armed state starts True
     return idx[lab & ~prev_low]
 
@@ -156,37 +188,41 @@ def run_metrics(trace: RunTrace, *, reversal_eps: float = 0.01) -> dict:
         if k not in out and (val is None or isinstance(val, (str, int, float, bool, np.generic))):
             out[k] = val.item() if isinstance(val, np.generic) else val
 
-    out.update({
-        "completed": bool(completed),
-        "t_start_s": float(t_start),
-        "t_finish_s": float(t_finish),
-        "time_s": float(t_finish - t_start) if completed else math.nan,
-        "reversals_cmd": int(reversal_indices(trace.v_cmd, reversal_eps).size),
-        "reversals_res": int(reversal_indices(trace.v, reversal_eps).size),
-        "collisions": int(rising_edges(trace.collided).size),
-        "collision_events": len(trace.events_of("collision")),
-        "contact_s": float(np.sum(w * trace.collided)),
-        "min_clearance_m": _nanmin(trace.clearance),
-        "min_ttc_s": _nanmin(trace.ttc),
-        "case1_s": float(np.sum(w * (trace.case == 1))),
-        "case2_s": float(np.sum(w * (trace.case == 2))),
-        "mean_abs_f_v": int_fv / duration if duration > 0 else math.nan,
-        "peak_abs_f_v": float(abs_fv.max()) if abs_fv.size else math.nan,
-        "mean_abs_f_omega": int_fw / duration if duration > 0 else math.nan,
-        "peak_abs_f_omega": float(abs_fw.max()) if abs_fw.size else math.nan,
-        "effort_Ns": float(np.sum(w * (np.abs(trace.f_hand_v) + np.abs(trace.f_hand_omega)))),
-        "path_m": float(np.sum(w * np.abs(trace.v))),
-        "path_xy_m": float(np.sum(np.hypot(np.diff(trace.x), np.diff(trace.y)))),
-        "time_censored_s": float(t_finish - t_start) if completed else _censored(trace, t_start),
-        "against_assist_Ns": float(np.sum(w * (_against(trace.f_hand_v, trace.f_cmd_v)
-                                               + _against(trace.f_hand_omega, trace.f_cmd_omega)))),
-        "pullbacks": _last(trace.extra.get("pullbacks")),
-        "stuck_pullbacks": _last(trace.extra.get("stuck_pullbacks")),
-        "n_samples": int(t.size),
-        "duration_s": duration,
-    })
-    out["reversals_other"] = (max(0.0, out["reversals_cmd"] - out["pullbacks"])
-                              if math.isfinite(out["pullbacks"]) else math.nan)
+    out.update(
+        {
+            "completed": bool(completed),
+            "t_start_s": float(t_start),
+            "t_finish_s": float(t_finish),
+            "time_s": float(t_finish - t_start) if completed else math.nan,
+            "reversals_cmd": int(reversal_indices(trace.v_cmd, reversal_eps).size),
+            "reversals_res": int(reversal_indices(trace.v, reversal_eps).size),
+            "collisions": int(rising_edges(trace.collided).size),
+            "collision_events": len(trace.events_of("collision")),
+            "contact_s": float(np.sum(w * trace.collided)),
+            "min_clearance_m": _nanmin(trace.clearance),
+            "min_ttc_s": _nanmin(trace.ttc),
+            "case1_s": float(np.sum(w * (trace.case == 1))),
+            "case2_s": float(np.sum(w * (trace.case == 2))),
+            "mean_abs_f_v": int_fv / duration if duration > 0 else math.nan,
+            "peak_abs_f_v": float(abs_fv.max()) if abs_fv.size else math.nan,
+            "mean_abs_f_omega": int_fw / duration if duration > 0 else math.nan,
+            "peak_abs_f_omega": float(abs_fw.max()) if abs_fw.size else math.nan,
+            "effort_Ns": float(np.sum(w * (np.abs(trace.f_hand_v) + np.abs(trace.f_hand_omega)))),
+            "path_m": float(np.sum(w * np.abs(trace.v))),
+            "path_xy_m": float(np.sum(np.hypot(np.diff(trace.x), np.diff(trace.y)))),
+            "time_censored_s": float(t_finish - t_start) if completed else _censored(trace, t_start),
+            "against_assist_Ns": float(
+                np.sum(w * (_against(trace.f_hand_v, trace.f_cmd_v) + _against(trace.f_hand_omega, trace.f_cmd_omega)))
+            ),
+            "pullbacks": _last(trace.extra.get("pullbacks")),
+            "stuck_pullbacks": _last(trace.extra.get("stuck_pullbacks")),
+            "n_samples": int(t.size),
+            "duration_s": duration,
+        }
+    )
+    out["reversals_other"] = (
+        max(0.0, out["reversals_cmd"] - out["pullbacks"]) if math.isfinite(out["pullbacks"]) else math.nan
+    )
     return out
 
 

@@ -68,8 +68,10 @@ def power_note(n: int, alpha: float = 0.05, power: float = 0.8) -> str:
     if n < 2:
         return f"n = {n}: no test"
     dz = (_st.norm.ppf(1 - alpha / 2) + _st.norm.ppf(power)) / math.sqrt(n)
-    return (f"with n = {n} paired subjects a two-sided test at alpha = {alpha:g} has {power:.0%} power "
-            f"only for standardised effects |dz| >= {dz:.2f}")
+    return (
+        f"with n = {n} paired subjects a two-sided test at alpha = {alpha:g} has {power:.0%} power "
+        f"only for standardised effects |dz| >= {dz:.2f}"
+    )
 
 
 def _value(v) -> float:
@@ -81,8 +83,9 @@ def _value(v) -> float:
         return math.nan
 
 
-def per_subject_values(rows: Iterable[Mapping], metric: str, method: str,
-                       exclude_subjects: Iterable[str] = ()) -> dict[str, float]:
+def per_subject_values(
+    rows: Iterable[Mapping], metric: str, method: str, exclude_subjects: Iterable[str] = ()
+) -> dict[str, float]:
     """``{subject: mean of the finite values of metric}`` for one method (NaN if none finite)."""
     excl = set(map(str, exclude_subjects))
     acc: dict[str, list[float]] = {}
@@ -112,8 +115,15 @@ def _call(fn, *args):
     return float(res.statistic), float(res.pvalue), msgs
 
 
-def paired_test(a_vals: Mapping[str, float], b_vals: Mapping[str, float], *, metric: str = "",
-                a: str = "proposed", b: str = "conventional", alpha: float = 0.05) -> dict:
+def paired_test(
+    a_vals: Mapping[str, float],
+    b_vals: Mapping[str, float],
+    *,
+    metric: str = "",
+    a: str = "proposed",
+    b: str = "conventional",
+    alpha: float = 0.05,
+) -> dict:
     """The paired comparison of one metric given ``{subject: value}`` for each method."""
     both = sorted(set(a_vals) & set(b_vals))
     subjects = [s for s in both if math.isfinite(a_vals[s]) and math.isfinite(b_vals[s])]
@@ -146,18 +156,35 @@ def paired_test(a_vals: Mapping[str, float], b_vals: Mapping[str, float], *, met
     ci = bootstrap_ci(d)
     lt, eq, gt = int(np.sum(d < 0)), int(np.sum(d == 0)), int(np.sum(d > 0))
     return {
-        "metric": metric, "a": a, "b": b, "n": n,
-        "subjects": subjects, "dropped": dropped,
-        "a_values": xa.tolist(), "b_values": xb.tolist(), "diffs": d.tolist(),
-        "mean_a": mean_a, "sd_a": sd_a, "mean_b": mean_b, "sd_b": sd_b,
-        "mean_diff": mean_d, "sd_diff": sd_d,
-        "a_lt_b": lt, "a_eq_b": eq, "a_gt_b": gt,
+        "metric": metric,
+        "a": a,
+        "b": b,
+        "n": n,
+        "subjects": subjects,
+        "dropped": dropped,
+        "a_values": xa.tolist(),
+        "b_values": xb.tolist(),
+        "diffs": d.tolist(),
+        "mean_a": mean_a,
+        "sd_a": sd_a,
+        "mean_b": mean_b,
+        "sd_b": sd_b,
+        "mean_diff": mean_d,
+        "sd_diff": sd_d,
+        "a_lt_b": lt,
+        "a_eq_b": eq,
+        "a_gt_b": gt,
         "higher_is_better": higher,
-        "a_better": gt if higher else lt, "a_worse": lt if higher else gt,
-        "wilcoxon_stat": w_stat, "wilcoxon_p": w_p,
-        "ttest_stat": t_stat, "ttest_p": t_p,
-        "p": w_p, "alpha": alpha,
-        "ci_low": ci[0], "ci_high": ci[1],
+        "a_better": gt if higher else lt,
+        "a_worse": lt if higher else gt,
+        "wilcoxon_stat": w_stat,
+        "wilcoxon_p": w_p,
+        "ttest_stat": t_stat,
+        "ttest_p": t_p,
+        "p": w_p,
+        "alpha": alpha,
+        "ci_low": ci[0],
+        "ci_high": ci[1],
         "dz": mean_d / sd_d if n >= 2 and sd_d > 0 else math.nan,
         "rank_biserial": rank_biserial(d),
         "significant": bool(math.isfinite(w_p) and w_p < alpha),
@@ -165,15 +192,21 @@ def paired_test(a_vals: Mapping[str, float], b_vals: Mapping[str, float], *, met
     }
 
 
-def paired_tests(rows: Iterable[Mapping], metric_names: Iterable[str], a: str = "proposed",
-                 b: str = "conventional", *, alpha: float = 0.05,
-                 exclude_subjects: Iterable[str] = ()) -> dict[str, dict]:
+def paired_tests(
+    rows: Iterable[Mapping],
+    metric_names: Iterable[str],
+    a: str = "proposed",
+    b: str = "conventional",
+    *,
+    alpha: float = 0.05,
+    exclude_subjects: Iterable[str] = (),
+) -> dict[str, dict]:
     """``{metric: paired_test(...)}`` for each metric (see the module doc for the rules)."""
     rows = list(rows)
     excl = tuple(exclude_subjects)
     out = {}
     for m in metric_names:
-        out[m] = paired_test(per_subject_values(rows, m, a, excl),
-                             per_subject_values(rows, m, b, excl),
-                             metric=m, a=a, b=b, alpha=alpha)
+        out[m] = paired_test(
+            per_subject_values(rows, m, a, excl), per_subject_values(rows, m, b, excl), metric=m, a=a, b=b, alpha=alpha
+        )
     return out

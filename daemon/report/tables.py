@@ -22,17 +22,45 @@ from .trace import METHODS
 
 #: Columns of the per-subject table.
 SUBJECT_TABLE_METRICS: tuple[str, ...] = (
-    "completed", "time_s", "reversals_cmd", "reversals_res", "collisions",
-    "peak_abs_f_v", "peak_abs_f_omega")
+    "completed",
+    "time_s",
+    "reversals_cmd",
+    "reversals_res",
+    "collisions",
+    "peak_abs_f_v",
+    "peak_abs_f_omega",
+)
 #: Rows of the per-method table.
 METHOD_TABLE_METRICS: tuple[str, ...] = (
-    "completed", "time_s", "reversals_cmd", "reversals_res", "collisions", "contact_s",
-    "min_clearance_m", "case1_s", "case2_s", "mean_abs_f_v", "peak_abs_f_v",
-    "mean_abs_f_omega", "peak_abs_f_omega", "effort_Ns", "path_m")
+    "completed",
+    "time_s",
+    "reversals_cmd",
+    "reversals_res",
+    "collisions",
+    "contact_s",
+    "min_clearance_m",
+    "case1_s",
+    "case2_s",
+    "mean_abs_f_v",
+    "peak_abs_f_v",
+    "mean_abs_f_omega",
+    "peak_abs_f_omega",
+    "effort_Ns",
+    "path_m",
+)
 #: Metrics tested by default (when ``summary_markdown`` gets ``tests=None``).
 DEFAULT_TEST_METRICS: tuple[str, ...] = (
-    "reversals_cmd", "reversals_res", "time_s", "collisions", "contact_s",
-    "peak_abs_f_v", "peak_abs_f_omega", "mean_abs_f_v", "mean_abs_f_omega", "effort_Ns")
+    "reversals_cmd",
+    "reversals_res",
+    "time_s",
+    "collisions",
+    "contact_s",
+    "peak_abs_f_v",
+    "peak_abs_f_omega",
+    "mean_abs_f_v",
+    "mean_abs_f_omega",
+    "effort_Ns",
+)
 
 
 def method_order(methods: Iterable[str]) -> list[str]:
@@ -58,8 +86,7 @@ def metrics_csv(rows: Sequence[Mapping], path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     keys = set().union(*(r.keys() for r in rows)) if rows else set()
-    cols = [k for k in (*META_KEYS, *METRIC_KEYS) if k in keys] + sorted(
-        keys - set(META_KEYS) - set(METRIC_KEYS))
+    cols = [k for k in (*META_KEYS, *METRIC_KEYS) if k in keys] + sorted(keys - set(META_KEYS) - set(METRIC_KEYS))
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -82,8 +109,7 @@ def fmt(v, metric: str = "") -> str:
         return "–"
     if math.isinf(f):
         return "∞" if f > 0 else "−∞"
-    if metric in ("reversals_cmd", "reversals_res", "collisions", "collision_events",
-                  "n_samples") and f == int(f):
+    if metric in ("reversals_cmd", "reversals_res", "collisions", "collision_events", "n_samples") and f == int(f):
         return str(int(f))
     if abs(f) >= 100:
         return f"{f:.1f}"
@@ -140,16 +166,17 @@ def per_subject_table(rows: Sequence[Mapping], metrics: Sequence[str] = SUBJECT_
     """Subject × method rows (sorted by subject, then method); a Seed column when repeated."""
     methods = method_order(r["method"] for r in rows)
     order = {m: i for i, m in enumerate(methods)}
-    srt = sorted(rows, key=lambda r: (str(r["subject"]), order[str(r["method"])],
-                                      _num(r.get("seed"))))
+    srt = sorted(rows, key=lambda r: (str(r["subject"]), order[str(r["method"])], _num(r.get("seed"))))
     pairs = [(str(r["subject"]), str(r["method"])) for r in rows]
     repeated = len(set(pairs)) < len(pairs)
-    header = ["Subject", "Method"] + (["Seed"] if repeated else []) + [
-        METRIC_LABELS.get(m, m) for m in metrics]
+    header = ["Subject", "Method"] + (["Seed"] if repeated else []) + [METRIC_LABELS.get(m, m) for m in metrics]
     body = []
     for r in srt:
-        body.append([str(r["subject"]), str(r["method"])] + ([fmt(r.get("seed"))] if repeated else [])
-                    + [fmt(r.get(m), m) for m in metrics])
+        body.append(
+            [str(r["subject"]), str(r["method"])]
+            + ([fmt(r.get("seed"))] if repeated else [])
+            + [fmt(r.get(m), m) for m in metrics]
+        )
     return _table(header, body, "ll" + ("r" if repeated else "") + "r" * len(metrics))
 
 
@@ -188,28 +215,49 @@ def significance_table(tests: Mapping[str, Mapping]) -> str:
     first = next(iter(tests.values()))
     a, b = first.get("a", "proposed"), first.get("b", "conventional")
     alpha = first.get("alpha", 0.05)
-    header = ["Metric", "n", f"{a} better / equal / worse", f"mean {a}", f"mean {b}",
-              f"mean {a} − {b} [95 % bootstrap CI]", "dz", "rank-biserial r",
-              "Wilcoxon p", "t-test p", f"significant (p < {alpha:g})", "notes"]
+    header = [
+        "Metric",
+        "n",
+        f"{a} better / equal / worse",
+        f"mean {a}",
+        f"mean {b}",
+        f"mean {a} − {b} [95 % bootstrap CI]",
+        "dz",
+        "rank-biserial r",
+        "Wilcoxon p",
+        "t-test p",
+        f"significant (p < {alpha:g})",
+        "notes",
+    ]
     body = []
     for met, r in tests.items():
-        body.append([
-            METRIC_LABELS.get(met, met), str(r["n"]),
-            f"{r['a_better']} / {r['a_eq_b']} / {r['a_worse']}",
-            fmt_pm(r["mean_a"], r["sd_a"]), fmt_pm(r["mean_b"], r["sd_b"]),
-            f"{fmt(r['mean_diff'])} [{fmt(r.get('ci_low', math.nan))}, {fmt(r.get('ci_high', math.nan))}]",
-            fmt(r.get("dz", math.nan)), fmt(r.get("rank_biserial", math.nan)),
-            fmt_p(r["wilcoxon_p"]), fmt_p(r["ttest_p"]),
-            "yes" if r["significant"] else "no",
-            "; ".join(r.get("notes", [])) + (
-                f"{'; ' if r.get('notes') else ''}dropped (NaN): {', '.join(r['dropped'])}"
-                if r.get("dropped") else ""),
-        ])
+        body.append(
+            [
+                METRIC_LABELS.get(met, met),
+                str(r["n"]),
+                f"{r['a_better']} / {r['a_eq_b']} / {r['a_worse']}",
+                fmt_pm(r["mean_a"], r["sd_a"]),
+                fmt_pm(r["mean_b"], r["sd_b"]),
+                f"{fmt(r['mean_diff'])} [{fmt(r.get('ci_low', math.nan))}, {fmt(r.get('ci_high', math.nan))}]",
+                fmt(r.get("dz", math.nan)),
+                fmt(r.get("rank_biserial", math.nan)),
+                fmt_p(r["wilcoxon_p"]),
+                fmt_p(r["ttest_p"]),
+                "yes" if r["significant"] else "no",
+                "; ".join(r.get("notes", []))
+                + (
+                    f"{'; ' if r.get('notes') else ''}dropped (NaN): {', '.join(r['dropped'])}"
+                    if r.get("dropped")
+                    else ""
+                ),
+            ]
+        )
     return _table(header, body, "lrrrrrrrrrll")
 
 
-def summary_markdown(rows: Sequence[Mapping], tests: Mapping[str, Mapping] | None = None, *,
-                     title: str = "Experiment summary") -> str:
+def summary_markdown(
+    rows: Sequence[Mapping], tests: Mapping[str, Mapping] | None = None, *, title: str = "Experiment summary"
+) -> str:
     """Markdown: per-subject table, per-method mean ± sd table, significance table.
 
     ``tests=None`` computes :func:`~daemon.report.stats.paired_tests` (proposed vs conventional)
@@ -223,15 +271,26 @@ def summary_markdown(rows: Sequence[Mapping], tests: Mapping[str, Mapping] | Non
     subjects = sorted({str(r["subject"]) for r in rows})
     methods = method_order(r["method"] for r in rows)
     parts = [
-        f"# {title}", "",
+        f"# {title}",
+        "",
         f"{len(rows)} runs, subjects {', '.join(subjects) or '–'}, methods {', '.join(methods) or '–'}.",
         "Reversals: hysteresis count of v < −ε with re-arming at v > +ε; collisions: contact onsets; "
         "time: first start-line crossing → first finish-line crossing after it ('–' = not finished).",
-        "", "## Per subject", "", per_subject_table(rows) if rows else "_no runs_",
-        "", "## Per method (mean ± sd over runs)", "", per_method_table(rows) if rows else "_no runs_",
-        "", f"## Paired tests: {a} vs {b} (per subject)", "",
+        "",
+        "## Per subject",
+        "",
+        per_subject_table(rows) if rows else "_no runs_",
+        "",
+        "## Per method (mean ± sd over runs)",
+        "",
+        per_method_table(rows) if rows else "_no runs_",
+        "",
+        f"## Paired tests: {a} vs {b} (per subject)",
+        "",
         "Better = lower, except for completed, min clearance and min TTC. Wilcoxon signed-rank "
         "(scipy defaults, zero differences dropped) is the primary test; paired t-test alongside.",
-        "", significance_table(tests), "",
+        "",
+        significance_table(tests),
+        "",
     ]
     return "\n".join(parts)

@@ -44,9 +44,24 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 ARRAY_FIELDS: tuple[str, ...] = (
-    "t", "x", "y", "theta", "v", "omega", "v_cmd", "omega_cmd",
-    "f_cmd_v", "f_cmd_omega", "f_op_v", "f_op_omega", "f_hand_v", "f_hand_omega",
-    "case", "ttc", "collided", "clearance",
+    "t",
+    "x",
+    "y",
+    "theta",
+    "v",
+    "omega",
+    "v_cmd",
+    "omega_cmd",
+    "f_cmd_v",
+    "f_cmd_omega",
+    "f_op_v",
+    "f_op_omega",
+    "f_hand_v",
+    "f_hand_omega",
+    "case",
+    "ttc",
+    "collided",
+    "clearance",
 )
 REQUIRED_META: tuple[str, ...] = ("subject", "method", "world", "T_th", "seed")
 METHODS: tuple[str, ...] = ("proposed", "conventional", "none")
@@ -174,18 +189,22 @@ class RunTrace:
 
     # -- construction ------------------------------------------------------------------------
     @classmethod
-    def from_columns(cls, meta: Mapping, columns: Mapping[str, Any],
-                     events: Iterable[Mapping] = (), extra: Mapping | None = None) -> "RunTrace":
+    def from_columns(
+        cls, meta: Mapping, columns: Mapping[str, Any], events: Iterable[Mapping] = (), extra: Mapping | None = None
+    ) -> "RunTrace":
         """Build from a mapping holding every name in :data:`ARRAY_FIELDS` (extra keys ignored)."""
         missing = [k for k in ARRAY_FIELDS if k not in columns]
         if missing:
             raise ValueError(f"RunTrace.from_columns: missing columns {', '.join(missing)}")
-        return cls(meta=dict(meta), **{k: columns[k] for k in ARRAY_FIELDS},
-                   events=[dict(e) for e in events], extra=dict(extra or {}))
+        return cls(
+            meta=dict(meta),
+            **{k: columns[k] for k in ARRAY_FIELDS},
+            events=[dict(e) for e in events],
+            extra=dict(extra or {}),
+        )
 
     @classmethod
-    def from_records(cls, meta: Mapping, records: Iterable[Mapping],
-                     events: Iterable[Mapping] = ()) -> "RunTrace":
+    def from_records(cls, meta: Mapping, records: Iterable[Mapping], events: Iterable[Mapping] = ()) -> "RunTrace":
         """Build from per-sample dicts (one per tick), each holding every :data:`ARRAY_FIELDS` key."""
         records = list(records)
         cols = {k: [r[k] for r in records] for k in ARRAY_FIELDS}
@@ -204,10 +223,12 @@ class RunTrace:
         arrays = {k: getattr(self, k) for k in ARRAY_FIELDS}
         arrays.update({f"extra__{k}": v for k, v in self.extra.items()})
         np.savez_compressed(
-            path, **arrays,
+            path,
+            **arrays,
             meta_json=np.array(json.dumps(self.meta, default=_json_default)),
             events_json=np.array(json.dumps(self.events, default=_json_default)),
-            format_version=np.array(NPZ_FORMAT))
+            format_version=np.array(NPZ_FORMAT),
+        )
         return path
 
     @classmethod
@@ -220,5 +241,5 @@ class RunTrace:
             meta = json.loads(str(z["meta_json"]))
             events = json.loads(str(z["events_json"]))
             cols = {k: z[k] for k in ARRAY_FIELDS}
-            extra = {k[len("extra__"):]: z[k] for k in z.files if k.startswith("extra__")}
+            extra = {k[len("extra__") :]: z[k] for k in z.files if k.startswith("extra__")}
         return cls.from_columns(meta, cols, events, extra)

@@ -16,8 +16,16 @@ import threading
 import time
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Clock", "RealClock", "ManualClock", "set_timer_slack_ns", "get_timer_slack_ns", "set_thread_name",
-           "set_realtime", "thread_policy"]
+__all__ = [
+    "Clock",
+    "RealClock",
+    "ManualClock",
+    "set_timer_slack_ns",
+    "get_timer_slack_ns",
+    "set_thread_name",
+    "set_realtime",
+    "thread_policy",
+]
 
 PR_SET_NAME = 15
 PR_SET_TIMERSLACK = 29

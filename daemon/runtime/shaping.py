@@ -26,10 +26,14 @@ class LinkLatency:
     """Injection settings of one link (config ``[latency."<link>"]``)."""
 
     delay_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="fixed one-way delay added by the bus")
-    jitter_ms: float = param(0.0, unit="ms", lo=0.0, hi=10000.0, doc="extra delay, uniformly distributed in [0, jitter]")
+    jitter_ms: float = param(
+        0.0, unit="ms", lo=0.0, hi=10000.0, doc="extra delay, uniformly distributed in [0, jitter]"
+    )
     loss: float = param(0.0, unit="", lo=0.0, hi=1.0, doc="probability that a message is dropped (1 = link cut)")
     outage_every_s: float = param(0.0, unit="s", lo=0.0, hi=3600.0, doc="period of burst outages (0 = none)")
-    outage_s: float = param(0.0, unit="s", lo=0.0, hi=3600.0, doc="length of each burst outage: every message in it is lost")
+    outage_s: float = param(
+        0.0, unit="s", lo=0.0, hi=3600.0, doc="length of each burst outage: every message in it is lost"
+    )
     reorder: bool = param(False, doc="let jitter reorder messages (default: order-preserving)")
 
     @property
@@ -71,5 +75,12 @@ class LinkShaper:
 
     def status(self) -> dict:
         p = self.params
-        return {"delay_ms": p.delay_ms, "jitter_ms": p.jitter_ms, "loss": p.loss, "outage_every_s": p.outage_every_s,
-                "outage_s": p.outage_s, "sent": self.sent, "dropped": self.dropped}
+        return {
+            "delay_ms": p.delay_ms,
+            "jitter_ms": p.jitter_ms,
+            "loss": p.loss,
+            "outage_every_s": p.outage_every_s,
+            "outage_s": p.outage_s,
+            "sent": self.sent,
+            "dropped": self.dropped,
+        }

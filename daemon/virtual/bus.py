@@ -79,8 +79,13 @@ class VirtualBus(InMemoryBus):
     network's clock (the virtual clock) at delivery; ``get`` runs the system until the queried
     nodes answered (``query``, given by the system)."""
 
-    def __init__(self, network: InMemoryNetwork, clock: ManualClock, router: Router,
-                 query: Callable[[str, bytes | None, float], Replies]):
+    def __init__(
+        self,
+        network: InMemoryNetwork,
+        clock: ManualClock,
+        router: Router,
+        query: Callable[[str, bytes | None, float], Replies],
+    ):
         super().__init__(network=network)
         self._clock, self._router, self._query = clock, router, query
 

@@ -94,8 +94,14 @@ class Recorder:
         More ``name -> fn(system) -> float``.
     """
 
-    def __init__(self, system, period_s: float = 0.01, *, signals: Iterable[str] | None = None,
-                 extra: dict[str, Callable] | None = None):
+    def __init__(
+        self,
+        system,
+        period_s: float = 0.01,
+        *,
+        signals: Iterable[str] | None = None,
+        extra: dict[str, Callable] | None = None,
+    ):
         if signals is None:
             signals = [n for n in STANDARD_SIGNALS if self._node_of(n) in system.nodes]
         fns: dict[str, Callable] = {}

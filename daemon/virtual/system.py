@@ -85,8 +85,13 @@ class VirtualSystem:
         period_ns = round(runner.base_period_s * 1e9)
         if period_ns <= 0:
             raise ValueError(f"{name}: base period {runner.base_period_s} s is not positive")
-        node.loop_stats = lambda: {"executor": "virtual", "period_s": runner.base_period_s,
-                                   "rate_hz": 1.0 / runner.base_period_s, "ticks": runner.ticks, "missed_ticks": 0}
+        node.loop_stats = lambda: {
+            "executor": "virtual",
+            "period_s": runner.base_period_s,
+            "rate_hz": 1.0 / runner.base_period_s,
+            "ticks": runner.ticks,
+            "missed_ticks": 0,
+        }
         dt = period_ns * 1e-9
         tick = Periodic(lambda t_ns: runner.tick(t_ns, dt), period_ns, TICK + index)
         self._ticks.append(self.events.every(tick, self.t0_ns))
@@ -125,8 +130,9 @@ class VirtualSystem:
         return self.nodes[node].status(self.clock.now_ns())
 
     # ---- samplers -------------------------------------------------------------------------
-    def on_sample(self, period_s: float, fn: Callable[["VirtualSystem"], None], *,
-                  start_s: float | None = None) -> Periodic:
+    def on_sample(
+        self, period_s: float, fn: Callable[["VirtualSystem"], None], *, start_s: float | None = None
+    ) -> Periodic:
         """Call ``fn(system)`` every ``period_s`` of virtual time, first at ``start_s``
         (seconds since t0; default: now), after the ticks and deliveries of that instant.
         Returns a handle with ``cancel()``."""
@@ -176,8 +182,9 @@ class VirtualSystem:
             raise KeyError(f"unknown link {link!r} (known: {', '.join(LINKS)})") from None
 
     # ---- running --------------------------------------------------------------------------
-    def run(self, until_s: float, *, stop: Callable[["VirtualSystem"], bool] | None = None,
-            stop_period_s: float = 0.01) -> RunResult:
+    def run(
+        self, until_s: float, *, stop: Callable[["VirtualSystem"], bool] | None = None, stop_period_s: float = 0.01
+    ) -> RunResult:
         """Run until virtual time ``until_s`` (seconds since t0; a later call continues), or
         until ``stop(system)`` returns True; ``stop`` is checked every ``stop_period_s`` of
         virtual time, after everything due at that instant ran."""
@@ -200,9 +207,14 @@ class VirtualSystem:
                     stopped = bool(stop(self))
         finally:
             self._in_event = False
-        return RunResult(t_s=self.t_s, simulated_s=(self.clock.now_ns() - start) * 1e-9,
-                         wall_s=time.perf_counter() - w0, cpu_s=time.process_time() - c0,
-                         stopped=stopped, events=self.events.executed - ev0)
+        return RunResult(
+            t_s=self.t_s,
+            simulated_s=(self.clock.now_ns() - start) * 1e-9,
+            wall_s=time.perf_counter() - w0,
+            cpu_s=time.process_time() - c0,
+            stopped=stopped,
+            events=self.events.executed - ev0,
+        )
 
     def run_for(self, duration_s: float, **kw) -> RunResult:
         """:meth:`run` for ``duration_s`` more seconds of virtual time."""

@@ -22,7 +22,14 @@ use) and :mod:`.memory` (:class:`InMemoryBus`, one process, for unit tests and v
 The ``[zenoh]`` config section and the endpoint scheme live in :mod:`daemon.config_zenoh`.
 """
 
-from daemon.config_zenoh import DEFAULT_MESH_PORTS, MESH_NODES, ZenohSettings, loopback_endpoints, mesh_config, mesh_ports
+from daemon.config_zenoh import (
+    DEFAULT_MESH_PORTS,
+    MESH_NODES,
+    ZenohSettings,
+    loopback_endpoints,
+    mesh_config,
+    mesh_ports,
+)
 
 from .mailbox import Inbox, Latest, QueryInbox
 from .memory import InMemoryBus, InMemoryNetwork, PendingQuery
