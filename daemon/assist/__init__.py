@@ -3,7 +3,7 @@
 from .conventional import ConventionalAssist, ConventionalParams, NoAssist
 from .output import AssistLaw, AssistOutput
 from .proposed import ProposedAssist, ProposedParams
-from . import ttc, ttc_numba
+from . import ttc
 from .ttc import arcs_time_to_collision, time_to_collision
 
 __all__ = [

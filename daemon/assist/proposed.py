@@ -32,7 +32,7 @@ from daemon.params import ParamError, check, param
 
 from .lpf import FirstOrderLowPass
 from .output import AssistOutput
-from . import ttc, ttc_numba
+from . import ttc
 
 
 @dataclass(frozen=True)
@@ -173,6 +173,22 @@ def choose_arc(
     return 2, int(np.argmin(np.where(best, change, math.inf)))
 
 
+def _compiled_ttc():
+    """The numba TTC (:mod:`daemon.assist.ttc_numba`) when numba imports, else :mod:`daemon.assist.ttc`.
+
+    Imported here, not at the top: numba's import costs ~0.7 s that a process which never builds
+    a compiled law (the CLI, the config loader) should not pay.
+
+    Returns
+    -------
+    module
+        A module with ``time_to_collision`` and ``arcs_time_to_collision``.
+    """
+    from . import ttc_numba
+
+    return ttc_numba if ttc_numba.available() else ttc
+
+
 class ProposedAssist:
     """The proposed assist, stateful (case and filters): call :meth:`step` once per scan.
 
@@ -210,7 +226,7 @@ class ProposedAssist:
         self.params = params
         self._curvature = candidate_curvatures(params.N, params.R_th)
         self._lpf_v.cutoff = self._lpf_omega.cutoff = params.G_LPF
-        self._ttc = ttc_numba if params.compiled and ttc_numba.available() else ttc
+        self._ttc = _compiled_ttc() if params.compiled else ttc
 
     def reset(self) -> None:
         """Back to Case 0 with both filters at zero force."""
