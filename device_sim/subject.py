@@ -46,6 +46,7 @@ PASS_M = 0.8  # a gap whose judged free corridor is shorter than this is not tak
 GAP_COURSE_WEIGHT = 1.0  # per radian away from the course direction, against openness (0..1)
 BACK_OPEN_M = 0.8  # a pull-back ends when the way ahead looks this free
 BACK_FLIP_S = 6.0  # turning one way this long without success: try the other way
+BACK_AWAY_RAD = math.pi / 2  # ... or once the course lies this far to the other side
 STRAIGHT_RAD = math.radians(10.0)  # the course counts as straight ahead within this angle
 STUCK_S = 2.0  # asking to move this long without getting on along the course: stuck
 STUCK_PROGRESS_M = 0.05
@@ -204,8 +205,9 @@ class SimulatedOperator:
         """The pull-back episode: started when the judged free distance ahead is below
         ``panic_dist`` or the robot is stuck; ``-back_speed`` for ``back_time``, turning toward
         the course's direction (toward the side that looks more open when the course is
-        straight ahead; the other way after ``BACK_FLIP_S`` without success) until the way
-        ahead looks open again.  None when not pulling back."""
+        straight ahead; the other way after ``BACK_FLIP_S`` without success, or once the
+        course lies more than ``BACK_AWAY_RAD`` to the other side: a person does not turn its
+        back on where it is going) until the way ahead looks open again.  None when not pulling back."""
         p = self.params
         t = t_ns * 1e-9
         if self.back is None:
@@ -223,7 +225,8 @@ class SimulatedOperator:
         if t - start >= p.back_time and ahead >= BACK_OPEN_M:
             self.back = None
             return None
-        if t - turn_start > BACK_FLIP_S:
+        away = abs(course_dir) > BACK_AWAY_RAD and turn * course_dir < 0.0  # turning its back on the course
+        if t - turn_start > BACK_FLIP_S or away:
             self.back = [start, t, -turn]
         return (-p.back_speed if t - start < p.back_time else 0.0), self.back[2]
 

@@ -320,3 +320,40 @@ def path_clearance(world: World, p0, p1) -> float:
         d = point_segment_distance(cir[:, 0], cir[:, 1], me) - cir[:, 2]
         best = min(best, float(np.maximum(d, 0.0).min()))
     return best
+
+
+SHOVE_STEPS_M = (0.001, 0.002, 0.003, 0.005)  # contact pushes along the heading tried per step, m
+
+
+def turn_in_contact(world: World, x: float, y: float, theta: float, D: float, length: float, *, compiled: bool = False):
+    """Where a robot whose commanded step was blocked by contact ends up if it turns in place to
+    ``theta``, or None when it cannot.
+
+    Physics (interpretation, docs/subjects.md): the wheels of a differential drive roll along
+    the heading and do not slip sideways.  A blocked step still turns the robot when the turn
+    alone is free; when the turn presses a corner or face of the footprint on the obstacle, the
+    contact force pushes the robot along its heading, which the wheels allow by rolling (a few
+    millimetres per motion step at most, ``SHOVE_STEPS_M``), never sideways and never through
+    the obstacle.  A robot with its nose against a box corner thus rotates away as a real one
+    does instead of staying wedged; it still cannot drive into or through anything.
+
+    Parameters
+    ----------
+    world, D, length, compiled
+        As for :func:`collides`.
+    x, y : float
+        Position before the blocked step, m.
+    theta : float
+        Heading the step would have reached, rad.
+
+    Returns
+    -------
+    tuple of float or None
+        (x, y) of the free position at ``theta``, m; None when no candidate is free.
+    """
+    c, s = math.cos(theta), math.sin(theta)
+    for shove in (0.0, *(sign * d for d in SHOVE_STEPS_M for sign in (-1.0, 1.0))):
+        px, py = x + shove * c, y + shove * s
+        if not collides(world, (px, py, theta), D, length, compiled=compiled):
+            return px, py
+    return None

@@ -3,8 +3,10 @@
 Reads ``device/cmd_vel``; when no command has arrived for ``timeouts.cmd_vel`` seconds (judged
 on arrival, not on stamps) it commands (0, 0), i.e. stops at maximum deceleration, and it does
 not move again until a fresh command arrives.  A motion step that would make the footprint touch
-an obstacle is not taken: the robot stays where it was with zero velocity, the contact is
-counted and a ``collision`` event is published once per contact.
+an obstacle is not taken: the robot stops (zero translational velocity) and only turns in place
+when the turn is free or the contact can push it along its heading by rolling (a few mm per
+step, :func:`robot_sim.collision.turn_in_contact`); the contact is counted and a ``collision``
+event is published once per contact.
 
 A robot process restarted after a crash resumes where its predecessor was (pose, collisions,
 distance, lines crossed; at rest): :meth:`sim_state` / :meth:`resume`, kept by
@@ -13,11 +15,13 @@ distance, lines crossed; at rest): :meth:`sim_state` / :meth:`resume`, kept by
 
 from __future__ import annotations
 
+import math
+
 from daemon.messages import CmdVel, Odom, RobotEvent, Scan
 from daemon.nodes.base import Node, Task
 from daemon.runtime.simstate import count, finite
 from robot_sim import kinematics
-from robot_sim.collision import clearance, collides, exact_clearance
+from robot_sim.collision import clearance, collides, exact_clearance, turn_in_contact
 from robot_sim.lrf import beam_angles, cast, caster, make_rng
 from robot_sim.world import load_world
 
@@ -91,7 +95,7 @@ class RobotNode(Node):
                 self.event(t_ns, "collision", before.x, before.y)
             self.in_contact = True
             self.contact_s += dt
-            after = kinematics.RobotState(before.x, before.y, before.theta, 0.0, 0.0)
+            after = self.blocked(before, after)
         elif self.in_contact and exact_clearance(r.compiled)(self.world, after.pose, r.D, r.length) < CONTACT_RELEASE_M:
             self.contact_s += dt  # still pressed against it: the same contact, not a new one
             self.distance_m += abs(after.v) * dt
@@ -104,6 +108,18 @@ class RobotNode(Node):
                     self.event(t_ns, kind, after.x, after.y)
         self.state_xy = after
         self.publish_odom(t_ns)
+
+    def blocked(self, before: kinematics.RobotState, after: kinematics.RobotState) -> kinematics.RobotState:
+        """A step into an obstacle is not taken; the turn in it is, when the wheels can roll
+        free (robot_sim.collision.turn_in_contact): at rest, else where it was."""
+        r = self.config.robot
+        free = None
+        if after.theta != before.theta:
+            free = turn_in_contact(self.world, before.x, before.y, after.theta, r.D, r.length, compiled=r.compiled)
+        if free is None:
+            return kinematics.RobotState(before.x, before.y, before.theta, 0.0, 0.0)
+        self.distance_m += math.hypot(free[0] - before.x, free[1] - before.y)
+        return kinematics.RobotState(*free, after.theta, 0.0, after.omega)
 
     def scan(self, t_ns: int, dt: float) -> None:
         lrf = self.config.lrf
