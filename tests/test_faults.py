@@ -128,11 +128,14 @@ def test_a_peer_that_disappears_and_reappears_is_reconnected(make_system):
 
 
 def test_two_systems_do_not_see_each_other(make_system):
-    a = make_system("operator.intent=hold", "operator.hold_v=0.3")
+    # a's operator holds 0.3 m/s forward with no assist (a force would slow it before the first
+    # obstacle, 2.5 m ahead); b's holds still.  That a moved is read from its odometry, not its speed
+    # at one moment: on a loaded machine a may already stand at that obstacle when b is healthy.
+    a = make_system("operator.intent=hold", "operator.hold_v=0.3", "assist.method=none")
     b = make_system("operator.intent=hold", "operator.hold_v=0.0")
     a.run_nodes()
     b.run_nodes()
-    wait_for(lambda: a.node("robot")["v"] > 0.25 and b.status()["healthy"], what="both running")
+    wait_for(lambda: a.node("robot")["distance_m"] > 0.05 and b.status()["healthy"], what="both running")
     # b's robot only ever heard b's device (which commands 0): it never moved
     assert b.node("robot")["distance_m"] == 0.0
     assert len(a.status()["nodes"]) == 3 and a.node("device")["pid"] != b.node("device")["pid"]
