@@ -57,6 +57,7 @@ __all__ = [
     "AssistForce",
     "AssistDebug",
     "RobotEvent",
+    "Movers",
     "MESSAGE_TYPES",
     "MAX_ARRAY_LEN",
     "MAX_STAMP",
@@ -448,4 +449,36 @@ class RobotEvent(Message):
     y: float = wire("y", FINITE)
 
 
-MESSAGE_TYPES: tuple[type[Message], ...] = (CmdVel, DeviceState, Odom, Scan, AssistForce, AssistDebug, RobotEvent)
+MAX_MOVERS = 64  # robot_sim.movers.MAX_MOVERS
+
+
+@_message
+class Movers(Message):
+    """Simulation truth: the world's moving obstacles at world time ``world_t`` (s, robot_sim.movers)
+    in the world file's order: position (m), velocity (m/s), heading (rad), in Sigma_GL."""
+
+    world_t: float = wire("wt", _float_kind(nonneg=True))
+    x: np.ndarray = wire("x", ARRAY)
+    y: np.ndarray = wire("y", ARRAY)
+    vx: np.ndarray = wire("vx", ARRAY)
+    vy: np.ndarray = wire("vy", ARRAY)
+    yaw: np.ndarray = wire("yaw", ARRAY)
+
+    _equal_len = (("x", "y", "vx", "vy", "yaw"),)
+
+    @classmethod
+    def _check_extra(cls, vals):
+        if len(vals["x"]) > MAX_MOVERS:
+            raise _Bad("x", f"at most {MAX_MOVERS} movers, got {len(vals['x'])}")
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    CmdVel,
+    DeviceState,
+    Odom,
+    Scan,
+    AssistForce,
+    AssistDebug,
+    RobotEvent,
+    Movers,
+)

@@ -28,6 +28,19 @@ x, y, theta CCW positive)::
     center = [6.65, 3.0]
     radius = 0.25
 
+    [[movers]]                           # a person or a cart walking a path (robot_sim.movers)
+    shape = "circle"
+    radius = 0.15
+    waypoints = [[6.2, 4.2], [6.2, 6.0]]
+    speed = 1.0
+    mode = "back_and_forth"
+
+The walls, boxes and circles are static; the movers are functions of the world time ``t``
+(s).  :meth:`World.at` gives the world at ``t`` as a static world (the movers' circles and boxes
+added to ``circles``, ``boxes`` and ``segments``), which is what the ray caster
+(robot_sim.lrf) and the footprint checks (robot_sim.collision) take: they need not know that
+anything moves, and a mover occludes and is occluded like any obstacle.
+
 Every table and key is checked; unknown keys are rejected.  Any error raises :class:`WorldError`
 (a :class:`ValueError`) whose message names the file and the field, e.g.
 ``course.toml: boxes[2].size: expected 2 numbers, got [0.5]``.
@@ -35,6 +48,7 @@ Every table and key is checked; unknown keys are rejected.  Any error raises :cl
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -42,6 +56,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from . import movers as movers_mod
 
 WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
 
@@ -163,6 +179,8 @@ class World:
         (K, 2) waypoints for a simulated operator.
     boxes : numpy.ndarray, optional
         (B, 5) rows [cx, cy, sx, sy, yaw] (their edges are also in ``segments``).
+    movers : tuple of robot_sim.movers.Mover, optional
+        Moving obstacles; not in the arrays above (see :meth:`at`).
     name, description, source : str, optional
         Labels: the world's name, a description and the file it came from.
     """
@@ -174,6 +192,7 @@ class World:
     finish_line: np.ndarray
     route: np.ndarray
     boxes: np.ndarray = field(default_factory=lambda: _ro(np.zeros((0, 5))))
+    movers: tuple = ()
     name: str = ""
     description: str = ""
     source: str = ""
@@ -207,6 +226,7 @@ class World:
             "polylines",
             "boxes",
             "circles",
+            "movers",
         }
         p.no_unknown(data, known, "")
         if "centreline" in data:  # a course file (robot_sim.course): the centreline is the route
@@ -265,6 +285,7 @@ class World:
             if r <= 0:
                 raise WorldError(source, f + ".radius", f"must be > 0 m, got {r}")
             circles.append([c[0], c[1], r])
+        movers = movers_mod.parse(p.tables(data, "movers"), p)
         return cls(
             segments=_ro(np.vstack(segs) if segs else np.zeros((0, 4))),
             circles=_ro(np.array(circles, dtype=float).reshape(-1, 3)),
@@ -273,6 +294,7 @@ class World:
             finish_line=_ro(finish_line),
             route=_ro(route),
             boxes=_ro(np.array(boxes, dtype=float).reshape(-1, 5)),
+            movers=movers,
             name=name,
             description=description,
             source=source,
@@ -288,10 +310,12 @@ class World:
         start_line=((0.0, -1.0), (0.0, 1.0)),
         finish_line=((1.0, -1.0), (1.0, 1.0)),
         route=((0.0, 0.0), (1.0, 0.0)),
+        movers=(),
         name: str = "",
         description: str = "",
     ) -> "World":
-        """A world from arrays (tests, generated scenes); no file involved."""
+        """A world from arrays (tests, generated scenes); no file involved.  ``movers``: a
+        sequence of :class:`robot_sim.movers.Mover`."""
         return cls(
             segments=_ro(np.asarray(segments, dtype=float).reshape(-1, 4)),
             circles=_ro(np.asarray(circles, dtype=float).reshape(-1, 3)),
@@ -299,10 +323,44 @@ class World:
             start_line=_ro(np.asarray(start_line, dtype=float)),
             finish_line=_ro(np.asarray(finish_line, dtype=float)),
             route=_ro(np.asarray(route, dtype=float)),
+            movers=tuple(movers),
             name=name,
             description=description,
             source="<arrays>",
         )
+
+    # -- the world at a time -------------------------------------------------------------------
+    def at(self, t: float) -> "World":
+        """The world at world time ``t`` (s) as a static world: this world's obstacles plus every
+        mover where it is at ``t`` (a circle in ``circles``; a box in ``boxes`` and its 4 edges in
+        ``segments``).  Without movers it is this world itself.
+
+        Parameters
+        ----------
+        t : float
+            World time, s (robot_sim.movers).
+
+        Returns
+        -------
+        World
+            A world without movers; name, lines, route and source as this one's.
+        """
+        if not self.movers:
+            return self
+        circles, boxes = movers_mod.geometry(self.movers, t)
+        edges = [box_segments(*b) for b in boxes.tolist()]
+        return dataclasses.replace(
+            self,
+            segments=_ro(np.vstack([self.segments, *edges])),
+            circles=_ro(np.vstack([self.circles, circles])),
+            boxes=_ro(np.vstack([self.boxes, boxes])),
+            movers=(),
+        )
+
+    def mover_states(self, t: float) -> np.ndarray:
+        """Ground truth at world time ``t`` (s): (N, 5) rows [x, y, vx, vy, yaw] of the movers in
+        file order (m, m/s, rad; Sigma_GL); see :func:`robot_sim.movers.states`."""
+        return movers_mod.states(self.movers, t)
 
     # -- queries -------------------------------------------------------------------------------
     def bounds(self) -> tuple[float, float, float, float]:

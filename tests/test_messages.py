@@ -19,6 +19,7 @@ from daemon.messages import (
     CmdVel,
     DecodeError,
     DeviceState,
+    Movers,
     Odom,
     RobotEvent,
     Scan,
@@ -58,6 +59,9 @@ SAMPLES = [
     AssistDebug(seq=7, t=7_000_000, arc_omega=[-1.0, 0.0, 1.0], arc_ttc=[0.5, INF, 2.0], chosen=1),
     AssistDebug(seq=8, t=8_000_000, arc_omega=[], arc_ttc=[], chosen=-1),
     RobotEvent(seq=9, t=9_000_000, kind="finish_line", x=10.0, y=0.5),
+    Movers(
+        seq=10, t=10_000_000, world_t=1.5, x=[1.0, 2.0], y=[0.5, 3.0], vx=[1.0, 0.0], vy=[0.0, -0.5], yaw=[0.0, -1.5]
+    ),
 ]
 
 
@@ -145,7 +149,7 @@ def with_(msg, **changes):
     return pack(d)
 
 
-CMD, DEV, ODOM, SCAN, FORCE, _, DEBUG, _, EVENT = SAMPLES
+CMD, DEV, ODOM, SCAN, FORCE, _, DEBUG, _, EVENT, MOVERS = SAMPLES
 
 REJECT = [
     # (case id, message class, payload, field named, words in the reason)
@@ -220,6 +224,15 @@ REJECT = [
     ("chosen-below", AssistDebug, with_(DEBUG, ch=-2), "chosen", ">= -1"),
     ("chosen-out-of-range", AssistDebug, with_(DEBUG, ch=3), "chosen", "out of range"),
     ("event-kind", RobotEvent, with_(EVENT, k="explosion"), "kind", "one of"),
+    ("movers-lengths-differ", Movers, with_(MOVERS, vy=f32(0)), "yaw", "length differs from x"),
+    ("movers-world-t-negative", Movers, with_(MOVERS, wt=-1.0), "world_t", ">= 0"),
+    (
+        "movers-too-many",
+        Movers,
+        with_(MOVERS, **{k: f32(*[0.0] * 65) for k in ("x", "y", "vx", "vy", "yaw")}),
+        "x",
+        "at most 64",
+    ),
 ]
 
 
