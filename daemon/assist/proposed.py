@@ -255,23 +255,24 @@ class ProposedAssist:
             the N arcs' omega_i (rad/s) and TTC_i (s), the chosen arc and v_avo (m/s, Case 2).
         """
         p = self.params
-        pts = ttc.as_points(points)
         kw = dict(half_width=self.half_width, omega_th=p.Omega_th, length=self.length)
-        # Step 0 (eq. 22, eq. 23: v_set = v_res, omega_set = omega_res), Step 1: TTC_res over the whole scan.
-        ttc_res = self._ttc.time_to_collision(pts, v_res, omega_res, **kw)
+        # Step 0 (eq. 22, eq. 23: v_set = v_res, omega_set = omega_res); eq. 26: omega_i = v_res / r_i.
+        arc_omega = v_res * self._curvature
+        # Step 1 (TTC_res) and Step 3 (eq. 27: TTC_i of every arc at the same v_res) in one call
+        # over the whole scan: the points are checked and the footprint judged once.
+        ttcs = self._ttc.arcs_time_to_collision(points, v_res, np.append(omega_res, arc_omega), **kw)
+        ttc_res = float(ttcs[0])
         band = 1.0 + p.hysteresis
         in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)  # Step 2
         # An arc counts as safe from T_th, or from (1 + hysteresis) T_th while in Case 2.
         threshold = p.T_th * band if self.case == 2 else p.T_th
-        arc_omega = v_res * self._curvature  # eq. 26: omega_i = v_res / r_i
-        arc_ttc = np.full(arc_omega.shape, math.inf)
+        arc_ttc = np.full(arc_omega.shape, math.inf)  # Case 0 reports no arc
         chosen, v_avo, target_omega = -1, math.nan, 0.0
         target_v = 0.0  # eq. 28 (Case 1) and Step 2's no force (Case 0)
         if not in_danger:
             self.case = 0
         else:
-            # Step 3 (eq. 27): TTC of every candidate arc at the same v_res, over the same scan.
-            arc_ttc = self._ttc.arcs_time_to_collision(pts, v_res, arc_omega, **kw)
+            arc_ttc = ttcs[1:]
             self.case, chosen = choose_arc(arc_ttc, arc_omega, omega_res, threshold, ttc_res)  # Step 4
             if self.case == 2:
                 # eq. 31, aiming at the TTC where the assist releases, (1 + hysteresis) T_th: no arc
