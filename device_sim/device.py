@@ -19,6 +19,10 @@ plant, encoders, velocity filters and observers keep running (the operator can s
 handle and its position/velocity/force estimates stay valid) but no current flows.  The
 velocity commands are always computed; whoever publishes them gates on ``active``.
 
+Steps 1-4 run either on the readable component objects (:class:`DeviceAxis`) or, with
+``[device] compiled`` (the default) where numba imports, as one compiled call for both axes
+(:func:`device_sim.device_numba.tick`, the same arithmetic on the same state, bit-identical).
+
 Time is always an argument (``dt``); nothing here reads a clock.
 """
 
@@ -26,6 +30,8 @@ from __future__ import annotations
 
 import math
 from typing import NamedTuple
+
+import numpy as np
 
 from daemon.params import ParamError, check
 
@@ -54,6 +60,17 @@ def _check_coupled(p: DeviceParams, o: OperatorParams) -> None:
             "operator.B_h",
             f"damping·h/M = {c * h / p.M:.3g} > 1: hand damping too high for the plant's integration step",
         )
+
+
+def _compiled():
+    """:mod:`device_sim.device_numba` when numba imports, else None (the readable components run).
+
+    Imported here, not at the top: numba's import costs ~0.4 s that a process which never builds
+    a compiled device should not pay.
+    """
+    from . import device_numba
+
+    return device_numba if device_numba.available() else None
 
 
 class DeviceOutput(NamedTuple):
@@ -120,6 +137,30 @@ class DeviceAxis:
         self.vel.reset(x)
         self.dob.reset()
         self.rfob.reset()
+
+    def state(self) -> tuple[float, ...]:
+        """The axis's state as one row, in the order of :data:`device_sim.device_numba.STATE`.
+
+        Returns
+        -------
+        tuple of float
+            Plant x (m), v (m/s); filter's measured x (m) and velocity (m/s); DOB previous
+            velocity (m/s) and estimate (N); RFOB previous velocity and estimate; current (A);
+            hand force (N).
+        """
+        pl, vel, dob, rfob = self.plant, self.vel, self.dob, self.rfob
+        return (pl.x, pl.v, vel.x_prev, vel.v, dob.v_prev, dob.f_hat, rfob.v_prev, rfob.f_hat, self.current, pl.f_hand)
+
+    def load(self, row) -> None:
+        """Set the axis's state from a row of :meth:`state`'s layout (the compiled tick's result).
+
+        Parameters
+        ----------
+        row : sequence of float
+            As returned by :meth:`state`.
+        """
+        pl, vel, dob, rfob = self.plant, self.vel, self.dob, self.rfob
+        pl.x, pl.v, vel.x_prev, vel.v, dob.v_prev, dob.f_hat, rfob.v_prev, rfob.f_hat, self.current, pl.f_hand = row
 
     def sense(self, dt: float, encoder: Encoder, x_des: float, K_h: float, B_h: float) -> tuple[float, float, float]:
         """Steps 1-3 of a tick: the world over ``dt`` s with :attr:`current` held, the encoder,
@@ -196,7 +237,10 @@ class HapticDevice:
     :class:`DeviceParams`.
     """
 
-    __slots__ = ("params", "operator", "axes", "encoder", "force", "vcmd", "hand", "active", "t_active", "ramp_s")
+    __slots__ = (
+        "params", "operator", "_axes", "encoder", "force", "vcmd", "hand", "active", "t_active", "ramp_s", "_tick",
+        "_p", "_state", "_in_state",
+    )  # fmt: skip
 
     def __init__(
         self,
@@ -213,14 +257,38 @@ class HapticDevice:
         _check_coupled(p, o)
         self.params = p
         self.operator = o
-        self.axes = (DeviceAxis(p), DeviceAxis(p))
+        self._axes = (DeviceAxis(p), DeviceAxis(p))
+        self._in_state = False  # the compiled tick's state array is newer than the axes' objects
         self.encoder = Encoder(p.encoder_resolution)
         self.force = ForceController(p)
         self.vcmd = VelocityCommandGenerator(V_max, Omega_max, p.L_max)
         self.hand = Hand(o)
+        self._tick = self._p = self._state = None
+        kernel = _compiled() if p.compiled else None
+        if kernel is not None:
+            self._tick = kernel.tick
+            self._state = np.zeros((2, len(kernel.STATE)))
         self._carry_hand_mass()
         self.ramp_s = p.ramp_s
         self.configure()
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`step` runs the compiled tick (:mod:`device_sim.device_numba`)."""
+        return self._tick is not None
+
+    @property
+    def axes(self) -> tuple[DeviceAxis, DeviceAxis]:
+        """Axis 1 (translation) and axis 2 (rotation), up to date.
+
+        The compiled tick keeps both axes' state in one array from step to step; reading the
+        axes copies it back into their objects, which are the truth again until the next step.
+        """
+        if self._in_state:
+            for axis, row in zip(self._axes, self._state.tolist()):
+                axis.load(row)
+            self._in_state = False
+        return self._axes
 
     # --- lifecycle ----------------------------------------------------------------------
     def configure(self, x1: float = 0.0, x2: float = 0.0) -> None:
@@ -291,6 +359,10 @@ class HapticDevice:
         """The hand's mass moves with the handle: each plant carries M + M_h."""
         for axis in self.axes:
             axis.plant.M = self.params.M + self.operator.M_h
+        if self._tick is not None:
+            from .device_numba import params_row
+
+            self._p = params_row(self.axes[0], self.encoder, self.force)
 
     def deactivate(self) -> None:
         """Zero force at once: force command 0 and motor current 0 from now on."""
@@ -320,23 +392,33 @@ class HapticDevice:
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
-        hand = self.hand
-        a1, a2 = self.axes
-        x1, v1, fh1 = a1.sense(dt, self.encoder, x_des1, hand.K_h, hand.B_h)
-        x2, v2, fh2 = a2.sense(dt, self.encoder, x_des2, hand.K_h, hand.B_h)
         if self.active:
             t = self.t_active
             s = 1.0 if t >= self.ramp_s else t / self.ramp_s  # fade-in over ramp_s
             self.t_active = t + dt
-            fc = self.force
-            f1 = s * fc.limit_force(f_cmd_v)
-            f2 = s * fc.limit_force(f_cmd_omega)
-            a1.control(fc, f1, v1)
-            a2.control(fc, f2, v2)
+            f1 = s * self.force.limit_force(f_cmd_v)
+            f2 = s * self.force.limit_force(f_cmd_omega)
         else:
             f1 = f2 = 0.0
+        hand = self.hand
+        if self._tick is not None:  # the same tick compiled, on the same state
+            st = self._state
+            if not self._in_state:
+                st[0], st[1] = (axis.state() for axis in self._axes)
+                self._in_state = True
+            self._tick(self._p, st, dt, self.active, f1, f2, x_des1, x_des2, hand.K_h, hand.B_h)
+            r1, r2 = st.tolist()
+            x1, v1, fh1, fr1, x2, v2, fh2, fr2 = r1[2], r1[3], r1[9], r1[7], r2[2], r2[3], r2[9], r2[7]
+        else:
+            a1, a2 = self._axes
+            x1, v1, fh1 = a1.sense(dt, self.encoder, x_des1, hand.K_h, hand.B_h)
+            x2, v2, fh2 = a2.sense(dt, self.encoder, x_des2, hand.K_h, hand.B_h)
+            if self.active:
+                a1.control(self.force, f1, v1)
+                a2.control(self.force, f2, v2)
+            fr1, fr2 = a1.rfob.f_hat, a2.rfob.f_hat
         vc, wc = self.vcmd.command(x1, x2)  # eq. 7-8 from the measured positions
-        return DeviceOutput(x1, x2, v1, v2, fh1, fh2, -a1.rfob.f_hat, -a2.rfob.f_hat, f1, f2, vc, wc, self.active)
+        return DeviceOutput(x1, x2, v1, v2, fh1, fh2, -fr1, -fr2, f1, f2, vc, wc, self.active)
 
     # --- convenience ----------------------------------------------------------------------
     @property

@@ -211,6 +211,11 @@ class DeviceParams:
         doc="after activate() the force command is faded in linearly over this time so the "
         "operator feels no step (0 disables the fade)",
     )
+    compiled: bool = param(
+        True,
+        doc="run the 1 kHz tick with the numba kernel (device_sim/device_numba.py) when numba imports; "
+        "else (or false) the readable components (the same arithmetic)",
+    )
 
     def validate(self) -> None:
         """Cross-field checks: the motor covers f_max, the plant model is stable at 1/rate_hz."""

@@ -2,8 +2,7 @@
 
 The same default configuration runs with every compiled (numba) kernel switched off (the readable
 numpy code alone, the fallback) and on (``[lrf] compiled``, ``[robot] compiled``, ``[proposed]
-compiled``, the default),
-the two interleaved run by run in this process, so both see the same machine load; the ratio
+compiled``, ``[device] compiled``, the default), the two interleaved run by run in this process, so both see the same machine load; the ratio
 compiled / readable is the figure that means something on a shared VM.  The compiled kernels
 are warmed up (compiled or loaded from numba's cache) by a short run before the measured ones.
 
@@ -18,8 +17,8 @@ from typing import Callable, Iterable
 
 __all__ = ["COMPILED", "READABLE", "benchmark_virtual", "compare_kernels", "compare_parts"]
 
-COMPILED = ("lrf.compiled=true", "robot.compiled=true", "proposed.compiled=true")  # the default
-READABLE = ("lrf.compiled=false", "robot.compiled=false", "proposed.compiled=false")  # the fallback
+COMPILED = ("lrf.compiled=true", "robot.compiled=true", "proposed.compiled=true", "device.compiled=true")  # the default
+READABLE = ("lrf.compiled=false", "robot.compiled=false", "proposed.compiled=false", "device.compiled=false")  # the fallback
 
 
 def _one_run(cfg, sim_s: float, seed: int):
