@@ -14,6 +14,8 @@ global frame x east, y north, theta CCW) whose ``route`` is replaced by a ``cent
     [[segments]]   a = [x, y], b = [x, y]                           # single walls
     [[boxes]]      center = [x, y], size = [sx, sy], yaw = 0.0      # rectangles
     [[circles]]    center = [x, y], radius = r                      # pillars
+    [[movers]]     shape = "circle"|"box", waypoints = [...], speed, mode, ...  # people, carts
+                   (robot_sim.movers: walking paths as functions of time)
 
 The **centreline** is what a subject knows about the course, as a person who walked it once
 would: which way it goes (the middle of its corridors, in driving order).  It is *not* a route:
@@ -23,7 +25,8 @@ A ``route`` key in a course file is an error.
 
 Checks (each failure raises :class:`CourseError`, one line naming the file and the key):
 every key and table of the world format; ``centreline`` present, >= 2 points, no two
-consecutive points equal; the robot's footprint at ``start_pose`` is free and the start pose
+consecutive points equal; the robot's footprint at ``start_pose`` is free (of the movers too,
+where they are at time 0) and the start pose
 is within ``START_NEAR_M`` of the first centreline point; the start line and the finish line
 each cross the centreline exactly once, the start line before the finish line.
 """
@@ -79,7 +82,7 @@ def validate(world: World, src: str, D: float, length: float) -> np.ndarray:
     if np.any(np.all(pts[1:] == pts[:-1], axis=1)):
         raise CourseError(f"{src}: centreline: two consecutive points coincide")
     pose = world.start_pose
-    if clearance(world, pose, D, length) <= 0.0:
+    if clearance(world.at(0.0), pose, D, length) <= 0.0:
         raise CourseError(
             f"{src}: start_pose: the robot's footprint ({2 * D:g} m x {length:g} m) at "
             f"{pose.tolist()} touches an obstacle"
@@ -140,7 +143,7 @@ def _main(argv: list[str]) -> int:
         w = c.world
         print(
             f"ok: {w.source}: {w.name}: centreline {c.length_m:.1f} m, {len(w.segments)} wall segments, "
-            f"{len(w.circles)} circles"
+            f"{len(w.circles)} circles, {len(w.movers)} movers"
         )
     return 1 if bad else 0
 

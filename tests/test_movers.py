@@ -228,3 +228,35 @@ def test_ground_truth_in_the_robot_frame():
     rows = np.array([[2.0, 1.0, 1.0, 0.0, 0.0]])  # 1 m/s east at (2, 1)
     got = to_robot_frame(rows, (1.0, 1.0, math.pi / 2))  # a robot at (1, 1) facing north
     np.testing.assert_allclose(got, [[0.0, -1.0, 0.0, -1.0]], atol=1e-12)  # to its right, moving right
+
+
+# ---- the shipped course with movers ------------------------------------------------------------
+def test_crossing_is_a_valid_course_with_people_crossing_and_one_oncoming():
+    from robot_sim.course import load_course
+
+    c = load_course("crossing")
+    w = c.world
+    assert [m.name for m in w.movers] == ["crossing-top", "crossing-right", "cart-bottom", "oncoming-left"]
+    assert all(0.3 <= m.speed <= 1.5 for m in w.movers)
+    assert [m.shape for m in w.movers].count("box") == 1
+    # its walls are course.toml's
+    course = load_course("course").world
+    np.testing.assert_array_equal(w.segments, course.segments)
+    np.testing.assert_array_equal(c.centreline, load_course("course").centreline)
+
+
+@pytest.mark.parametrize("name", ["crossing"])
+def test_shipped_movers_never_walk_through_walls(name):
+    """Over two periods of each mover, its shape stays clear of every static obstacle (the
+    world's own arrays are its static part)."""
+    from robot_sim.collision import centre_distance, inside_box
+    from robot_sim.world import load_world
+
+    w = load_world(name)
+    for m in w.movers:
+        for t in np.arange(0.0, 2 * m.path_length / m.speed + m.delay, 0.05):
+            x, y, _vx, _vy, yaw = m.state(t)
+            if m.shape == "circle":
+                assert centre_distance(w, x, y) > m.radius and not inside_box(w, x, y), (m.name, t)
+            else:
+                assert clearance(w, (x, y, yaw), 0.5 * m.size[1], m.size[0]) > 0.0, (m.name, t)

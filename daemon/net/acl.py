@@ -7,7 +7,8 @@ role needs, nothing else:
 role         may (ingress, i.e. what the ACL-enforcing instance accepts FROM that identity)
 ===========  =====================================================================================
 device       put ``device/cmd_vel``, ``device/state``; subscribe ``assist/force``, ``robot/odom``
-robot        put ``robot/odom``, ``robot/scan``, ``robot/event``; subscribe ``device/cmd_vel``
+robot        put ``robot/odom``, ``robot/scan``, ``robot/event``, ``robot/movers`` (simulation truth);
+             subscribe ``device/cmd_vel``
 assist       put ``assist/force``, ``assist/debug``; subscribe ``robot/scan``, ``robot/odom``,
              ``device/cmd_vel`` (the conventional method works on the commanded velocity)
 (each node)  declare its queryables ``{node}/status``, ``{node}/config/**``, ``{node}/net`` and
@@ -70,7 +71,7 @@ MESSAGES = (
 # what each node publishes and subscribes to (suffixes under the namespace; DESIGN §2)
 PUTS = {
     "device": ("device/cmd_vel", "device/state"),
-    "robot": ("robot/odom", "robot/scan", "robot/event"),
+    "robot": ("robot/odom", "robot/scan", "robot/event", "robot/movers"),
     "assist": ("assist/force", "assist/debug"),
 }
 SUBSCRIBES = {

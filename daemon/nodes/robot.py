@@ -8,6 +8,16 @@ when the turn is free or the contact can push it along its heading by rolling (a
 step, :func:`robot_sim.collision.turn_in_contact`); the contact is counted and a ``collision``
 event is published once per contact.
 
+Moving obstacles (robot_sim.movers) are functions of the world time: seconds since this node
+was created (the run's start; carried across a restart).  ``world`` is the world at the current
+world time as a static world (``world_spec.at(t)``), refreshed before every motion step and every
+scan: the scan sees the movers where they are at the scan's stamp, and each motion step checks
+the footprint against them where they are at the end of the step.  A mover that walks into the
+robot is a collision like the robot driving into a wall: the contact is counted once and the
+robot stays blocked (it only turns when the turn is free) while the mover overlaps it.  Movers do
+not react to the robot; they walk on through it.  With movers, ``robot/movers`` carries their
+ground truth at every scan (:class:`daemon.messages.Movers`).
+
 A robot process restarted after a crash resumes where its predecessor was (pose, collisions,
 distance, lines crossed; at rest): :meth:`sim_state` / :meth:`resume`, kept by
 :mod:`daemon.runtime.simstate`.
@@ -17,7 +27,7 @@ from __future__ import annotations
 
 import math
 
-from daemon.messages import CmdVel, Odom, RobotEvent, Scan
+from daemon.messages import CmdVel, Movers, Odom, RobotEvent, Scan
 from daemon.nodes.base import Node, Task
 from daemon.runtime.simstate import count, finite
 from robot_sim import kinematics
@@ -39,11 +49,14 @@ class RobotNode(Node):
 
     def __init__(self, config, bus, clock):
         super().__init__(config, bus, clock)
-        self.world = load_world(config.robot.world)
+        self.world_spec = load_world(config.robot.world)  # the file: walls and movers
+        self.world_t0 = 0.0  # world time at started_ns, s (a resumed run continues its movers)
+        self.world = self.world_spec.at(0.0)  # the world now (refreshed each step and scan)
         self.cmd_in = self.subscribe("device/cmd_vel", CmdVel)
         self.odom_out = self.publisher("robot/odom")
         self.scan_out = self.publisher("robot/scan")
         self.event_out = self.publisher("robot/event")
+        self.movers_out = self.publisher("robot/movers")  # put only when the world has movers
         self.rng = make_rng(config.lrf)
         self.state_xy = kinematics.RobotState(*map(float, self.world.start_pose), 0.0, 0.0)
         self.cmd = (0.0, 0.0)
@@ -53,7 +66,7 @@ class RobotNode(Node):
         self.contact_s = 0.0
         self.distance_m = 0.0
         self.crossed = {"start_line": 0, "finish_line": 0}
-        self.seq = {"odom": 0, "scan": 0, "event": 0}
+        self.seq = {"odom": 0, "scan": 0, "event": 0, "movers": 0}
         # load the compiled kernels (when on) before READY=1: numba's first call takes ~1 s
         p, r = self.world.start_pose, config.robot
         caster(config.lrf)(p[:2], beam_angles(config.lrf), self.world.segments, self.world.circles)
@@ -73,6 +86,15 @@ class RobotNode(Node):
         self.publish_odom(t_ns)
         super().deactivate(t_ns)
 
+    def world_time(self, t_ns: int) -> float:
+        """World time (s) at the node's clock ``t_ns``: the movers' clock."""
+        return self.world_t0 + (t_ns - self.started_ns) * 1e-9
+
+    def refresh_world(self, t_ns: int) -> None:
+        """``world`` at ``t_ns`` (a no-op without movers)."""
+        if self.world_spec.movers:
+            self.world = self.world_spec.at(self.world_time(t_ns))
+
     # ---- tasks -------------------------------------------------------------------------------
     def move(self, t_ns: int, dt: float) -> None:
         dt = min(dt, MAX_STEP_PERIODS / self.config.robot.motion_rate_hz)
@@ -87,6 +109,7 @@ class RobotNode(Node):
             self.cmd_timeouts += not self.cmd_was_stale  # a fresh command stream went stale
         self.cmd_was_stale = stale
         r = self.config.robot
+        self.refresh_world(t_ns)
         before = self.state_xy
         after = kinematics.step(before, *self.cmd, dt, r)
         if collides(self.world, after.pose, r.D, r.length, compiled=r.compiled):
@@ -123,6 +146,7 @@ class RobotNode(Node):
 
     def scan(self, t_ns: int, dt: float) -> None:
         lrf = self.config.lrf
+        self.refresh_world(t_ns)
         s = cast(self.world, self.state_xy.pose, lrf, self.rng)
         self.seq["scan"] += 1
         self.scan_out.put(
@@ -136,6 +160,16 @@ class RobotNode(Node):
                 mount_yaw=lrf.mount_yaw,
             ).to_bytes()
         )
+        if self.world_spec.movers:
+            self.publish_movers(t_ns)
+
+    def publish_movers(self, t_ns: int) -> None:
+        """The movers' ground truth at ``t_ns`` (simulation truth, for recordings and tests)."""
+        wt = self.world_time(t_ns)
+        x, y, vx, vy, yaw = self.world_spec.mover_states(wt).T
+        self.seq["movers"] += 1
+        msg = Movers(seq=self.seq["movers"], t=t_ns, world_t=max(wt, 0.0), x=x, y=y, vx=vx, vy=vy, yaw=yaw)
+        self.movers_out.put(msg.to_bytes())
 
     def publish_odom(self, t_ns: int) -> None:
         s = self.state_xy
@@ -167,6 +201,7 @@ class RobotNode(Node):
             "theta": s.theta,
             "collisions": self.collisions,
             "distance_m": self.distance_m,
+            "world_t": self.world_time(self.clock.now_ns()),
             **{f"crossed_{k}": n for k, n in self.crossed.items()},
         }
 
@@ -178,7 +213,10 @@ class RobotNode(Node):
         theta = finite(doc, "theta", -1e3, 1e3)
         collisions, distance = count(doc, "collisions"), finite(doc, "distance_m", 0.0, 1e9)
         crossed = {k: count(doc, f"crossed_{k}") for k in self.crossed}
+        world_t = finite(doc, "world_t", 0.0, 1e9)
         self.state_xy = kinematics.RobotState(x, y, theta, 0.0, 0.0)
+        self.world_t0 = world_t - (self.clock.now_ns() - self.started_ns) * 1e-9  # the movers walk on
+        self.refresh_world(self.clock.now_ns())
         self.collisions, self.distance_m, self.crossed = collisions, distance, crossed
 
     # ---- status ------------------------------------------------------------------------------
@@ -199,6 +237,8 @@ class RobotNode(Node):
             "distance_m": self.distance_m,
             "lines_crossed": dict(self.crossed),
             "world": self.world.name,
+            "world_t": self.world_time(now_ns),
+            "movers": self.world_spec.mover_states(self.world_time(now_ns))[:, :4].tolist(),
         }
 
     def summary(self) -> str:

@@ -14,6 +14,9 @@ topic               schema                   content
 /scan               foxglove.LaserScan       ``robot/scan`` in ``base_link`` (pose = LRF mount);
                                              the full beam grid, NaN where a beam had no return
 /world              foxglove.SceneUpdate     walls, circles, start/finish lines, route
+/world/movers       foxglove.SceneUpdate     moving obstacles from ``robot/movers`` (world frame):
+                                             people as cylinders, carts as boxes, each with its
+                                             velocity arrow (1 s of travel) and its name
 /robot/footprint    foxglove.SceneUpdate     the footprint in ``base_link``, red while in contact
 /robot/trail        foxglove.SceneUpdate     the path driven so far (world frame, 2 Hz)
 /assist/arcs        foxglove.SceneUpdate     the N candidate arcs coloured by their TTC (red at 0,
@@ -24,7 +27,7 @@ topic               schema                   content
 
 Plottable JSON channels (JSON Schema), one per bus key, with the message's fields (``t`` is the
 sender's stamp in ns; TTC +inf is ``null``): ``/device/state``, ``/device/cmd_vel``,
-``/robot/odom``, ``/robot/event``, ``/assist/force`` (plus ``ttc_plot`` = TTC clipped at 14 s as
+``/robot/odom``, ``/robot/event``, ``/robot/movers`` (ground truth), ``/assist/force`` (plus ``ttc_plot`` = TTC clipped at 14 s as
 in the paper's Fig. 10(b), and ``T_th``), ``/assist/debug``, and ``/system/params`` (the
 runtime parameters, nested by section, logged at the start and whenever they change).  A key
 under the namespace that is none of these is recorded as schemaless JSON on ``/<suffix>``.
@@ -47,7 +50,17 @@ import msgpack
 import numpy as np
 from foxglove import messages as fm
 
-from daemon.messages import AssistDebug, AssistForce, CmdVel, DecodeError, DeviceState, Odom, RobotEvent, Scan
+from daemon.messages import (
+    AssistDebug,
+    AssistForce,
+    CmdVel,
+    DecodeError,
+    DeviceState,
+    Movers,
+    Odom,
+    RobotEvent,
+    Scan,
+)
 
 WORLD_FRAME = "world"
 BASE_FRAME = "base_link"
@@ -99,6 +112,7 @@ def _json(topic: str, title: str, props: dict, source: str, doc: str) -> Channel
 
 
 _NUM, _INT, _BOOL, _STR = "number", "integer", "boolean", "string"
+_NUMS = {"type": "array", "items": {"type": "number"}}
 _TTC = {"type": ["number", "null"], "description": "s; null = +inf (no collision predicted)"}
 
 
@@ -107,6 +121,7 @@ def _build_channels() -> dict[str, ChannelSpec]:
         _proto("/tf", "FrameTransform", "robot/odom", "robot pose: world -> base_link"),
         _proto("/scan", "LaserScan", "robot/scan", "LRF scan in base_link (pose = mount); NaN = no return"),
         _proto("/world", "SceneUpdate", "robot.world", "walls, circles, start/finish lines, route"),
+        _proto("/world/movers", "SceneUpdate", "robot/movers", "moving obstacles with velocity arrows"),
         _proto("/robot/footprint", "SceneUpdate", "robot/odom", "footprint in base_link; red while in contact"),
         _proto("/robot/trail", "SceneUpdate", "robot/odom", "path driven so far"),
         _proto(
@@ -150,6 +165,13 @@ def _build_channels() -> dict[str, ChannelSpec]:
             {"t": _INT, "seq": _INT, "kind": _STR, "x": _NUM, "y": _NUM},
             "robot/event",
             "collision, start_line, finish_line",
+        ),
+        _json(
+            "/robot/movers",
+            "ttc_assist.Movers",
+            {"t": _INT, "seq": _INT, "world_t": _NUM, **{k: _NUMS for k in ("x", "y", "vx", "vy", "yaw")}},
+            "robot/movers",
+            "moving obstacles' ground truth at world time world_t (s): position (m), velocity (m/s), heading (rad)",
         ),
         _json(
             "/assist/force",
@@ -206,6 +228,7 @@ KEY_TYPES = {
     "robot/odom": Odom,
     "robot/scan": Scan,
     "robot/event": RobotEvent,
+    "robot/movers": Movers,
     "assist/force": AssistForce,
     "assist/debug": AssistDebug,
 }
@@ -236,6 +259,12 @@ def _color(r, g, b, a=1.0):
 
 def _pt(x, y, z=0.0):
     return fm.Point3(x=float(x), y=float(y), z=float(z))
+
+
+def _scene(t: int, frame_id: str, entity_id: str, **primitives) -> bytes:
+    """An encoded SceneUpdate of one entity stamped ``t`` (ns)."""
+    ent = fm.SceneEntity(timestamp=_ts(t), frame_id=frame_id, id=entity_id, **primitives)
+    return fm.SceneUpdate(entities=[ent]).encode()
 
 
 def _finite_or_none(x: float):
@@ -443,6 +472,8 @@ class Converter:
             return self._force(msg, log_time, pub)
         if suffix == "assist/debug":
             return self._debug(msg, log_time, pub)
+        if suffix == "robot/movers":
+            return self._movers(msg, log_time, pub)
         if suffix == "robot/event":
             return [
                 Out(
@@ -572,7 +603,59 @@ class Converter:
         self._arcs_shown = True
         return outs
 
+    def _movers(self, m: Movers, log_time: int, pub: int) -> list[Out]:
+        cols = {k: np.asarray(getattr(m, k), float).tolist() for k in ("x", "y", "vx", "vy", "yaw")}
+        doc = {"t": m.t, "seq": m.seq, "world_t": m.world_t, **cols}
+        return [
+            Out("/robot/movers", _dumps(doc), log_time, pub),
+            Out("/world/movers", self._movers_scene(cols, pub), log_time, pub),
+        ]
+
     # ---- scenes ---------------------------------------------------------------------------
+    def _movers_scene(self, cols: dict, t: int) -> bytes:
+        """People as cylinders, carts as boxes (shapes from the world file; a 0.3 m cylinder for
+        a mover it does not list), each with a velocity arrow of 1 s of travel and its name."""
+        known = self.world.movers if self.world is not None else ()
+        col = _color(1.0, 0.45, 0.1, 0.9)
+        cubes, cylinders, arrows, texts = [], [], [], []
+        rows = zip(cols["x"], cols["y"], cols["vx"], cols["vy"], cols["yaw"])
+        for i, (x, y, vx, vy, yaw) in enumerate(rows):
+            mv = known[i] if i < len(known) else None
+            sx, sy = mv.size if mv is not None else (0.3, 0.3)
+            if mv is not None and mv.shape == "box":
+                cubes.append(
+                    fm.CubePrimitive(pose=_pose(x, y, 0.4, yaw), size=fm.Vector3(x=sx, y=sy, z=0.8), color=col)
+                )
+            else:
+                size = fm.Vector3(x=sx, y=sy, z=1.7)
+                cylinders.append(
+                    fm.CylinderPrimitive(pose=_pose(x, y, 0.85), size=size, bottom_scale=1.0, top_scale=1.0, color=col)
+                )
+            speed = math.hypot(vx, vy)
+            if speed > 1e-6:
+                arrows.append(
+                    fm.ArrowPrimitive(
+                        pose=_pose(x, y, 0.05, math.atan2(vy, vx)),
+                        shaft_length=max(speed - 0.1, 0.01),
+                        shaft_diameter=0.03,
+                        head_length=0.1,
+                        head_diameter=0.09,
+                        color=_color(1.0, 0.85, 0.0, 1.0),
+                    )
+                )
+            label = mv.name if mv is not None else f"mover {i}"
+            texts.append(
+                fm.TextPrimitive(
+                    pose=_pose(x, y, 1.9),
+                    billboard=True,
+                    font_size=12.0,
+                    scale_invariant=True,
+                    color=col,
+                    text=f"{label} {speed:.1f} m/s",
+                )
+            )
+        return _scene(t, WORLD_FRAME, "movers", cubes=cubes, cylinders=cylinders, arrows=arrows, texts=texts)
+
     def _world_scene(self, t: int) -> bytes:
         w = self.world
         grey = _color(0.55, 0.57, 0.62, 1.0)
@@ -632,16 +715,7 @@ class Converter:
                     color=_color(0.4, 0.6, 1.0, 0.5),
                 )
             )
-        ent = fm.SceneEntity(
-            timestamp=_ts(t),
-            frame_id=WORLD_FRAME,
-            id="world",
-            cubes=cubes,
-            cylinders=cylinders,
-            lines=lines,
-            texts=texts,
-        )
-        return fm.SceneUpdate(entities=[ent]).encode()
+        return _scene(t, WORLD_FRAME, "world", cubes=cubes, cylinders=cylinders, lines=lines, texts=texts)
 
     def _footprint(self, collided: bool, t: int) -> bytes:
         hx, hy = 0.5 * self.length, self.D

@@ -444,8 +444,9 @@ class VirtualRecording:
 
 
 def _system_world(system):
+    """The robot's world as loaded (walls and movers; ``robot.world`` is the world now)."""
     robot = getattr(system, "nodes", {}).get("robot")
-    return getattr(robot, "world", None)
+    return getattr(robot, "world_spec", None)
 
 
 def record_virtual_run(system, path, *, period_s: float = 0.01, metadata: dict | None = None) -> VirtualRecording:

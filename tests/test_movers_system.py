@@ -1,0 +1,149 @@
+"""Moving obstacles in the running system (virtual time, the real node code): a mover walking
+into a stopped robot is a collision, runs are deterministic, the recording holds the movers and
+their ground truth, and a restarted robot continues the movers' clock."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from daemon import config
+from daemon.messages import Movers, RobotEvent, Scan
+from daemon.virtual import VirtualSystem
+
+# A robot at the origin facing +x; a person walks along y = 0 from x = 3 m towards -x at 1 m/s
+# ("once"): it touches the 0.45 m long footprint when its centre is 0.225 + 0.15 m from the
+# robot's, at t = 3 - 0.375 = 2.625 s, and leaves it 0.75 m later, at 3.375 s.
+WALK_IN = """
+start_pose = [0.0, 0.0, 0.0]
+start_line = [[0.5, -1.0], [0.5, 1.0]]
+finish_line = [[4.0, -1.0], [4.0, 1.0]]
+route = [[0.0, 0.0], [4.0, 0.0]]
+
+[[segments]]
+a = [-5.0, 2.0]
+b = [5.0, 2.0]
+
+[[movers]]
+name = "walker"
+shape = "circle"
+radius = 0.15
+waypoints = [[3.0, 0.0], [-3.0, 0.0]]
+speed = 1.0
+mode = "once"
+"""
+
+
+def make(*overrides: str, nodes=None, seed: int = 0) -> VirtualSystem:
+    kw = {} if nodes is None else {"nodes": nodes}
+    return VirtualSystem(config.load(None, list(overrides)), seed=seed, **kw)
+
+
+def drain(box) -> list:
+    out = []
+    while (m := box.try_recv()) is not None:
+        out.append(m)
+    return out
+
+
+@pytest.fixture()
+def walk_in(tmp_path):
+    p = tmp_path / "walk_in.toml"
+    p.write_text(WALK_IN)
+    return str(p)
+
+
+def test_a_mover_walking_into_a_stopped_robot_is_one_collision(walk_in):
+    vs = make(f"robot.world={walk_in}", nodes=("robot",))  # nobody commands: the robot stands
+    events = vs.bus().inbox(f"{vs.ns}/robot/event", size=100)
+    vs.run(2.6)
+    assert vs.robot.collisions == 0 and not vs.robot.in_contact
+    vs.run(2.65)  # 2.625 s passed within this step
+    assert vs.robot.collisions == 1 and vs.robot.in_contact
+    vs.run(3.3)
+    assert vs.robot.collisions == 1 and vs.robot.in_contact  # one contact, counted once
+    vs.run(6.0)
+    assert vs.robot.collisions == 1 and not vs.robot.in_contact  # it walked on through
+    kinds = [RobotEvent.from_bytes(p).kind for _k, p, _t in drain(events)]
+    assert kinds == ["collision"]
+    x, y, th = vs.robot.state_xy.pose
+    assert (x, y, th) == (0.0, 0.0, 0.0)  # the robot never moved
+    st = vs.status("robot")
+    assert st["collisions"] == 1 and st["movers"] == [[-3.0, 0.0, 0.0, 0.0]]
+
+
+def test_the_scan_and_the_ground_truth_follow_the_mover(walk_in):
+    vs = make(f"robot.world={walk_in}", "lrf.noise_sigma=0", nodes=("robot",))
+    scans = vs.bus().inbox(f"{vs.ns}/robot/scan", size=1000)
+    truth = vs.bus().inbox(f"{vs.ns}/robot/movers", size=1000)
+    vs.run(2.0)
+    s = [Scan.from_bytes(p) for _k, p, _t in drain(scans)]
+    m = [Movers.from_bytes(p) for _k, p, _t in drain(truth)]
+    assert len(s) == len(m) >= 70 and [a.t for a in s] == [b.t for b in m]  # one truth per scan
+    lrf = vs.config.lrf
+    for scan, gt in zip(s, m):
+        x = float(gt.x[0])
+        assert x == pytest.approx(3.0 - gt.world_t, abs=1e-6)  # float32 on the wire
+        ahead = np.abs(scan.angles) < 1e-3  # the beam along the robot's axis
+        # it hits the person's near side: 0.15 m before its centre, from the LRF mount
+        assert float(scan.ranges[ahead][0]) == pytest.approx(x - 0.15 - lrf.mount_x, abs=1e-4)
+
+
+def test_crossing_runs_are_deterministic():
+    """Two runs of the whole system on the crossing course: the same scans, odometry and
+    movers, bit for bit (the movers are functions of virtual time, no draw)."""
+    runs = []
+    for _ in range(2):
+        vs = make("robot.world=crossing", "assist.method=proposed", seed=3)
+        boxes = {k: vs.bus().inbox(f"{vs.ns}/{k}", size=100_000) for k in ("robot/scan", "robot/odom", "robot/movers")}
+        vs.run(15.0)
+        runs.append({k: [p for _k, p, _t in drain(b)] for k, b in boxes.items()} | {"pose": vs.robot.state_xy.pose})
+    a, b = runs
+    for k in ("robot/scan", "robot/odom", "robot/movers"):
+        assert len(a[k]) == len(b[k]) > 100, k
+        assert a[k] == b[k], k  # payloads byte for byte (one process: the same incarnation)
+    assert a["pose"] == b["pose"] and a["pose"][0] > 1.5  # it drove
+    first, last = Movers.from_bytes(a["robot/movers"][0]), Movers.from_bytes(a["robot/movers"][-1])
+    assert len(first.x) == 4 and np.all(np.hypot(last.x - first.x, last.y - first.y) > 0.1)  # they all walked
+
+
+def test_the_recording_contains_the_movers(tmp_path):
+    from daemon.viz.record import read_messages, record_virtual_run
+
+    vs = make("robot.world=crossing", seed=0)
+    rec = record_virtual_run(vs, tmp_path / "run.mcap")
+    vs.run(3.0)
+    vs.close()
+    rec.close()
+    _meta, rows, complete = read_messages(tmp_path / "run.mcap", ["/robot/movers", "/world/movers", "/scan"])
+    assert complete
+    truth = [json.loads(d) for topic, _e, _t, d in rows if topic == "/robot/movers"]
+    scenes = [d for topic, _e, _t, d in rows if topic == "/world/movers"]
+    scans = [d for topic, _e, _t, d in rows if topic == "/scan"]
+    assert len(truth) == len(scenes) == len(scans) >= 100
+    spec = vs.robot.world_spec
+    for doc in truth[::10]:
+        want = spec.mover_states(doc["world_t"])
+        np.testing.assert_allclose(doc["x"], want[:, 0], atol=1e-5)
+        np.testing.assert_allclose(doc["vy"], want[:, 3], atol=1e-5)
+    # the last scene labels every mover with its name and its speed (protobuf strings are UTF-8)
+    speeds = np.hypot(*np.array([truth[-1]["vx"], truth[-1]["vy"]]))
+    for m, v in zip(spec.movers, speeds):
+        assert f"{m.name} {v:.1f} m/s".encode() in scenes[-1]
+    assert b"movers" in scenes[-1]
+
+
+def test_a_restarted_robot_continues_the_movers_clock(walk_in):
+    a = make(f"robot.world={walk_in}", nodes=("robot",))
+    a.run(1.5)
+    doc = a.robot.sim_state()
+    assert doc["world_t"] == pytest.approx(1.5)
+    b = make(f"robot.world={walk_in}", nodes=("robot",))
+    b.robot.resume(json.loads(json.dumps(doc)))
+    assert b.robot.world_time(b.now_ns) == pytest.approx(1.5)
+    assert b.robot.world.circles[-1, 0] == pytest.approx(1.5)  # the walker where it was
+    with pytest.raises(ValueError, match="world_t"):
+        b.robot.resume({**doc, "world_t": math.nan})
