@@ -16,7 +16,7 @@ import sys
 from daemon import config as config_mod
 
 # Modules that add commands: each has ``register(subparsers, add_common_options)``.
-EXTRA_COMMAND_MODULES = ("daemon.viz.cli", "daemon.net.cli", "daemon.bench.cli")
+EXTRA_COMMAND_MODULES = ("daemon.viz.cli", "daemon.net.cli", "daemon.bench.cli", "daemon.tune")
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
@@ -148,6 +148,10 @@ def cmd_experiment(args, cfg) -> int:
         raise UsageError(f"{err}") from None
     if sweep and any(not (0.0 <= d <= 10000.0) or d != d for d in sweep):
         raise UsageError("--latency-sweep: delays must be numbers of ms in [0, 10000]")
+    try:
+        importlib.import_module("daemon.executor").check(args.executor, args.workers, args.address)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     overrides = list(args.overrides)
     if args.world:
         from robot_sim.course import CourseError, load_course
@@ -170,6 +174,8 @@ def cmd_experiment(args, cfg) -> int:
         sweep=sweep,
         compare_compensation=args.compare_compensation,
         workers=args.workers,
+        executor=args.executor,
+        address=args.address,
         time_limit_s=args.time_limit,
         record=args.record,
     )
@@ -292,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="added to every subject's seeds (default 0)")
     p.add_argument("--latency-sweep", metavar="MS,MS,...", help="one-way delays on the scan and force links")
     p.add_argument("--compare-compensation", action="store_true", help="also run with assist.latency_compensation")
-    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: up to 2 cores)")
+    importlib.import_module("daemon.executor").add_options(p)
     p.add_argument(
         "--time-limit", type=float, default=240.0, metavar="S", help="virtual seconds per run at most (default 240)"
     )

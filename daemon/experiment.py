@@ -15,7 +15,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -135,27 +134,44 @@ def _simulate_star(args):
     return simulate(*args)
 
 
-def run_all(specs: list[RunSpec], config_path, base_overrides, *, workers: int, record_dir=None, progress=sys.stderr):
-    """Run every spec (in a process pool when workers > 1); yields traces in spec order."""
-    from daemon.report.metrics import run_metrics
+def run_all(
+    specs: list[RunSpec],
+    config_path,
+    base_overrides,
+    *,
+    workers: int,
+    record_dir=None,
+    progress=sys.stderr,
+    executor: str | None = None,
+    address: str | None = None,
+):
+    """Run every spec on ``executor`` (daemon/executor.py; default: the process pool when
+    workers > 1, else in-process); returns the traces in spec order."""
+    from daemon import executor as executor_mod
 
     jobs = [(s, config_path, tuple(base_overrides), record_dir) for s in specs]
+    kind = executor or ("serial" if workers <= 1 else "pool")
+    with executor_mod.make(kind, workers, address) as ex:
+        return list(_progress(ex.map(_simulate_star, jobs), len(jobs), progress))
+
+
+def _progress(traces, n: int, progress):
+    """Print one progress line per finished run while passing the traces on."""
+    from daemon.report.metrics import run_metrics
+
     t0 = time.monotonic()
-    traces = []
-    mapper = map if workers <= 1 else ProcessPoolExecutor(max_workers=workers).map
-    for k, trace in enumerate(mapper(_simulate_star, jobs), 1):
+    for k, trace in enumerate(traces, 1):
         m = run_metrics(trace)
         done = "completed in {:.1f} s".format(m["time_s"]) if m["completed"] else "NOT completed"
-        bar = "#" * int(30 * k / len(jobs))
+        bar = "#" * int(30 * k / n)
         print(
-            f"\r[{bar:<30}] {k}/{len(jobs)} subject {trace.subject} {trace.method:<12} "
+            f"\r[{bar:<30}] {k}/{n} subject {trace.subject} {trace.method:<12} "
             f"{'+%g ms ' % trace.meta['latency_ms'] if trace.meta['latency_ms'] else ''}{done}, "
             f"{m['collisions']} collisions, {m['reversals_cmd']} reversals  ({time.monotonic() - t0:.0f} s)",
             file=progress,
             flush=True,
         )
-        traces.append(trace)
-    return traces
+        yield trace
 
 
 def run_experiment(
@@ -170,6 +186,8 @@ def run_experiment(
     sweep: list[float] | None = None,
     compare_compensation: bool = False,
     workers: int | None = None,
+    executor: str | None = None,
+    address: str | None = None,
     save_traces: bool = True,
     time_limit_s: float = TIME_LIMIT_S,
     record: bool = False,
@@ -191,6 +209,8 @@ def run_experiment(
         workers=workers,
         record_dir=str(out_dir / "mcap") if record else None,
         progress=progress,
+        executor=executor,
+        address=address,
     )
     rows = [run_metrics(tr) for tr in traces]
     for row, tr in zip(rows, traces):

@@ -1,0 +1,107 @@
+"""Issue 17: pluggable executors (in-process, process pool, Dask) give identical results in order."""
+
+import csv
+import io
+import os
+import subprocess
+import sys
+from contextlib import redirect_stderr
+from pathlib import Path
+
+import pytest
+
+from daemon import cli, executor
+from daemon.experiment import RunSpec, run_all
+
+ROOT = Path(__file__).resolve().parent.parent
+EXPERIMENT = ["experiment", "--subjects", "A,B", "--methods", "none,proposed", "--time-limit", "8"]
+
+
+def busy(n: int) -> tuple[int, int]:
+    """(n, checksum) after n iterations of arithmetic: a large n is a slow item."""
+    acc = 0
+    for i in range(n):
+        acc = (acc + i * i) % 1000003
+    return n, acc
+
+
+def csv_without_wall_time(path: Path) -> str:
+    rows = list(csv.reader(path.open()))
+    keep = [i for i, name in enumerate(rows[0]) if name != "wall_s"]
+    return "\n".join(",".join(r[i] for i in keep) for r in rows)
+
+
+def run_cli(args: list[str], env=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "daemon", *args], cwd=ROOT, capture_output=True, text=True, timeout=900, env=env
+    )
+
+
+def test_one_experiment_gives_the_same_csv_serially_on_the_pool_and_on_a_dask_local_cluster(tmp_path):
+    csvs = {}
+    for kind in ("serial", "pool", "dask"):
+        out = tmp_path / kind
+        p = run_cli([*EXPERIMENT, "--executor", kind, "--workers", "2", "--out", str(out)])
+        assert p.returncode == 0, p.stderr[-2000:]
+        csvs[kind] = csv_without_wall_time(out / "metrics.csv")
+    assert csvs["serial"].count("\n") == 4  # header + 2 subjects x 2 methods
+    assert csvs["pool"] == csvs["serial"]
+    assert csvs["dask"] == csvs["serial"]
+    # the one column left out of the comparison is there (a wall-clock measurement, not a result)
+    assert "wall_s" in (tmp_path / "serial" / "metrics.csv").read_text().splitlines()[0]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+        yield c
+
+
+def test_results_come_back_in_submission_order_on_every_executor(cluster, monkeypatch):
+    items = [3_000_000, 10, 20, 30, 40]  # the first is the slowest by far
+    want = [busy(n) for n in items]
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)  # a running scheduler
+    for kind in ("serial", "pool", "dask"):
+        with executor.make(kind, 2) as ex:
+            assert list(ex.map(busy, items)) == want, kind
+            if kind == "dask":
+                assert ex.address == cluster.scheduler_address and ex.workers == 2
+
+
+def test_a_failing_run_is_one_clear_error_naming_the_run_on_every_executor(cluster):
+    specs = [RunSpec("A", "none", time_limit_s=1.0), RunSpec("B", "bogus", time_limit_s=1.0)]
+    for kind, address in (("serial", None), ("pool", None), ("dask", cluster.scheduler_address)):
+        with pytest.raises(executor.RunFailed) as err:
+            run_all(specs, None, (), workers=2, executor=kind, address=address, progress=io.StringIO())
+        msg = str(err.value)
+        assert msg.startswith("run 2 (RunSpec(subject='B', method='bogus'"), (kind, msg)
+        assert "ConfigError" in msg and "assist.method: must be one of proposed, conventional, none" in msg
+        assert "\n" not in msg and err.value.index == 1
+
+
+@pytest.mark.parametrize(
+    "options, expected",
+    [
+        (
+            ["--executor", "pool", "--address", "tcp://127.0.0.1:8786"],
+            "--address 'tcp://127.0.0.1:8786' needs --executor dask",
+        ),
+        (["--executor", "dask", "--address", "127.0.0.1:8786"], "--address: expected a scheduler address like tcp://"),
+        (["--workers", "0"], "--workers: expected 1 to 512; got 0"),
+    ],
+)
+def test_bad_executor_options_are_one_line_usage_errors(options, expected):
+    err = io.StringIO()
+    with redirect_stderr(err):
+        code = cli.main([*EXPERIMENT, *options, "--out", os.devnull])
+    assert code == 2
+    assert err.getvalue().count("\n") == 1 and expected in err.getvalue()
+
+
+def test_the_scheduler_address_comes_from_the_environment_only_for_dask(monkeypatch):
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://10.0.0.1:8786")
+    assert executor.check("dask", 2, None) == ("dask", 2, "tcp://10.0.0.1:8786")
+    assert executor.check("pool", 2, None) == ("pool", 2, None)  # the env does not redirect a pool
+    assert executor.check(None, None, None)[0] == "pool"
