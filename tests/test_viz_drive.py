@@ -140,3 +140,24 @@ def test_drive_attach_gives_the_operator_back_when_it_quits(make_system):
         term.close()
     assert operator("intent") == "course" and operator("hold_v") == 0.1
     assert all(sut.status()["nodes"][n]["alive"] for n in ("device", "robot", "assist"))  # attach stops nothing
+
+
+def test_the_top_view_shows_the_movers_where_they_are():
+    """The terminal's top view draws each mover ``@`` at its cell, from ``robot/movers``."""
+    from daemon import config
+    from daemon.viz.drive import VIEW_DX, VIEW_DY, VIEW_H, VIEW_W, Driver
+    from daemon.virtual import VirtualSystem
+
+    vs = VirtualSystem(config.load(None, ["robot.world=crossing"]), seed=0, nodes=("robot",))
+    driver = Driver(vs.config, vs.bus())
+    vs.run(1.0)
+    driver.poll()
+    o, m = driver.latest["robot/odom"], driver.latest["robot/movers"]
+    rows = driver.top_view()[1:-1]
+    seen = {(r, c) for r, line in enumerate(rows) for c, ch in enumerate(line[1:-1]) if ch == "@"}
+    want = set()
+    for x, y in zip(m.x.tolist(), m.y.tolist()):
+        col, row = VIEW_W // 2 + round((x - o.x) / VIEW_DX), VIEW_H // 2 - round((y - o.y) / VIEW_DY)
+        if 0 <= col < VIEW_W and 0 <= row < VIEW_H:
+            want.add((row, col))
+    assert want and seen == want  # crossing-top, 1.9 m ahead of the start, is in view

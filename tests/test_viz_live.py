@@ -145,6 +145,8 @@ EXPECTED = {
     "/tf": "foxglove.FrameTransform",
     "/scan": "foxglove.LaserScan",
     "/world": "foxglove.SceneUpdate",
+    "/world/movers": "foxglove.SceneUpdate",
+    "/robot/movers": "ttc_assist.Movers",
     "/robot/footprint": "foxglove.SceneUpdate",
     "/robot/trail": "foxglove.SceneUpdate",
     "/assist/arcs": "foxglove.SceneUpdate",
@@ -259,6 +261,48 @@ def test_live_view_advertises_streams_scans_and_sets_parameters(make_system):
     os.killpg(view.pid, signal.SIGTERM)
     assert view.wait(10) == 0
     assert "from Foxglove" in sut.outputs[view.pid].text()
+
+
+def test_live_view_shows_the_movers_where_they_are(make_system):
+    """On the crossing course the live view streams the movers' scene and their ground truth;
+    each truth message is the world file's movers at the world time it carries."""
+    import numpy as np
+
+    from robot_sim.world import load_world
+
+    sut = make_system("robot.world=crossing")
+    sut.run_nodes()
+    port = free_port_base(1)
+    view = sut.start("view", "--port", str(port))
+    client, _info, chans = connect(port)
+    try:
+        client.send_json(
+            {
+                "op": "subscribe",
+                "subscriptions": [
+                    {"id": 20, "channelId": chans["/world/movers"]["id"]},
+                    {"id": 21, "channelId": chans["/robot/movers"]["id"]},
+                ],
+            }
+        )
+        got = {20: [], 21: []}
+
+        def enough(m):
+            if isinstance(m, tuple) and m[0] in got:
+                got[m[0]].append(m[2])
+            return len(got[20]) >= 5 and len(got[21]) >= 5
+
+        client.wait(enough, timeout_s=20)
+    finally:
+        client.close()
+    os.killpg(view.pid, signal.SIGTERM)
+    assert view.wait(10) == 0
+    spec = load_world("crossing")
+    for payload in got[21]:
+        doc = json.loads(payload)
+        want = spec.mover_states(doc["world_t"])
+        np.testing.assert_allclose(np.column_stack([doc["x"], doc["y"]]), want[:, :2], atol=1e-4)
+    assert all(b"movers" in p and all(m.name.encode() in p for m in spec.movers) for p in got[20])
 
 
 def test_up_with_foxglove_serves_the_system_it_starts(make_system):

@@ -6,8 +6,8 @@ simulated operator in ``operator.intent = hold``, so the operator's hand holds t
 ``operator.hold_v`` / ``operator.hold_omega`` ask; the keys change those two runtime parameters
 (the same validated queries as ``ttc-assist set``).  The assist still pushes the handles: the
 screen shows the intended and the actual handle positions, the force pushing them, the TTC,
-the case and a small top view (walls ``#``, scan returns ``+``, the current motion's arc ``.``,
-the robot as an arrow).  ``--attach`` drives an already running system instead: it switches
+the case and a small top view (walls ``#``, moving obstacles ``@``, scan returns ``+``, the
+current motion's arc ``.``, the robot as an arrow).  ``--attach`` drives an already running system instead: it switches
 the device's operator to ``hold`` and, on quitting, after the robot has stopped, gives back the
 operator's intent and hold velocities as they were before it attached.
 
@@ -28,7 +28,7 @@ import termios
 import time
 import tty
 
-from daemon.messages import AssistForce, DecodeError, DeviceState, Odom, RobotEvent, Scan
+from daemon.messages import AssistForce, DecodeError, DeviceState, Movers, Odom, RobotEvent, Scan
 
 STEP_V = 0.05  # m/s per key press
 STEP_OMEGA = 0.15  # rad/s per key press
@@ -178,9 +178,16 @@ class Driver:
         self.v = self.omega = 0.0
         self.method = config.assist.method
         self.message = ""
-        self.boxes = {k: bus.latest(f"{ns}/{k}") for k in ("device/state", "assist/force", "robot/odom", "robot/scan")}
+        keys = ("device/state", "assist/force", "robot/odom", "robot/scan", "robot/movers")
+        self.boxes = {k: bus.latest(f"{ns}/{k}") for k in keys}
         self.events = bus.inbox(f"{ns}/robot/event", size=64)
-        self.types = {"device/state": DeviceState, "assist/force": AssistForce, "robot/odom": Odom, "robot/scan": Scan}
+        self.types = {
+            "device/state": DeviceState,
+            "assist/force": AssistForce,
+            "robot/odom": Odom,
+            "robot/scan": Scan,
+            "robot/movers": Movers,
+        }
         self.latest: dict = {}
         self.collisions = 0
         try:
@@ -358,6 +365,10 @@ class Driver:
                     o.y + math.sin(o.theta) * lx + math.cos(o.theta) * ly,
                     ".",
                 )
+        m = self.latest.get("robot/movers")
+        if m is not None:
+            for x, y in zip(m.x.tolist(), m.y.tolist()):
+                put(x, y, "@")
         grid[cy][cx] = "→↗↑↖←↙↓↘"[int(round(o.theta / (math.pi / 4))) % 8]
         border = "+" + "-" * VIEW_W + "+"
         title = f" top view, {VIEW_DX:g} m per column, {VIEW_DY:g} m per row "
