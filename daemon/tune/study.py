@@ -75,8 +75,8 @@ def jobs(setup: Setup, subjects: list[str], method: str, params: dict, seed: int
 class Progress:
     """One line on stderr: a bar of runs done, trials, the best set so far and an ETA."""
 
-    def __init__(self, total_runs: int, trials: int, out=sys.stderr):
-        self.total, self.trials, self.out = max(total_runs, 1), trials, out
+    def __init__(self, total_runs: int, trials: int, out=None):
+        self.total, self.trials, self.out = max(total_runs, 1), trials, out or sys.stderr
         self.done, self.t0, self.best, self.trial_text = 0, time.monotonic(), "", ""
 
     def run_done(self) -> None:
@@ -216,7 +216,7 @@ def recommended(study, refs: dict) -> dict | None:
     return None if pick is None else pick["_row"]
 
 
-def optimise(study, setup: Setup, trials: int, executor, out=sys.stderr) -> dict:
+def optimise(study, setup: Setup, trials: int, executor, out=None) -> dict:
     """Run trials until the study has ``trials`` complete ones; returns the references."""
     optuna = _optuna()
     from device_sim.subjects import population
