@@ -42,6 +42,7 @@ import dataclasses
 import hashlib
 import math
 import os
+import sys
 from typing import Any, ClassVar, dataclass_transform
 
 import msgpack
@@ -73,6 +74,7 @@ MAX_STR_LEN = 64  # bytes of a string field (they are short enumerations)
 EXTRA_KEYS = 8  # map entries allowed beyond the fields, so that a stray key is named, not counted
 _F4 = np.dtype("<f4")  # arrays travel as little-endian float32
 _INF32 = np.float32(np.inf)
+_min, _max = np.minimum.reduce, np.maximum.reduce
 _MAP_HEADERS = frozenset([*range(0x80, 0x90), 0xDE, 0xDF])  # first byte of a msgpack map: fixmap, map16, map32
 
 
@@ -147,10 +149,8 @@ def _int_kind(lo: int = 0, hi: int = MAX_STAMP - 1, choices: tuple | None = None
     def check(v):
         if type(v) is not int:  # bool is a subclass of int: excluded by the exact check
             raise _Bad(f"expected an integer, got {_type_name(v)}")
-        if v < lo:
-            raise _Bad(f"must be >= {lo}, got {v}")
-        if v > hi:
-            raise _Bad(f"must be <= {hi}, got {v}")
+        if not lo <= v <= hi:
+            raise _Bad(f"must be >= {lo}, got {v}" if v < lo else f"must be <= {hi}, got {v}")
         if choices is not None and v not in choices:
             raise _Bad(f"must be one of {choices}, got {v}")
         return v
@@ -159,17 +159,20 @@ def _int_kind(lo: int = 0, hi: int = MAX_STAMP - 1, choices: tuple | None = None
 
 
 def _float_kind(allow_inf: bool = False, nonneg: bool = False) -> _Kind:
+    # the valid values as one closed interval: [lo, hi] holds no NaN, no -inf, and +inf only
+    # when allowed, so that one chained comparison accepts a value (a NaN fails every comparison)
+    lo = 0.0 if nonneg else -sys.float_info.max
+    hi = math.inf if allow_inf else sys.float_info.max
+
     def check(v):
         if type(v) is int:
             v = float(v)  # msgpack ints are < 2**64: always representable
         elif type(v) is not float:
             raise _Bad(f"expected a number, got {_type_name(v)}")
-        if math.isnan(v):
-            raise _Bad("must not be NaN")
-        if math.isinf(v) and not (allow_inf and v > 0):
-            raise _Bad(f"must be finite, got {v}")
-        if nonneg and v < 0:
-            raise _Bad(f"must be >= 0, got {v}")
+        if not lo <= v <= hi:
+            if math.isnan(v):
+                raise _Bad("must not be NaN")
+            raise _Bad(f"must be >= 0, got {v}" if math.isfinite(v) else f"must be finite, got {v}")
         return v
 
     return _Kind("float", check, float, 9)
@@ -206,7 +209,7 @@ def _array_kind(values: str = "finite") -> _Kind:
         a = np.frombuffer(v, _F4)
         if not a.size:
             return a
-        lo, hi = a.min(), a.max()  # NaN propagates through both: every comparison below fails
+        lo, hi = _min(a), _max(a)  # NaN propagates through both: every comparison below fails
         if values == "ttc":
             if not lo >= 0:
                 raise _Bad("must hold values >= 0 or +inf (no NaN, no negatives)")
@@ -245,6 +248,8 @@ class Message:
 
     # filled in by @_message: ((field, key, kind), ...), key -> field, the payload bounds
     _table: ClassVar[tuple] = ()
+    _checks: ClassVar[tuple] = ()  # ((field, key, kind.check), ...)
+    _encoders: ClassVar[tuple] = ()  # ((field, key, kind.enc), ...)
     _by_key: ClassVar[dict] = {}
     _equal_len: ClassVar[tuple] = ()
     max_bytes: ClassVar[int] = 0
@@ -252,7 +257,8 @@ class Message:
 
     def to_bytes(self) -> bytes:
         """The msgpack map ``{short_key: value}`` of this message."""
-        return msgpack.packb({key: kind.enc(getattr(self, name)) for name, key, kind in self._table}, use_bin_type=True)
+        values = self.__dict__
+        return msgpack.packb({key: enc(values[name]) for name, key, enc in self._encoders}, use_bin_type=True)
 
     @classmethod
     def precheck(cls, data) -> str | None:
@@ -311,11 +317,11 @@ class Message:
             name, key = next((n, k) for n, k, _ in cls._table if k not in obj)
             raise DecodeError(name, f"missing key {key!r}", tname)
         vals = {}
-        for name, key, kind in cls._table:
-            try:
-                vals[name] = kind.check(obj[key])
-            except _Bad as e:
-                raise DecodeError(name, str(e), tname) from None
+        try:
+            for name, key, check in cls._checks:
+                vals[name] = check(obj[key])
+        except _Bad as e:
+            raise DecodeError(name, str(e), tname) from None
         for group in cls._equal_len:
             lengths = [len(vals[f]) for f in group]
             if len(set(lengths)) > 1:
@@ -353,6 +359,8 @@ def _message(cls):
     keys = [k for _, k, _ in table]
     assert len(set(keys)) == len(keys), f"duplicate wire key in {cls.__name__}"
     cls._table = table
+    cls._checks = tuple((name, key, kind.check) for name, key, kind in table)
+    cls._encoders = tuple((name, key, kind.enc) for name, key, kind in table)
     cls._by_key = {k: n for n, k, _ in table}
     # the largest valid encoding: a map32 header, then per field its key (fixstr) and value;
     # the smallest: a fixmap (map16 beyond 15 fields) header, each key as fixstr, each value smallest
