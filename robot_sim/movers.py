@@ -1,20 +1,22 @@
 """Moving obstacles of the simulated world: people (circles) and carts (boxes) on waypoint paths.
 
 A mover is a pure function of the world time ``t`` (s, an argument; no state, no random draw):
-it walks its ``waypoints`` at a constant ``speed``, turning on the spot at each waypoint.
+it walks its ``waypoints`` at a constant ``speed``, turning on the spot at each waypoint, where
+it may stand ``pause`` seconds before it walks the next leg.
 
 * ``mode = "loop"``: waypoints 0, 1, ..., K-1, then back to 0 and round again;
 * ``mode = "back_and_forth"``: 0 ... K-1, then back K-1 ... 0, and again (a corridor crossing
   is a back-and-forth between two points);
 * ``mode = "once"``: 0 ... K-1, then it stands at the last waypoint for good.
 
-``phase`` (m) places it along its path at the start; it stands there until ``delay`` (s) has
-passed, then walks.  The arc length walked at time ``t`` is
-``s(t) = phase + speed * max(0, t - delay)`` (wrapped into one period of the path for a loop or a
-back-and-forth, clipped at the end for ``once``).  Its velocity is ``speed`` along the leg it is
-on (the leg it enters at a waypoint), zero while it waits and once it has finished.  A box's own
-x axis points along its leg (a cart turns with its path); a circle has no heading to speak of,
-its ``yaw`` is reported the same way.
+Its timeline is, leg by leg, a pause at the leg's start point (``pause`` s; none when 0) and the
+walk along the leg (length / ``speed`` s); one ``period`` is the whole path once (there and back
+for a back-and-forth).  At world time ``t`` it is at ``tau = phase + max(0, t - delay)`` on its
+timeline, modulo the period (``once``: it stands at its last waypoint from ``tau >= period`` on):
+``phase`` (s) is where on its timeline it starts, and it stands there until ``delay`` (s) has
+passed.  Its velocity is ``speed`` along the leg it walks (at a waypoint: the piece it enters),
+zero while it waits or pauses and once it has finished.  A box's own x axis points along its leg
+(a cart turns with its path, on the spot); a circle's ``yaw`` is reported the same way.
 
 The world time is the robot node's: seconds since the simulated run started
 (:class:`daemon.nodes.robot.RobotNode`), so the same course gives the same crossing in every run.
@@ -29,8 +31,9 @@ File format (``[[movers]]`` tables of a world or course file; :func:`parse`)::
     waypoints = [[6.2, 4.2], [6.2, 6.0]]   # >= 2 points [x, y], m, no two consecutive equal
     speed = 1.0                      # m/s
     mode = "back_and_forth"          # "loop" | "back_and_forth" | "once"
-    delay = 0.0                      # optional, s: it waits this long at its start point
-    phase = 0.0                      # optional, m along its path where it starts
+    delay = 0.0                      # optional, s: it waits this long where it starts
+    phase = 0.0                      # optional, s: where on its timeline it starts
+    pause = 0.0                      # optional, s: it stands at a waypoint before each leg
 
 Bounds (:data:`BOUNDS`) are checked; every error names the field, as the rest of the world file.
 """
@@ -53,7 +56,8 @@ BOUNDS = {
     "size": (0.05, 3.0),  # m, each side
     "speed": (0.05, 3.0),  # m/s
     "delay": (0.0, 3600.0),  # s
-    "phase": (0.0, 1.0e4),  # m
+    "phase": (0.0, 3600.0),  # s
+    "pause": (0.0, 600.0),  # s
     "waypoints": (-1.0e4, 1.0e4),  # m, each coordinate
 }
 
@@ -77,9 +81,11 @@ class Mover:
     mode : str
         ``"loop"``, ``"back_and_forth"`` or ``"once"``.
     delay : float
-        Time it waits at its start point, s.
+        Time it waits at its start point before its timeline starts, s.
     phase : float
-        Arc length along its path where it starts, m.
+        Where on its timeline it starts, s (0: at its first waypoint, about to pause or walk).
+    pause : float
+        Time it stands at a waypoint before each leg, s.
     """
 
     name: str
@@ -90,6 +96,7 @@ class Mover:
     mode: str
     delay: float = 0.0
     phase: float = 0.0
+    pause: float = 0.0
 
     def __post_init__(self):
         pts = np.asarray(self.waypoints, dtype=float)
@@ -99,44 +106,48 @@ class Mover:
             pts = np.vstack([pts, pts[-2::-1]])
         legs = np.diff(pts, axis=0)
         lengths = np.hypot(legs[:, 0], legs[:, 1])
-        object.__setattr__(self, "_starts", _ro(pts[:-1]))
-        object.__setattr__(self, "_dirs", _ro(legs / lengths[:, None]))
-        object.__setattr__(self, "_cum", _ro(np.concatenate([[0.0], np.cumsum(lengths)])))
+        dirs = legs / lengths[:, None]
+        # the timeline: per leg a pause at its start point (if any), then the walk along it
+        t0, p0, vel, yaw, t = [], [], [], [], 0.0
+        for a, d, n in zip(pts[:-1], dirs, lengths):
+            for v, dur in ((0.0, self.pause), (self.speed, n / self.speed)):
+                if dur > 0.0:
+                    t0.append(t), p0.append(a), vel.append(v * d), yaw.append(math.atan2(d[1], d[0]))
+                    t += dur
+        object.__setattr__(self, "_t0", _ro(t0))
+        object.__setattr__(self, "_p0", _ro(p0))
+        object.__setattr__(self, "_vel", _ro(vel))
+        object.__setattr__(self, "_yaw", _ro(yaw))
+        object.__setattr__(self, "_end", (float(pts[-1, 0]), float(pts[-1, 1]), float(yaw[-1])))
+        object.__setattr__(self, "period", t)
+        object.__setattr__(self, "path_length", float(lengths.sum()))
 
     @property
     def radius(self) -> float:
         """Half the size along its travel (a circle's radius), m."""
         return 0.5 * self.size[0]
 
-    @property
-    def path_length(self) -> float:
-        """Length of one period of its path (there and back for a back-and-forth), m."""
-        return float(self._cum[-1])
-
-    def arc(self, t: float) -> float:
-        """Arc length along one period of its path at world time ``t`` (s), m."""
-        s = self.phase + self.speed * max(0.0, float(t) - self.delay)
-        if self.mode == "once":
-            return min(s, self.path_length)
-        return math.fmod(s, self.path_length)
-
-    def _leg(self, s: float) -> int:
-        return min(int(np.searchsorted(self._cum, s, side="right")) - 1, self._starts.shape[0] - 1)
-
-    def moving(self, t: float) -> bool:
-        """Whether it walks at ``t``: after its delay and, for ``once``, before its end."""
-        if float(t) < self.delay:
-            return False
-        return self.mode != "once" or self.phase + self.speed * (float(t) - self.delay) < self.path_length
-
     def state(self, t: float) -> tuple[float, float, float, float, float]:
-        """(x, y, vx, vy, yaw) at world time ``t`` (s): m, m/s, rad, in Sigma_GL."""
-        s = self.arc(t)
-        i = self._leg(s)
-        (sx, sy), (dx, dy) = self._starts[i], self._dirs[i]
-        u = s - self._cum[i]
-        v = self.speed if self.moving(t) else 0.0
-        return (float(sx + u * dx), float(sy + u * dy), v * float(dx), v * float(dy), math.atan2(dy, dx))
+        """(x, y, vx, vy, yaw) at world time ``t`` (s): m, m/s, rad, in Sigma_GL.
+
+        On its timeline at ``tau = phase + max(0, t - delay)`` (modulo ``period``, except for
+        ``once``, which stands at its last waypoint from ``tau >= period`` on); its velocity is
+        zero before ``delay``, while it pauses and once it has finished."""
+        tau = self.phase + max(0.0, float(t) - self.delay)
+        if self.mode == "once" and tau >= self.period:
+            x, y, yaw = self._end
+            return (x, y, 0.0, 0.0, yaw)
+        tau = math.fmod(tau, self.period)
+        i = min(int(np.searchsorted(self._t0, tau, side="right")) - 1, self._t0.shape[0] - 1)
+        (px, py), (vx, vy), u = self._p0[i], self._vel[i], tau - self._t0[i]
+        still = float(t) < self.delay
+        return (
+            float(px + vx * u),
+            float(py + vy * u),
+            0.0 if still else float(vx),
+            0.0 if still else float(vy),
+            float(self._yaw[i]),
+        )
 
     def position(self, t: float) -> tuple[float, float]:
         """(x, y) at world time ``t`` (s), m."""
@@ -191,7 +202,7 @@ def geometry(movers, t: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array(circles, dtype=float).reshape(-1, 3), np.array(boxes, dtype=float).reshape(-1, 5)
 
 
-KNOWN_KEYS = {"name", "shape", "radius", "size", "waypoints", "speed", "mode", "delay", "phase"}
+KNOWN_KEYS = {"name", "shape", "radius", "size", "waypoints", "speed", "mode", "delay", "phase", "pause"}
 
 
 def parse(tables: list[dict], p) -> tuple[Mover, ...]:
@@ -219,8 +230,9 @@ def parse(tables: list[dict], p) -> tuple[Mover, ...]:
         pts = _waypoints(t, mode, p, f)
         speed = _bounded(p, p.required(t, "speed", f), f + ".speed", "speed", "m/s")
         delay = _bounded(p, t.get("delay", 0.0), f + ".delay", "delay", "s")
-        phase = _bounded(p, t.get("phase", 0.0), f + ".phase", "phase", "m")
-        out.append(Mover(name, shape, size, _ro(pts), speed, mode, delay, phase))
+        phase = _bounded(p, t.get("phase", 0.0), f + ".phase", "phase", "s")
+        pause = _bounded(p, t.get("pause", 0.0), f + ".pause", "pause", "s")
+        out.append(Mover(name, shape, size, _ro(pts), speed, mode, delay, phase, pause))
     return tuple(out)
 
 

@@ -15,8 +15,8 @@ from robot_sim.world import World, WorldError
 P = RobotParams()
 
 
-def mover(waypoints, speed, mode, shape="circle", size=(0.3, 0.3), delay=0.0, phase=0.0):
-    return Mover("m", shape, size, np.asarray(waypoints, float), speed, mode, delay, phase)
+def mover(waypoints, speed, mode, shape="circle", size=(0.3, 0.3), delay=0.0, phase=0.0, pause=0.0):
+    return Mover("m", shape, size, np.asarray(waypoints, float), speed, mode, delay, phase, pause)
 
 
 # ---- position(t) and velocity(t), derived by hand --------------------------------------------
@@ -37,7 +37,7 @@ def mover(waypoints, speed, mode, shape="circle", size=(0.3, 0.3), delay=0.0, ph
         # once along a 3-4-5 leg at 1 m/s: 5 s, then it stands
         ([[0, 0], [3, 4]], 1.0, "once", 0.0, 0.0, 2.0, (1.2, 1.6), (0.6, 0.8)),
         ([[0, 0], [3, 4]], 1.0, "once", 0.0, 0.0, 10.0, (3.0, 4.0), (0.0, 0.0)),
-        # delay 2 s, phase 0.5 m: it waits at x = 0.5, then walks
+        # delay 2 s, phase 0.5 s (0.5 m at 1 m/s): it waits at x = 0.5, then walks
         ([[0, 0], [2, 0]], 1.0, "back_and_forth", 2.0, 0.5, 1.0, (0.5, 0.0), (0.0, 0.0)),
         ([[0, 0], [2, 0]], 1.0, "back_and_forth", 2.0, 0.5, 3.0, (1.5, 0.0), (1.0, 0.0)),
         ([[0, 0], [2, 0]], 1.0, "back_and_forth", 2.0, 0.5, 4.0, (1.5, 0.0), (-1.0, 0.0)),  # turned at 3.5 s
@@ -51,15 +51,36 @@ def test_position_and_velocity_by_hand(waypoints, speed, mode, delay, phase, t, 
     np.testing.assert_allclose(m.velocity(t), vxy, atol=1e-12)
 
 
+@pytest.mark.parametrize(
+    "mode, t, xy, vxy",
+    [
+        # pause 1 s at each waypoint, 2 m legs at 1 m/s: [pause 0-1, walk 1-3, pause 3-4, walk 4-6]
+        ("back_and_forth", 0.5, (0.0, 0.0), (0.0, 0.0)),
+        ("back_and_forth", 2.0, (1.0, 0.0), (1.0, 0.0)),
+        ("back_and_forth", 3.5, (2.0, 0.0), (0.0, 0.0)),
+        ("back_and_forth", 5.0, (1.0, 0.0), (-1.0, 0.0)),
+        ("back_and_forth", 6.5, (0.0, 0.0), (0.0, 0.0)),  # period 6 s
+        ("once", 2.0, (1.0, 0.0), (1.0, 0.0)),  # once: it pauses before its one leg too
+        ("once", 3.5, (2.0, 0.0), (0.0, 0.0)),
+    ],
+)
+def test_pauses_at_the_waypoints(mode, t, xy, vxy):
+    m = mover([[0, 0], [2, 0]], 1.0, mode, pause=1.0)
+    np.testing.assert_allclose(m.position(t), xy, atol=1e-12)
+    np.testing.assert_allclose(m.velocity(t), vxy, atol=1e-12)
+    assert m.period == (6.0 if mode == "back_and_forth" else 3.0)
+
+
 def test_velocity_is_the_derivative_of_position():
-    m = mover([[0, 0], [2, 1], [2, 3], [-1, 3]], 1.3, "loop", delay=0.7, phase=0.2)
+    m = mover([[0, 0], [2, 1], [2, 3], [-1, 3]], 1.3, "loop", delay=0.7, phase=0.2, pause=0.4)
     h = 1e-6
     for t in np.linspace(0.8, 30.0, 97):
         x0, x1 = np.array(m.position(t - h)), np.array(m.position(t + h))
-        if np.hypot(*(x1 - x0)) > 2.1 * h * m.speed * 1.0001:  # a turn within +-h: skip
+        v0, v1 = np.array(m.velocity(t - h)), np.array(m.velocity(t + h))
+        if not np.array_equal(v0, v1):  # a turn, a pause beginning or ending within +-h: skip
             continue
         np.testing.assert_allclose((x1 - x0) / (2 * h), m.velocity(t), atol=1e-5)
-        assert math.isclose(math.hypot(*m.velocity(t)), 1.3)
+        assert math.hypot(*m.velocity(t)) in (0.0, pytest.approx(1.3))
 
 
 def test_box_turns_with_its_path():
@@ -110,7 +131,8 @@ GOOD = {"shape": "circle", "radius": 0.15, "waypoints": [[1, 2], [1, 4]], "speed
         ({"speed": "fast"}, "movers[0].speed", "expected a number, got 'fast'"),
         ({"speed": float("nan")}, "movers[0].speed", "must be finite"),
         ({"delay": -1.0}, "movers[0].delay", "must be in [0, 3600] s"),
-        ({"phase": 1e5}, "movers[0].phase", "must be in [0, 10000] m"),
+        ({"phase": 1e5}, "movers[0].phase", "must be in [0, 3600] s"),
+        ({"pause": -0.5}, "movers[0].pause", "must be in [0, 600] s, got -0.5"),
         ({"waypoints": [[1, 2]]}, "movers[0].waypoints", "expected at least 2 points"),
         ({"waypoints": [[1, 2], [1, 2]]}, "movers[0].waypoints", "two consecutive points coincide"),
         ({"waypoints": [[1, 2], [1]]}, "movers[0].waypoints[1]", "expected 2 numbers"),
@@ -150,6 +172,7 @@ def test_validator_on_the_table_of_movers(movers, field, words):
 
 def test_a_valid_table_loads_with_its_defaults():
     cart = {**GOOD, "name": "cart", "shape": "box", "size": [0.8, 0.5], "mode": "once", "delay": 2.0, "phase": 0.5}
+    cart["pause"] = 3.0
     del cart["radius"]
     w = World.from_dict({**BASE, "movers": [GOOD, cart]})
     a, b = w.movers
@@ -162,7 +185,16 @@ def test_a_valid_table_loads_with_its_defaults():
         0.0,
         0.0,
     )
-    assert (b.name, b.shape, b.size, b.mode, b.delay, b.phase) == ("cart", "box", (0.8, 0.5), "once", 2.0, 0.5)
+    assert (b.name, b.shape, b.size, b.mode, b.delay, b.phase, b.pause) == (
+        "cart",
+        "box",
+        (0.8, 0.5),
+        "once",
+        2.0,
+        0.5,
+        3.0,
+    )
+    assert a.pause == 0.0
     np.testing.assert_array_equal(b.waypoints, [[1, 2], [1, 4]])
 
 
@@ -254,7 +286,7 @@ def test_shipped_movers_never_walk_through_walls(name):
 
     w = load_world(name)
     for m in w.movers:
-        for t in np.arange(0.0, 2 * m.path_length / m.speed + m.delay, 0.05):
+        for t in np.arange(0.0, 2 * m.period + m.delay, 0.05):
             x, y, _vx, _vy, yaw = m.state(t)
             if m.shape == "circle":
                 assert centre_distance(w, x, y) > m.radius and not inside_box(w, x, y), (m.name, t)
