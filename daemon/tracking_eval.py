@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from daemon.assist.compensation import predicted_motion
 from daemon.assist.tracking import Tracker, TrackerParams
 from robot_sim import lrf as lrf_mod
+from robot_sim.kinematics import integrate_arc
 from robot_sim.movers import Mover, to_robot_frame
 from robot_sim.params import LrfParams
 from robot_sim.world import World
@@ -128,7 +128,7 @@ def evaluate(drive: Drive, params: TrackerParams | None = None, lrf: LrfParams |
     tracker = Tracker(params)
     rng = lrf_mod.make_rng(lrf)
     dt = 1.0 / lrf.rate_hz
-    pose = np.array(drive.world.start_pose, dtype=float)
+    pose = tuple(drive.world.start_pose)
     seen_run = np.zeros(len(drive.world.movers), dtype=int)
     radius = np.array([0.5 * max(m.size) for m in drive.world.movers])
     due = due_moving = missed = false = 0
@@ -137,9 +137,7 @@ def evaluate(drive: Drive, params: TrackerParams | None = None, lrf: LrfParams |
     for k in range(n_scans):
         t = k * dt
         if k:
-            dx, dy, dth = predicted_motion(drive.v, drive.omega, dt)
-            c, s = math.cos(pose[2]), math.sin(pose[2])
-            pose = pose + (c * dx - s * dy, s * dx + c * dy, dth)
+            pose = integrate_arc(*pose, drive.v, drive.omega, dt)
         scan = lrf_mod.cast(drive.world.at(t), pose, lrf, rng)
         pts = lrf_mod.scan_to_points(scan.angles, scan.ranges, lrf.mount_x, lrf.mount_y, lrf.mount_yaw)
         tracks, _ = tracker.step(pts, drive.v, drive.omega, dt if k else 0.0)

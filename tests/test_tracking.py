@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from daemon.assist.compensation import predicted_motion
 from daemon.assist.tracking import Tracker, TrackerParams, ego_transform, segment
 from daemon.params import ParamError, check
 from daemon.tracking_eval import Drive, corridor_drive, evaluate, person, turning_drive
 from robot_sim import lrf as lrf_mod
+from robot_sim.kinematics import integrate_arc
 from robot_sim.movers import to_robot_frame
 from robot_sim.params import LrfParams
 from robot_sim.world import World
@@ -54,9 +54,7 @@ def test_segment_limits_points_and_range():
 def test_ego_transform_keeps_a_world_point_where_it_is():
     pose0 = np.array([1.0, 2.0, 0.3])
     v, omega, dt = 0.4, 0.5, 0.2
-    dx, dy, dth = predicted_motion(v, omega, dt)
-    c, s = math.cos(pose0[2]), math.sin(pose0[2])
-    pose1 = pose0 + (c * dx - s * dy, s * dx + c * dy, dth)
+    pose1 = integrate_arc(*pose0, v, omega, dt)
     world_point = np.array([[3.0, 2.5, 0.7, -0.2]])  # x, y, vx, vy
     before, after = to_robot_frame(world_point, pose0)[0], to_robot_frame(world_point, pose1)[0]
     rot, shift = ego_transform(v, omega, dt)
@@ -67,13 +65,11 @@ def test_ego_transform_keeps_a_world_point_where_it_is():
 def drive_blobs(tracker: Tracker, centres_at, v: float, omega: float, dt: float, steps: int):
     """Feed ``steps`` scans of blobs whose world positions are ``centres_at(t)`` (a robot starting
     at the origin of the world); return the tracks of the last step and the last truth."""
-    pose = np.zeros(3)
+    pose = (0.0, 0.0, 0.0)
     for k in range(steps):
         t = k * dt
         if k:
-            dx, dy, dth = predicted_motion(v, omega, dt)
-            c, s = math.cos(pose[2]), math.sin(pose[2])
-            pose = pose + (c * dx - s * dy, s * dx + c * dy, dth)
+            pose = integrate_arc(*pose, v, omega, dt)
         truth = to_robot_frame(centres_at(t), pose)
         pts = np.vstack([blob(row[:2]) for row in truth]) if len(truth) else np.zeros((0, 2))
         tracks, _ = tracker.step(pts, v, omega, dt if k else 0.0)

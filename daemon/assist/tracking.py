@@ -36,7 +36,9 @@ Rules (the parameters are :class:`TrackerParams`):
   (:mod:`daemon.assist.ttc_moving`) in addition to the scan's points, which all stay static
   obstacles as in the paper.
 
-Pure numpy/scipy; time is an argument (dt), nothing reads a clock.
+Pure numpy/scipy; time is an argument (dt), nothing reads a clock.  scipy.optimize (~0.5-1.5 s to
+import) is imported when a :class:`Tracker` is built, not with this module: a process that never
+tracks (the CLI, the config loader) does not pay it, and one that does pays it at start.
 """
 
 from __future__ import annotations
@@ -45,7 +47,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from daemon.params import ParamError, check, param
 
@@ -153,16 +154,20 @@ def segment(points: np.ndarray, p: TrackerParams) -> Clusters:
     rho = 0.5 * chord
     away = mean / np.maximum(np.linalg.norm(mean, axis=1), 1e-9)[:, None]
     centres = mean + (0.25 * math.pi) * rho[:, None] * away  # mean of a half circle: (pi/4) rho in front
-    bearing = np.arctan2(points[:, 1], points[:, 0])
     prev, nxt = np.maximum(starts - 1, 0), np.minimum(stops, m - 1)
-    near_prev = (starts > 0) & (np.abs(bearing[starts] - bearing[prev]) <= p.occlusion_angle)
-    near_next = (stops < m) & (np.abs(bearing[stops - 1] - bearing[nxt]) <= p.occlusion_angle)
+    near_prev = (starts > 0) & (_bearing_gap(points[starts], points[prev]) <= p.occlusion_angle)
+    near_next = (stops < m) & (_bearing_gap(points[stops - 1], points[nxt]) <= p.occlusion_angle)
     occluded = (near_prev & (dist[prev] < dist[starts] - p.cluster_gap)) | (
         near_next & (dist[nxt] < dist[stops - 1] - p.cluster_gap)
     )
     order = np.flatnonzero(keep)[np.argsort(nearest[keep], kind="stable")]
     radii = np.clip(rho[order], p.radius_min, p.radius_max)
     return Clusters(centres[order], radii, starts[order], stops[order], occluded[order])
+
+
+def _bearing_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|bearing(a) - bearing(b)| of (K, 2) points seen from the robot, rad in [0, pi]."""
+    return np.abs(np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], np.einsum("ij,ij->i", a, b)))
 
 
 def ego_transform(v: float, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -213,6 +218,9 @@ class Tracker:
     def __init__(self, params: TrackerParams | None = None):
         self.params = params or TrackerParams()
         check(self.params)
+        from scipy.optimize import linear_sum_assignment
+
+        self._assign = linear_sum_assignment
         self._next_id = 0
         self.reset()
 
@@ -274,12 +282,9 @@ class Tracker:
     # -- the Kalman filter (eq. of the constant-velocity model in docs/moving.md) --
 
     def _predict(self, dt: float) -> None:
-        f = np.eye(4)
-        f[0, 2] = f[1, 3] = dt
-        q1 = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]]) * self.params.accel_sigma**2
-        q = np.zeros((4, 4))
-        q[np.ix_([0, 2], [0, 2])] = q1
-        q[np.ix_([1, 3], [1, 3])] = q1
+        f = np.array([[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        a, b, c = dt**3 / 3.0, dt**2 / 2.0, dt  # white acceleration: Q per axis [[dt^3/3, dt^2/2], [dt^2/2, dt]] q
+        q = np.array([[a, 0.0, b, 0.0], [0.0, a, 0.0, b], [b, 0.0, c, 0.0], [0.0, b, 0.0, c]]) * self.params.accel_sigma**2
         self._x = self._x @ f.T  # x <- F x
         self._p = f @ self._p @ f.T + q  # P <- F P F^T + Q
         self._unseen += dt
@@ -300,7 +305,7 @@ class Tracker:
         nu = clusters.centres[None, :, :] - self._x[:, None, :2]  # (T, C, 2) innovations
         d2 = np.einsum("tci,tij,tcj->tc", nu, np.linalg.inv(s), nu)  # nu^T S^-1 nu
         cost = np.where(d2 <= self.params.gate, d2, 1e12)
-        rows, cols = linear_sum_assignment(cost)
+        rows, cols = self._assign(cost)
         ok = cost[rows, cols] <= self.params.gate
         return rows[ok], cols[ok]
 
