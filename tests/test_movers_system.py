@@ -147,3 +147,18 @@ def test_a_restarted_robot_continues_the_movers_clock(walk_in):
     assert b.robot.world.circles[-1, 0] == pytest.approx(1.5)  # the walker where it was
     with pytest.raises(ValueError, match="world_t"):
         b.robot.resume({**doc, "world_t": math.nan})
+
+
+def test_the_subjects_camera_sees_the_movers_where_they_are():
+    """The simulated subject's camera is cast on the world at the device's world time: a person
+    standing in its view shortens the lines of sight that pass through it."""
+    vs = make("robot.world=crossing", seed=0)
+    vs.run(1.0)
+    op, spec = vs.device.operator, vs.device.world_spec
+    t = vs.robot.world_time(vs.now_ns)
+    (x, y), r = spec.movers[0].position(t), spec.movers[0].radius  # crossing-top
+    people = op.world.circles[-3:]  # the world's three people (the cart is a box)
+    assert np.min(np.hypot(people[:, 0] - x, people[:, 1] - y)) < 0.05 and r in people[:, 2]  # at its last look
+    pose = vs.robot.state_xy.pose
+    seen, static = op.camera.exact(op.world, pose), op.camera.exact(spec, pose)
+    assert np.all(seen <= static) and np.any(seen < static - 0.2)

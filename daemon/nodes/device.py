@@ -40,8 +40,9 @@ class DeviceNode(Node):
         self.odom_in = self.subscribe("robot/odom", Odom)
         self.cmd_out = self.publisher("device/cmd_vel")
         self.state_out = self.publisher("device/state")
+        self.world_spec = load_world(c.robot.world)  # walls and movers (robot_sim.movers)
         self.operator = SimulatedOperator(
-            load_world(c.robot.world),
+            self.world_spec,
             c.operator,
             omega_max=c.robot.Omega_max,
             half_width=c.robot.D,
@@ -107,6 +108,9 @@ class DeviceNode(Node):
         """The simulated operator: where the hand wants the handles, from the robot's pose."""
         odom = self.odom_in.poll()
         if odom is not None:
+            if self.world_spec.movers:  # the camera shows the people where they are now (world time
+                # on this node's clock, since it started: the robot's in virtual time)
+                self.operator.world = self.world_spec.at((t_ns - self.started_ns) * 1e-9)
             self.operator.see(t_ns, (odom.x, odom.y, odom.theta))  # on the display from now on
         op = self.config.operator
         if op.intent == "hold":
