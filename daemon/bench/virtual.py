@@ -156,16 +156,24 @@ def compare_kernels(
     return out
 
 
+DEVICE_BATCH = 50  # device ticks per timed sample (one tick is a few µs: the timer's own cost stays small)
+
+
 def compare_parts(calls: int = 400, seed: int = 0) -> dict:
     """CPU time per call of each compiled part against its readable twin, interleaved call by
     call on the same inputs (robot poses drawn over the shipped course, default parameters).
+
+    Parts: the LRF ray caster, the footprint clearance, the proposed assist step (N arcs and
+    the current motion on the scan at the pose, its own case and filters per implementation)
+    and the device tick (both axes; timed over batches of :data:`DEVICE_BATCH` ticks of seeded
+    force commands and hand targets, each device keeping its own state).
 
     Parameters
     ----------
     calls : int, optional
         Calls of each implementation per part.
     seed : int, optional
-        Seed of the poses.
+        Seed of the poses and of the device inputs.
 
     Returns
     -------
@@ -173,11 +181,15 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
         ``{part: {"readable_us", "compiled_us", "ratio", "calls"}}`` (medians per call, CPU µs;
         ratio = readable / compiled).
     """
+    import dataclasses
     import time
 
     import numpy as np
 
     from daemon import config as cfgmod
+    from daemon.laws import vars_of
+    from daemon.assist import ProposedAssist
+    from device_sim.device import HapticDevice
     from robot_sim import collision, collision_numba, lrf, lrf_numba
     from robot_sim.world import load_world
 
@@ -188,29 +200,69 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
     poses = [(rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(-np.pi, np.pi)) for _ in range(calls)]
     angles = lrf.beam_angles(p)
 
-    def rays(impl, pose):
-        sx, sy, sth = lrf.sensor_pose(pose, p)
+    def rays(impl, i):
+        sx, sy, sth = lrf.sensor_pose(poses[i], p)
         impl((sx, sy), sth + angles, world.segments, world.circles)
+
+    scans = []
+    for pose in poses:
+        s = lrf.cast(world, pose, p, rng)
+        pts = lrf.scan_to_points(s.angles, s.ranges, p.mount_x, p.mount_y, p.mount_yaw)
+        scans.append((pts, float(rng.uniform(0.1, 0.45)), float(rng.uniform(-0.5, 0.5)), 0.025))
+    kinds = ("readable", "compiled")
+    params = vars_of(cfg.proposed)
+    laws = {
+        k: ProposedAssist(half_width=r.D, length=r.length, f_max=cfg.device.f_max, **{**params, "compiled": k == "compiled"})
+        for k in kinds
+    }
+    devices = {
+        k: HapticDevice(
+            dataclasses.replace(cfg.device, compiled=k == "compiled"), cfg.operator, V_max=r.V_max, Omega_max=r.Omega_max
+        )
+        for k in kinds
+    }
+    for dev in devices.values():
+        dev.activate()
+    dt = 1.0 / cfg.device.rate_hz
+    forces = rng.normal(0.0, 1.5, (calls, DEVICE_BATCH, 2)).tolist()
+    targets = rng.normal(0.0, 0.02, (calls, DEVICE_BATCH, 2)).tolist()
+
+    def device(k, i):
+        step = devices[k].step
+        for (f1, f2), (x1, x2) in zip(forces[i], targets[i]):
+            step(dt, f1, f2, x1, x2)
 
     parts = {
         f"LRF ray caster ({p.beams} beams, {world.segments.shape[0]} segments, {world.circles.shape[0]} circles)": (
-            lambda pose: rays(lrf.ray_ranges, pose),
-            lambda pose: rays(lrf_numba.ray_ranges, pose),
+            lambda i: rays(lrf.ray_ranges, i),
+            lambda i: rays(lrf_numba.ray_ranges, i),
+            1,
         ),
         "footprint clearance": (
-            lambda pose: collision.clearance(world, pose, r.D, r.length),
-            lambda pose: collision_numba.clearance(world, pose, r.D, r.length),
+            lambda i: collision.clearance(world, poses[i], r.D, r.length),
+            lambda i: collision_numba.clearance(world, poses[i], r.D, r.length),
+            1,
+        ),
+        f"assist step (N = {cfg.proposed.N} arcs and the current motion, the scan at the pose)": (
+            lambda i: laws["readable"].step(*scans[i]),
+            lambda i: laws["compiled"].step(*scans[i]),
+            1,
+        ),
+        "device tick (both axes: plant, encoder, filter, DOB, RFOB, force control)": (
+            lambda i: device("readable", i),
+            lambda i: device("compiled", i),
+            DEVICE_BATCH,
         ),
     }
     out = {}
-    for name, (readable, compiled) in parts.items():
-        compiled(poses[0])  # numba compiles or loads its cache
+    for name, (readable, compiled, per_sample) in parts.items():
+        compiled(0)  # numba compiles or loads its cache
         times: dict[str, list[float]] = {"readable": [], "compiled": []}
-        for pose in poses:
+        for i in range(calls):
             for kind, fn in (("readable", readable), ("compiled", compiled)):
                 c0 = time.thread_time_ns()
-                fn(pose)
-                times[kind].append((time.thread_time_ns() - c0) * 1e-3)
+                fn(i)
+                times[kind].append((time.thread_time_ns() - c0) * 1e-3 / per_sample)
         med = {k: statistics.median(v) for k, v in times.items()}
         out[name] = {
             "readable_us": med["readable"],

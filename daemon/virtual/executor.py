@@ -60,8 +60,9 @@ class EventQueue:
         if periodic.cancelled:
             return
         t = self.clock.now_ns()
-        # the next run first: a run that raises is not run again when the queue resumes
-        self.push(t + periodic.period_ns, periodic.order, self._repeat, periodic)
+        # the next run first (one period ahead, so never before now): a run that raises is not
+        # run again when the queue resumes
+        heapq.heappush(self._heap, (t + periodic.period_ns, periodic.order, next(self._count), self._repeat, periodic))
         periodic.fn(t)
 
     def run_to(self, t_end_ns: int) -> None:
