@@ -158,7 +158,7 @@ class DaskExecutor(Executor):
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
-                silence_logs=logging.ERROR,
+                silence_logs=logging.CRITICAL,  # a worker's heartbeat error while the cluster closes is noise
             )
             self._client = Client(self._cluster)
             self.workers = workers

@@ -105,3 +105,17 @@ def test_the_scheduler_address_comes_from_the_environment_only_for_dask(monkeypa
     assert executor.check("dask", 2, None) == ("dask", 2, "tcp://10.0.0.1:8786")
     assert executor.check("pool", 2, None) == ("pool", 2, None)  # the env does not redirect a pool
     assert executor.check(None, None, None)[0] == "pool"
+
+
+def test_the_cost_measurement_counts_the_cpu_of_the_worker_processes():
+    from daemon.bench.executors import measure
+    from daemon.tune.study import run_row
+
+    jobs = [(RunSpec(s, "proposed", 0, time_limit_s=3.0), None, ()) for s in "AB"]
+    run_row(jobs[0])  # warm: imports and compiled kernels loaded (the forked workers inherit them)
+    serial = measure("serial", 1, jobs)
+    pool = measure("pool", 2, jobs)
+    assert repr(pool["rows"]) == repr(serial["rows"])  # repr: NaN equals NaN
+    # the runs' CPU is spent in the workers while this process waits: counted, it is about the
+    # serial CPU; not counted, the pool's CPU would be this process's own small share
+    assert pool["cpu_s"] - pool["own_cpu_s"] > 0.5 * serial["cpu_s"] > 0

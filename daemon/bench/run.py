@@ -8,7 +8,7 @@ import time
 
 from daemon.bench.result import Section
 
-PARTS = ("system", "assist", "transport", "virtual")  # system = device loop, end to end, memory
+PARTS = ("system", "assist", "transport", "virtual", "executors")  # system = device loop, end to end, memory
 VIRTUAL_GOALS = {"readable": 20.0, "compiled": 50.0}  # simulated seconds per CPU second
 
 
@@ -62,6 +62,10 @@ def run_bench(
             from daemon.bench import transport
 
             sections.append(transport.run(quick=quick, echo=echo))
+        elif part == "executors":
+            from daemon.bench import executors
+
+            sections.append(executors.run(quick=quick, echo=echo))
         else:
             sections.append(virtual_section(quick, overrides, echo=echo))
     machine = {
