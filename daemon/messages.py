@@ -432,13 +432,20 @@ class AssistForce(Message):
     scan_clock: int = wire("sck", U63, default=CLOCK_DOMAIN, kw_only=True)  # the clock of scan_t
 
 
+TRACK_FIELDS = 6  # AssistDebug.tracks: x, y, vx, vy, radius, mover per track
+
+
 @_message
 class AssistDebug(Message):
-    """Candidate arcs (rad/s) and their TTCs (s, may be +inf); ``chosen`` index or -1."""
+    """Candidate arcs (rad/s) and their TTCs (s, may be +inf); ``chosen`` index or -1.  ``tracks``:
+    the tracker's tracks when ``proposed.moving_obstacles`` is on (else empty), TRACK_FIELDS values
+    per track in the robot frame: centre x, y (m), velocity over the ground vx, vy (m/s), radius
+    (m), 1 if predicted as a mover else 0 (daemon/assist/tracking.py)."""
 
     arc_omega: np.ndarray = wire("aw", ARRAY)
     arc_ttc: np.ndarray = wire("at", _array_kind("ttc"))
     chosen: int = wire("ch", _int_kind(lo=-1))
+    tracks: np.ndarray = wire("tk", ARRAY, default=(), kw_only=True)
 
     _equal_len = (("arc_omega", "arc_ttc"),)
 
@@ -446,6 +453,8 @@ class AssistDebug(Message):
     def _check_extra(cls, vals):
         if vals["chosen"] >= len(vals["arc_omega"]):
             raise _Bad("chosen", f"index {vals['chosen']} out of range for {len(vals['arc_omega'])} arcs")
+        if len(vals["tracks"]) % TRACK_FIELDS:
+            raise _Bad("tracks", f"length {len(vals['tracks'])} is not a multiple of {TRACK_FIELDS}")
 
 
 @_message

@@ -179,7 +179,9 @@ class MovingScene:
     step: float
 
     def arcs_time_to_collision(self, points, v, omegas, *, half_width, omega_th, length) -> np.ndarray:
-        static = self.base.arcs_time_to_collision(points, v, omegas, half_width=half_width, omega_th=omega_th, length=length)
+        static = self.base.arcs_time_to_collision(
+            points, v, omegas, half_width=half_width, omega_th=omega_th, length=length
+        )
         moving = moving_arcs_time_to_collision(
             self.centres, self.velocities, self.radii, v, omegas,
             half_width=half_width, omega_th=omega_th, length=length, horizon=self.horizon, step=self.step,
@@ -208,6 +210,14 @@ class MovingObstacles:
         """Forget every track."""
         self.tracker.reset()
         self.tracks = None
+
+    def rows(self) -> np.ndarray:
+        """The last tracks as (T, 6) rows x, y, vx, vy, radius, mover (robot frame; m, m/s; 1 or 0),
+        what :class:`daemon.messages.AssistDebug` carries."""
+        t = self.tracks
+        if t is None:
+            return np.zeros((0, 6))
+        return np.column_stack([t.state[:, :4], t.radius, t.mover.astype(float)])
 
     def scene(self, points, v: float, omega: float, dt: float, base) -> MovingScene:
         """Track one scan and return its TTC: every scan point static (the paper's TTC) plus

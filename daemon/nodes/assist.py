@@ -111,7 +111,12 @@ class AssistNode(Node):
         if out.arc_omega.size:
             self.debug_out.put(
                 AssistDebug(
-                    seq=self.seq, t=t_ns, arc_omega=out.arc_omega, arc_ttc=out.arc_ttc, chosen=out.chosen
+                    seq=self.seq,
+                    t=t_ns,
+                    arc_omega=out.arc_omega,
+                    arc_ttc=out.arc_ttc,
+                    chosen=out.chosen,
+                    tracks=moving.rows() if (moving := getattr(self.law, "moving", None)) else (),
                 ).to_bytes()
             )
 

@@ -23,6 +23,8 @@ topic               schema                   content
                                              green at >= T_th), the chosen arc thick and cyan, the
                                              current motion's arc (yellow, to its collision point)
                                              and a "case / TTC" label
+/assist/tracks      foxglove.SceneUpdate     the assist's tracks (proposed.moving_obstacles) in
+                                             base_link: discs, velocity arrows, movers' paths
 ==================  =======================  ==============================================
 
 Plottable JSON channels (JSON Schema), one per bus key, with the message's fields (``t`` is the
@@ -127,6 +129,7 @@ def _build_channels() -> dict[str, ChannelSpec]:
         _proto(
             "/assist/arcs", "SceneUpdate", "assist/debug", "candidate arcs coloured by TTC, chosen arc, current motion"
         ),
+        _proto("/assist/tracks", "SceneUpdate", "assist/debug", "tracked obstacles, velocity arrows, predicted paths"),
         _json(
             "/device/state",
             "ttc_assist.DeviceState",
@@ -267,6 +270,39 @@ def _scene(t: int, frame_id: str, entity_id: str, **primitives) -> bytes:
     return fm.SceneUpdate(entities=[ent]).encode()
 
 
+def tracks_scene(flat, t: int, horizon_s: float = 3.0) -> bytes:
+    """The assist's tracks (:attr:`daemon.messages.AssistDebug.tracks`) in base_link: a disc of
+    each track's radius (orange if predicted as a mover, grey if not), its velocity arrow (1 s of
+    travel) and, for a mover, its predicted path over ``horizon_s`` (the [tracking] horizon)."""
+    cylinders, arrows, lines = [], [], []
+    for x, y, vx, vy, r, mover in np.asarray(flat, float).reshape(-1, 6).tolist():
+        col = _color(1.0, 0.45, 0.1, 0.6) if mover else _color(0.6, 0.6, 0.6, 0.4)
+        d = fm.Vector3(x=2 * r, y=2 * r, z=0.05)
+        cylinders.append(
+            fm.CylinderPrimitive(pose=_pose(x, y, 0.03), size=d, bottom_scale=1.0, top_scale=1.0, color=col)
+        )
+        speed = math.hypot(vx, vy)
+        if speed > 1e-3:
+            arrows.append(
+                fm.ArrowPrimitive(
+                    pose=_pose(x, y, 0.08, math.atan2(vy, vx)),
+                    shaft_length=max(speed - 0.08, 0.01),
+                    shaft_diameter=0.025,
+                    head_length=0.08,
+                    head_diameter=0.07,
+                    color=col,
+                )
+            )
+        if mover:
+            end = _pt(x + vx * horizon_s, y + vy * horizon_s, 0.06)
+            lines.append(
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineStrip, thickness=0.015, points=[_pt(x, y, 0.06), end], color=col
+                )
+            )
+    return _scene(t, BASE_FRAME, "tracks", cylinders=cylinders, arrows=arrows, lines=lines)
+
+
 def _finite_or_none(x: float):
     return float(x) if math.isfinite(x) else None
 
@@ -383,6 +419,7 @@ class Converter:
         self._trail: list[tuple[float, float]] = []
         self._trail_pub = -(10**19)
         self._arcs_shown = False
+        self._tracks_shown = False
         self.rejected: dict[str, int] = {}
         self.extra: dict[str, ChannelSpec] = {}  # schemaless channels met so far
         self.params_doc: dict | None = None
@@ -600,6 +637,9 @@ class Converter:
         }
         outs = [Out("/assist/debug", _dumps(doc), log_time, pub)]
         outs.append(Out("/assist/arcs", self._arcs_scene(m, pub), log_time, pub))
+        if len(m.tracks) or self._tracks_shown:  # one empty update clears the last tracks
+            outs.append(Out("/assist/tracks", tracks_scene(m.tracks, pub), log_time, pub))
+            self._tracks_shown = bool(len(m.tracks))
         self._arcs_shown = True
         return outs
 
