@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from daemon.assist import ConventionalParams, ProposedParams
+from daemon.assist.tracking import TrackerParams
 from daemon.params import ParamError, build, describe, param
 from daemon.config_zenoh import ZenohSettings as ZenohParams
 from daemon.runtime.shaping import LinkLatency
@@ -162,6 +163,7 @@ SECTIONS: dict[str, type] = {
     "operator": OperatorParams,
     "assist": AssistParams,
     "proposed": ProposedParams,
+    "tracking": TrackerParams,
     "conventional": ConventionalParams,
     "zenoh": ZenohParams,
     "timeouts": TimeoutParams,
@@ -178,6 +180,7 @@ class Config:
     operator: OperatorParams
     assist: AssistParams
     proposed: ProposedParams
+    tracking: TrackerParams
     conventional: ConventionalParams
     zenoh: ZenohParams
     timeouts: TimeoutParams

@@ -60,38 +60,65 @@ __all__ = ["TrackerParams", "Clusters", "Tracks", "Tracker", "segment", "ego_tra
 class TrackerParams:
     """The tracker and the moving-obstacle prediction (section [tracking])."""
 
-    cluster_gap: float = param(0.2, unit="m", lo=0.01, hi=2.0, doc="consecutive scan points farther apart start a new cluster")
+    cluster_gap: float = param(
+        0.2, unit="m", lo=0.01, hi=2.0, doc="consecutive scan points farther apart start a new cluster"
+    )
     occlusion_angle: float = param(
-        0.02, unit="rad", lo=0.0, hi=0.5, doc="a nearer point at most this far in bearing beside a cluster's end occludes it"
+        0.02,
+        unit="rad",
+        lo=0.0,
+        hi=0.5,
+        doc="a nearer point at most this far in bearing beside a cluster's end occludes it",
     )
     min_points: int = param(3, unit="", lo=1, hi=1000, doc="fewest points of a cluster that can be tracked")
     max_extent: float = param(
-        1.2, unit="m", lo=0.05, hi=5.0, doc="longest chord of a trackable cluster; longer ones are static structure (walls)"
+        1.2,
+        unit="m",
+        lo=0.05,
+        hi=5.0,
+        doc="longest chord of a trackable cluster; longer ones are static structure (walls)",
     )
     max_range: float = param(8.0, unit="m", lo=0.1, hi=30.0, doc="clusters farther than this are not tracked")
     radius_min: float = param(0.1, unit="m", lo=0.0, hi=1.0, doc="smallest radius of a tracked obstacle")
     radius_max: float = param(0.4, unit="m", lo=0.0, hi=2.0, doc="largest radius of a tracked obstacle")
-    meas_sigma: float = param(0.05, unit="m", lo=1e-4, hi=1.0, doc="standard deviation of a cluster centre's measurement")
+    meas_sigma: float = param(
+        0.05, unit="m", lo=1e-4, hi=1.0, doc="standard deviation of a cluster centre's measurement"
+    )
     accel_sigma: float = param(
         1.5, unit="m/s^2", lo=1e-3, hi=20.0, doc="white-acceleration noise of the constant-velocity model"
     )
     velocity_sigma0: float = param(1.0, unit="m/s", lo=1e-3, hi=10.0, doc="velocity standard deviation of a new track")
     gate: float = param(
-        13.8, unit="", lo=0.1, hi=1000.0, doc="association gate on the squared Mahalanobis distance (13.8: chi^2, 2 dof, 0.999)"
+        13.8,
+        unit="",
+        lo=0.1,
+        hi=1000.0,
+        doc="association gate on the squared Mahalanobis distance (13.8: chi^2, 2 dof, 0.999)",
     )
     confirm_hits: int = param(3, unit="", lo=1, hi=30, doc="hits in the last confirm_window scans that confirm a track")
     confirm_window: int = param(5, unit="", lo=1, hi=30, doc="scans in which a track must collect confirm_hits")
     delete_after: float = param(0.5, unit="s", lo=0.0, hi=10.0, doc="a track unseen this long is deleted")
-    max_dt: float = param(0.5, unit="s", lo=0.0, lo_open=True, hi=10.0, doc="a longer gap between scans deletes every track")
+    max_dt: float = param(
+        0.5, unit="s", lo=0.0, lo_open=True, hi=10.0, doc="a longer gap between scans deletes every track"
+    )
     max_tracks: int = param(64, unit="", lo=1, hi=1024, doc="most tracks kept (bounds the cost per scan)")
     mover_speed: float = param(
-        0.25, unit="m/s", lo=0.0, hi=5.0, doc="a confirmed track at least this fast is a moving obstacle and is predicted"
+        0.25,
+        unit="m/s",
+        lo=0.0,
+        hi=5.0,
+        doc="a confirmed track at least this fast is a moving obstacle and is predicted",
     )
     mover_travel: float = param(
-        0.2, unit="m", lo=0.0, hi=10.0, doc="... and it has moved at least this far over the ground since its birth"
+        0.2, unit="m", lo=0.0, hi=10.0, doc="a mover must also have moved this far over the ground since its birth"
     )
     max_speed: float = param(
-        2.5, unit="m/s", lo=0.0, lo_open=True, hi=10.0, doc="a track faster than this is an association error, not a mover"
+        2.5,
+        unit="m/s",
+        lo=0.0,
+        lo_open=True,
+        hi=10.0,
+        doc="a track faster than this is an association error, not a mover",
     )
     horizon: float = param(
         3.0, unit="s", lo=0.0, hi=30.0, doc="a mover moves at its velocity for this long, then is held where it got to"
@@ -103,19 +130,30 @@ class TrackerParams:
         if self.radius_max < self.radius_min:
             raise ParamError("radius_max", f"must be >= radius_min ({self.radius_min}); got {self.radius_max}")
         if self.confirm_hits > self.confirm_window:
-            raise ParamError("confirm_hits", f"must be <= confirm_window ({self.confirm_window}); got {self.confirm_hits}")
+            raise ParamError(
+                "confirm_hits", f"must be <= confirm_window ({self.confirm_window}); got {self.confirm_hits}"
+            )
         if self.horizon / self.step > 1000:
-            raise ParamError("step", f"horizon / step must be <= 1000 prediction steps; got {self.horizon / self.step:.0f}")
+            raise ParamError(
+                "step", f"horizon / step must be <= 1000 prediction steps; got {self.horizon / self.step:.0f}"
+            )
 
 
 @dataclass(frozen=True)
 class Clusters:
     """The candidate clusters of one scan.
 
-    ``centres`` (C, 2) m and ``radii`` (C,) m are the measurements; ``starts``/``stops`` (C,)
-    index the scan points of each one (``points[starts[c]:stops[c]]``); ``occluded`` (C,) bool:
-    a neighbouring point in beam order, close in bearing, lies nearer by more than the cluster
-    gap (the cluster may continue behind it).
+    Parameters
+    ----------
+    centres : numpy.ndarray, shape (C, 2)
+        Measured centres, robot frame, m.
+    radii : numpy.ndarray, shape (C,)
+        Measured radii, m.
+    starts, stops : numpy.ndarray of int, shape (C,)
+        The scan points of cluster c are ``points[starts[c]:stops[c]]``.
+    occluded : numpy.ndarray of bool, shape (C,)
+        A neighbouring point in beam order, close in bearing, lies nearer by more than the
+        cluster gap (the cluster may continue behind it).
     """
 
     centres: np.ndarray
@@ -173,6 +211,13 @@ def _bearing_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def ego_transform(v: float, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The map from the previous robot frame into the current one after dt at (v, omega).
 
+    Parameters
+    ----------
+    v, omega : float
+        Odometry over the last dt, m/s and rad/s.
+    dt : float
+        Time step, s.
+
     Returns
     -------
     rot : numpy.ndarray, shape (2, 2)
@@ -189,9 +234,20 @@ def ego_transform(v: float, omega: float, dt: float) -> tuple[np.ndarray, np.nda
 class Tracks:
     """The tracks after a step (T of them), in the current robot frame.
 
-    ``state`` (T, 4): x, y m, vx, vy m/s (velocity over the ground); ``cov`` (T, 4, 4);
-    ``radius`` (T,) m; ``ident`` (T,) int; ``confirmed`` and ``mover`` (T,) bool;
-    ``cluster`` (T,) the index into this scan's :class:`Clusters` assigned to the track, -1 none.
+    Parameters
+    ----------
+    state : numpy.ndarray, shape (T, 4)
+        x, y (m), vx, vy (m/s, velocity over the ground).
+    cov : numpy.ndarray, shape (T, 4, 4)
+        State covariance.
+    radius : numpy.ndarray, shape (T,)
+        Radius, m.
+    ident : numpy.ndarray of int, shape (T,)
+        Track id (unique over the tracker's life).
+    confirmed, mover : numpy.ndarray of bool, shape (T,)
+        Confirmed; predicted as a moving obstacle (module rules).
+    cluster : numpy.ndarray of int, shape (T,)
+        Index into this scan's :class:`Clusters` assigned to the track, -1 if none.
     """
 
     state: np.ndarray
@@ -268,7 +324,9 @@ class Tracker:
         assigned[track_of] = cluster_of
         self._age += 1
         self._unseen[track_of] = 0.0
-        self._hits = ((self._hits << 1) | np.isin(np.arange(self._x.shape[0]), track_of)) & ((1 << p.confirm_window) - 1)
+        self._hits = ((self._hits << 1) | np.isin(np.arange(self._x.shape[0]), track_of)) & (
+            (1 << p.confirm_window) - 1
+        )
         self._confirmed |= _popcount(self._hits) >= p.confirm_hits
         keep = (self._unseen <= p.delete_after) & (self._confirmed | (self._age < p.confirm_window))
         self._select(keep)
@@ -284,7 +342,10 @@ class Tracker:
     def _predict(self, dt: float) -> None:
         f = np.array([[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
         a, b, c = dt**3 / 3.0, dt**2 / 2.0, dt  # white acceleration: Q per axis [[dt^3/3, dt^2/2], [dt^2/2, dt]] q
-        q = np.array([[a, 0.0, b, 0.0], [0.0, a, 0.0, b], [b, 0.0, c, 0.0], [0.0, b, 0.0, c]]) * self.params.accel_sigma**2
+        q = (
+            np.array([[a, 0.0, b, 0.0], [0.0, a, 0.0, b], [b, 0.0, c, 0.0], [0.0, b, 0.0, c]])
+            * self.params.accel_sigma**2
+        )
         self._x = self._x @ f.T  # x <- F x
         self._p = f @ self._p @ f.T + q  # P <- F P F^T + Q
         self._unseen += dt
@@ -318,7 +379,9 @@ class Tracker:
         nu = clusters.centres[cluster_of] - x[:, :2]
         self._x[track_of] = x + np.einsum("tij,tj->ti", gain, nu)  # x <- x + K nu
         ikh = np.eye(4) - gain @ _H  # Joseph form: P <- (I - K H) P (I - K H)^T + K R K^T
-        self._p[track_of] = ikh @ pc @ ikh.transpose(0, 2, 1) + self.params.meas_sigma**2 * gain @ gain.transpose(0, 2, 1)
+        self._p[track_of] = ikh @ pc @ ikh.transpose(0, 2, 1) + self.params.meas_sigma**2 * gain @ gain.transpose(
+            0, 2, 1
+        )
         self._radius[track_of] = np.maximum(self._radius[track_of], clusters.radii[cluster_of])
 
     def _select(self, keep: np.ndarray) -> None:

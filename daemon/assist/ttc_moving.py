@@ -91,7 +91,19 @@ def arrival_times(points, v: float, omegas, *, half_width, omega_th: float, leng
 
 
 def inside_footprint(points: np.ndarray, half_width, half_length) -> np.ndarray:
-    """(M,) bool: the point lies in the rectangle |x| <= half_length, |y| <= half_width (per point)."""
+    """Whether each point lies in the rectangle |x| <= half_length, |y| <= half_width.
+
+    Parameters
+    ----------
+    points : numpy.ndarray, shape (M, 2)
+        Points in the robot frame, m.
+    half_width, half_length : float or numpy.ndarray, shape (M,)
+        Half sizes of the rectangle, per point, m.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (M,)
+    """
     return (np.abs(points[:, 0]) <= half_length) & (np.abs(points[:, 1]) <= half_width)
 
 
@@ -169,7 +181,19 @@ def moving_arcs_time_to_collision(
 class MovingScene:
     """The TTC of one scan: the points by the paper's TTC (``base``), the movers by
     :func:`moving_arcs_time_to_collision`, the smaller of the two.  Same call signatures as
-    :mod:`daemon.assist.ttc`."""
+    :mod:`daemon.assist.ttc`.
+
+    Parameters
+    ----------
+    base : module
+        The static TTC (:mod:`daemon.assist.ttc` or its compiled twin).
+    centres, velocities : numpy.ndarray, shape (K, 2)
+        The movers' centres (m) and velocities over the ground (m/s), robot frame.
+    radii : numpy.ndarray, shape (K,)
+        Their radii, m.
+    horizon, step : float
+        Prediction horizon and grid step, s.
+    """
 
     base: object
     centres: np.ndarray
@@ -179,6 +203,24 @@ class MovingScene:
     step: float
 
     def arcs_time_to_collision(self, points, v, omegas, *, half_width, omega_th, length) -> np.ndarray:
+        """TTC of N motions: as :func:`daemon.assist.ttc.arcs_time_to_collision`, movers included.
+
+        Parameters
+        ----------
+        points : array_like, shape (M, 2)
+            The scan's points, robot frame, m.
+        v : float
+            Translational velocity, m/s.
+        omegas : array_like, shape (N,)
+            Angular velocities, rad/s.
+        half_width, omega_th, length : float
+            Half width D (m), straight-motion threshold (rad/s), footprint length (m).
+
+        Returns
+        -------
+        numpy.ndarray, shape (N,)
+            TTC_i, s.
+        """
         static = self.base.arcs_time_to_collision(
             points, v, omegas, half_width=half_width, omega_th=omega_th, length=length
         )
@@ -189,6 +231,22 @@ class MovingScene:
         return np.minimum(static, moving)
 
     def time_to_collision(self, points, v, omega, *, half_width, omega_th, length) -> float:
+        """TTC of one motion (v, omega), movers included.
+
+        Parameters
+        ----------
+        points : array_like, shape (M, 2)
+            The scan's points, robot frame, m.
+        v, omega : float
+            The motion, m/s and rad/s.
+        half_width, omega_th, length : float
+            As :meth:`arcs_time_to_collision`.
+
+        Returns
+        -------
+        float
+            TTC, s.
+        """
         kw = dict(half_width=half_width, omega_th=omega_th, length=length)
         return float(self.arcs_time_to_collision(points, v, [omega], **kw)[0])
 
