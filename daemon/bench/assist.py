@@ -18,7 +18,10 @@ and any disagreement is a figure that misses its goal.
 How.  The implementations are interleaved round-robin step by step (their order rotating from
 one repetition to the next) so that drift of a shared machine hits all of them alike; each keeps
 its own case and filter state along each drive.
-Medians and 99th percentiles are per step.  The scaling curve times the readable step alone
+Medians and 99th percentiles are per step, in CPU time of the timing thread
+(``time.thread_time_ns``): on a loaded machine a wall-clock step also counts the time the
+process waited for a core, which hits the longer step more often (at load ~9 the readable step's
+wall-clock median was 6.2x the compiled one's, its CPU time 2.4x in the next run).  The scaling curve times the readable step alone
 for M in {270, 1081, 4320} beams over the same 270 deg and N in {11, 21, 81, 181} arcs, checks
 that it is linear in the work (least squares t = a + b M + c N + d N M) and that the largest
 size fits one scan period.  Benchmarks are not tests: nothing here asserts a time.
@@ -239,7 +242,7 @@ def interleave(impls: list[Impl], inputs: list[list], reps: int, echo=None) -> d
     ref = impls[0].name
     cases = {0: 0, 1: 0, 2: 0}
     disagreements: list[str] = []
-    clock = time.perf_counter_ns
+    clock = time.thread_time_ns  # CPU time of this thread: a step preempted by other work is not charged for it
     for rep in range(reps):
         order = impls[rep % len(impls) :] + impls[: rep % len(impls)]
         active = [im for im in order if rep < im.reps]
@@ -325,7 +328,7 @@ def _scaling(config, drives: list[Drive], plan: _Plan, echo) -> list[dict]:
                     "faults": 0,
                 }
             )
-    clock = time.perf_counter_ns
+    clock = time.thread_time_ns  # CPU time of this thread: a step preempted by other work is not charged for it
     for rep in range(plan.grid_reps):
         for c in cells:
             law = c["law"]
