@@ -123,6 +123,14 @@ def test_a_confirmed_track_is_deleted_after_delete_after_unseen():
     assert alive[20] == 0  # 0.525 s: deleted
 
 
+def test_a_coasting_mover_is_no_longer_predicted():
+    tracker = Tracker(TrackerParams(mover_unseen=0.09, delete_after=0.5))
+    tracks, _ = drive_blobs(tracker, lambda t: np.array([[2.0, -1.0 + 0.8 * t, 0.0, 0.8]]), 0.0, 0.0, 0.025, 40)
+    assert tracks.mover[0]
+    flags = [bool(tracker.step(np.zeros((0, 2)), 0.0, 0.0, 0.025)[0].mover[0]) for _ in range(6)]
+    assert flags == [True, True, True, False, False, False]  # unseen 0.075 s: still a mover; 0.1 s: not
+
+
 def test_a_gap_in_the_scans_deletes_every_track():
     tracker = Tracker(TrackerParams(max_dt=0.5))
     for _ in range(5):
@@ -187,14 +195,20 @@ def test_ground_truth_room_drive():
 def test_ground_truth_corridor_drive():
     score = evaluate(corridor_drive(2))
     assert score.due > 1000
-    assert score.missed <= 0.3 * score.due_moving  # 25 % measured
-    assert score.false <= 0.25 * score.scans  # 103 mover-scans in 480 scans measured (docs/moving.md)
+    assert score.missed <= 0.3 * score.due_moving  # 23 % measured
+    assert score.false <= 0.15 * score.scans  # 44 mover-scans in 480 scans measured (docs/moving.md)
     assert score.pos_median < 0.05 and score.vel_median < 0.1
 
 
 def test_static_world_gives_no_false_mover():
     walls = [(-1.0, 2.5, 16.0, 2.5), (-1.0, -2.5, 16.0, -2.5)]
     circles = [(4.0, 1.0, 0.15), (6.0, -0.8, 0.2), (9.0, 0.3, 0.15)]
-    drive = Drive("static", World.from_arrays(walls, circles=circles, movers=[person("far", [(30, 0), (31, 0)], 0.5)]), 0.35, 0.0, 8.0)
+    drive = Drive(
+        "static",
+        World.from_arrays(walls, circles=circles, movers=[person("far", [(30, 0), (31, 0)], 0.5)]),
+        0.35,
+        0.0,
+        8.0,
+    )
     score = evaluate(drive, lrf=LrfParams(compiled=False))
     assert score.false == 0

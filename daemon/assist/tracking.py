@@ -30,9 +30,10 @@ Rules (the parameters are :class:`TrackerParams`):
   birth is deleted.  A confirmed track stays confirmed.
 * Deletion: a track unseen for more than ``delete_after`` s is deleted; a step with
   dt > ``max_dt`` (a gap in the scans) deletes every track.
-* Mover: a confirmed track whose speed lies in [``mover_speed``, ``max_speed``] and that has
+* Mover: a confirmed track whose speed lies in [``mover_speed``, ``max_speed``], that has
   travelled ``mover_travel`` over the ground since its birth (a standing box whose visible
-  faces change seems to move a little).  Movers are predicted by the moving TTC
+  faces change seems to move a little) and was seen within the last ``mover_unseen`` (a track
+  coasting after a merge or an occlusion keeps a velocity nobody checks).  Movers are predicted by the moving TTC
   (:mod:`daemon.assist.ttc_moving`) in addition to the scan's points, which all stay static
   obstacles as in the paper.
 
@@ -111,6 +112,9 @@ class TrackerParams:
     )
     mover_travel: float = param(
         0.2, unit="m", lo=0.0, hi=10.0, doc="a mover must also have moved this far over the ground since its birth"
+    )
+    mover_unseen: float = param(
+        0.1, unit="s", lo=0.0, hi=10.0, doc="a track unseen longer than this (coasting) is not predicted as a mover"
     )
     max_speed: float = param(
         2.5,
@@ -413,7 +417,7 @@ class Tracker:
         speed = np.hypot(u[:, 0], u[:, 1])
         travel = np.hypot(*(self._x[:, :2] - self._origin).T)
         mover = self._confirmed & (speed >= p.mover_speed) & (speed <= p.max_speed)
-        mover &= travel >= p.mover_travel
+        mover &= (travel >= p.mover_travel) & (self._unseen <= p.mover_unseen)
         return Tracks(
             self._x.copy(),
             self._p.copy(),
