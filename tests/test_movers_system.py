@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from daemon import config
-from daemon.messages import Movers, RobotEvent, Scan
+from daemon.messages import CmdVel, Movers, RobotEvent, Scan
 from daemon.virtual import VirtualSystem
 
 # A robot at the origin facing +x; a person walks along y = 0 from x = 3 m towards -x at 1 m/s
@@ -73,6 +73,28 @@ def test_a_mover_walking_into_a_stopped_robot_is_one_collision(walk_in):
     assert (x, y, th) == (0.0, 0.0, 0.0)  # the robot never moved
     st = vs.status("robot")
     assert st["collisions"] == 1 and st["movers"] == [[-3.0, 0.0, 0.0, 0.0]]
+    assert st["mover_collisions"] == 1 and st["struck_by_mover"] == 1  # it walked into the robot
+
+
+STANDING = WALK_IN.replace("waypoints = [[3.0, 0.0], [-3.0, 0.0]]", "waypoints = [[1.0, 0.0], [1.0, 1.0]]").replace(
+    'mode = "once"', 'mode = "once"\ndelay = 3600.0'
+)
+
+
+def test_driving_into_a_standing_person_is_a_mover_collision_not_a_strike(tmp_path):
+    """A person stands at (1, 0) (it waits out a long delay); the robot drives at it at 0.3 m/s:
+    one collision, a mover's, and not a strike (the robot's own step made the contact)."""
+    p = tmp_path / "standing.toml"
+    p.write_text(STANDING)
+    vs = make(f"robot.world={p}", nodes=("robot",))
+    cmd = vs.bus().publisher(f"{vs.ns}/device/cmd_vel")
+    seq = iter(range(1, 10**6))
+    vs.on_sample(0.01, lambda s: cmd.put(CmdVel(seq=next(seq), t=s.now_ns, v=0.3, omega=0.0).to_bytes()))
+    vs.run(6.0)
+    r = vs.robot
+    assert (r.collisions, r.mover_collisions, r.struck_by_mover) == (1, 1, 0)
+    front = r.state_xy.x + 0.5 * vs.config.robot.length
+    assert 0.84 < front < 0.85 + 1e-9  # stopped at the person's near side (1 - 0.15 m)
 
 
 def test_the_scan_and_the_ground_truth_follow_the_mover(walk_in):

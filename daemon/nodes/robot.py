@@ -14,9 +14,12 @@ world time as a static world (``world_spec.at(t)``), refreshed before every moti
 scan: the scan sees the movers where they are at the scan's stamp, and each motion step checks
 the footprint against them where they are at the end of the step.  A mover that walks into the
 robot is a collision like the robot driving into a wall: the contact is counted once and the
-robot stays blocked (it only turns when the turn is free) while the mover overlaps it.  Movers do
-not react to the robot; they walk on through it.  With movers, ``robot/movers`` carries their
-ground truth at every scan (:class:`daemon.messages.Movers`).
+robot stays blocked (it only turns when the turn is free) while the mover overlaps it.  Of the
+collisions, ``mover_collisions`` counts those where the walls alone leave the footprint clear,
+and ``struck_by_mover`` those of them where the mover covers the pose the robot stepped from
+(it walked into the robot, whatever the robot did).  Movers do not react to the robot; they
+walk on through it.  With movers, ``robot/movers`` carries their ground truth at every scan
+(:class:`daemon.messages.Movers`).
 
 A robot process restarted after a crash resumes where its predecessor was (pose, collisions,
 distance, lines crossed; at rest): :meth:`sim_state` / :meth:`resume`, kept by
@@ -62,6 +65,8 @@ class RobotNode(Node):
         self.cmd = (0.0, 0.0)
         self.cmd_timeouts, self.cmd_was_stale = 0, True  # times the commands went stale (status)
         self.collisions = 0
+        self.mover_collisions = 0  # of the collisions: a mover's (the walls alone were clear)
+        self.struck_by_mover = 0  # of those: the mover reached the robot where it stood
         self.in_contact = False
         self.contact_s = 0.0
         self.distance_m = 0.0
@@ -115,6 +120,7 @@ class RobotNode(Node):
         if collides(self.world, after.pose, r.D, r.length, compiled=r.compiled):
             if not self.in_contact:
                 self.collisions += 1
+                self.count_mover_contact(before, after)
                 self.event(t_ns, "collision", before.x, before.y)
             self.in_contact = True
             self.contact_s += dt
@@ -131,6 +137,15 @@ class RobotNode(Node):
                     self.event(t_ns, kind, after.x, after.y)
         self.state_xy = after
         self.publish_odom(t_ns)
+
+    def count_mover_contact(self, before: kinematics.RobotState, after: kinematics.RobotState) -> None:
+        """Sort a new contact: a mover's when the walls alone (``world_spec``'s arrays) leave the
+        step's end clear; struck when the mover also covers the pose the robot stepped from."""
+        r = self.config.robot
+        if not self.world_spec.movers or collides(self.world_spec, after.pose, r.D, r.length, compiled=r.compiled):
+            return
+        self.mover_collisions += 1
+        self.struck_by_mover += collides(self.world, before.pose, r.D, r.length, compiled=r.compiled)
 
     def blocked(self, before: kinematics.RobotState, after: kinematics.RobotState) -> kinematics.RobotState:
         """A step into an obstacle is not taken; the turn in it is, when the wheels can roll
@@ -200,6 +215,8 @@ class RobotNode(Node):
             "y": s.y,
             "theta": s.theta,
             "collisions": self.collisions,
+            "mover_collisions": self.mover_collisions,
+            "struck_by_mover": self.struck_by_mover,
             "distance_m": self.distance_m,
             "world_t": self.world_time(self.clock.now_ns()),
             **{f"crossed_{k}": n for k, n in self.crossed.items()},
@@ -214,10 +231,12 @@ class RobotNode(Node):
         collisions, distance = count(doc, "collisions"), finite(doc, "distance_m", 0.0, 1e9)
         crossed = {k: count(doc, f"crossed_{k}") for k in self.crossed}
         world_t = finite(doc, "world_t", 0.0, 1e9)
+        by_movers = count(doc, "mover_collisions"), count(doc, "struck_by_mover")
         self.state_xy = kinematics.RobotState(x, y, theta, 0.0, 0.0)
         self.world_t0 = world_t - (self.clock.now_ns() - self.started_ns) * 1e-9  # the movers walk on
         self.refresh_world(self.clock.now_ns())
         self.collisions, self.distance_m, self.crossed = collisions, distance, crossed
+        self.mover_collisions, self.struck_by_mover = by_movers
 
     # ---- status ------------------------------------------------------------------------------
     def node_status(self, now_ns: int) -> dict:
@@ -231,6 +250,8 @@ class RobotNode(Node):
             "cmd_fresh": self.cmd_in.age_s(now_ns) <= self.config.timeouts.cmd_vel,
             "cmd_timeouts": self.cmd_timeouts,
             "collisions": self.collisions,
+            "mover_collisions": self.mover_collisions,
+            "struck_by_mover": self.struck_by_mover,
             "in_contact": self.in_contact,
             "contact_s": self.contact_s,
             "clearance_m": clearance(self.world, s.pose, r.D, r.length),
