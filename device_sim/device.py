@@ -29,7 +29,7 @@ Time is always an argument (``dt``); nothing here reads a clock.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -263,7 +263,9 @@ class HapticDevice:
         self.force = ForceController(p)
         self.vcmd = VelocityCommandGenerator(V_max, Omega_max, p.L_max)
         self.hand = Hand(o)
-        self._tick = self._p = self._state = None
+        self._tick: Callable[..., None] | None = None  # the compiled tick, None: the readable components
+        self._p = np.zeros(0)  # its parameter row
+        self._state = np.zeros((2, 0))  # its state rows of both axes
         kernel = _compiled() if p.compiled else None
         if kernel is not None:
             self._tick = kernel.tick

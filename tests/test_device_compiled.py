@@ -28,7 +28,10 @@ def _device(compiled: bool, **kw) -> HapticDevice:
 def _script(seed: int, ticks: int):
     """Seeded ticks (dt, f_v, f_omega, x_des1, x_des2) with lifecycle events between them."""
     rng = np.random.default_rng(seed)
-    events = {int(k): str(e) for k, e in zip(rng.integers(1, ticks, 12), rng.choice(["act", "act_at", "deact", "conf", "grip"], 12))}
+    events = {
+        int(k): str(e)
+        for k, e in zip(rng.integers(1, ticks, 12), rng.choice(["act", "act_at", "deact", "conf", "grip"], 12))
+    }
     for k in range(ticks):
         dt = float(rng.choice([1e-3, 1e-3, 1e-3, rng.uniform(2e-4, 1e-3), rng.uniform(1e-3, 4.5e-3)]))
         f = rng.normal(0.0, 3.0, 2) if rng.uniform() < 0.97 else np.array([np.nan, 40.0])  # NaN and over f_max too

@@ -18,7 +18,12 @@ from typing import Callable, Iterable
 __all__ = ["COMPILED", "READABLE", "benchmark_virtual", "compare_kernels", "compare_parts"]
 
 COMPILED = ("lrf.compiled=true", "robot.compiled=true", "proposed.compiled=true", "device.compiled=true")  # the default
-READABLE = ("lrf.compiled=false", "robot.compiled=false", "proposed.compiled=false", "device.compiled=false")  # the fallback
+READABLE = (
+    "lrf.compiled=false",
+    "robot.compiled=false",
+    "proposed.compiled=false",
+    "device.compiled=false",
+)  # the fallback
 
 
 def _one_run(cfg, sim_s: float, seed: int):
@@ -212,12 +217,17 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
     kinds = ("readable", "compiled")
     params = vars_of(cfg.proposed)
     laws = {
-        k: ProposedAssist(half_width=r.D, length=r.length, f_max=cfg.device.f_max, **{**params, "compiled": k == "compiled"})
+        k: ProposedAssist(
+            half_width=r.D, length=r.length, f_max=cfg.device.f_max, **{**params, "compiled": k == "compiled"}
+        )
         for k in kinds
     }
     devices = {
         k: HapticDevice(
-            dataclasses.replace(cfg.device, compiled=k == "compiled"), cfg.operator, V_max=r.V_max, Omega_max=r.Omega_max
+            dataclasses.replace(cfg.device, compiled=k == "compiled"),
+            cfg.operator,
+            V_max=r.V_max,
+            Omega_max=r.Omega_max,
         )
         for k in kinds
     }
