@@ -56,8 +56,10 @@ def walk_in(tmp_path):
     return str(p)
 
 
-def test_a_mover_walking_into_a_stopped_robot_is_one_collision(walk_in):
-    vs = make(f"robot.world={walk_in}", nodes=("robot",))  # nobody commands: the robot stands
+@pytest.mark.parametrize("compiled", ["true", "false"])  # the numba kernels and the readable ones
+def test_a_mover_walking_into_a_stopped_robot_is_one_collision(walk_in, compiled):
+    over = (f"robot.compiled={compiled}", f"lrf.compiled={compiled}")
+    vs = make(f"robot.world={walk_in}", *over, nodes=("robot",))  # nobody commands: the robot stands
     events = vs.bus().inbox(f"{vs.ns}/robot/event", size=100)
     vs.run(2.6)
     assert vs.robot.collisions == 0 and not vs.robot.in_contact
