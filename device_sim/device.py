@@ -380,7 +380,7 @@ class HapticDevice:
         Parameters
         ----------
         dt : float
-            Tick length, s (> 0).
+            Tick length, s (finite, > 0; anything else raises ValueError).
         f_cmd_v, f_cmd_omega : float
             Assist force commands of axis 1 and 2, N (positive pushes the handle toward +x);
             saturated at ±f_max, NaN → 0.
@@ -392,8 +392,8 @@ class HapticDevice:
         DeviceOutput
             Measurements, estimates, applied forces and the eq. 7-8 velocity commands.
         """
-        if not dt > 0.0:
-            raise ValueError(f"dt must be > 0, got {dt!r}")
+        if not 0.0 < dt < math.inf:
+            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
         if self.active:
             t = self.t_active
             s = 1.0 if t >= self.ramp_s else t / self.ramp_s  # fade-in over ramp_s

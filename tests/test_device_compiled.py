@@ -83,3 +83,14 @@ def test_axes_read_after_compiled_steps_are_current_and_writes_reach_the_next_ti
     for d in (dev, ref):
         d.axes[0].plant.x = 0.04  # a test pushes the handle: the next compiled tick starts there
     assert dev.step(1e-3, 2.0, -1.0, 0.02, -0.01) == ref.step(1e-3, 2.0, -1.0, 0.02, -0.01)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("dt", [0.0, -1e-3, float("nan"), float("inf")])
+def test_a_tick_length_that_is_not_finite_and_positive_is_refused_by_both_paths(compiled, dt):
+    dev = _device(compiled)
+    dev.activate()
+    before = [axis.state() for axis in dev.axes]
+    with pytest.raises(ValueError, match="dt must be finite and > 0"):
+        dev.step(dt, 1.0, 1.0, 0.01, 0.01)
+    assert [axis.state() for axis in dev.axes] == before  # nothing reached the plant
