@@ -276,3 +276,15 @@ def test_benchmark_reports_speed(capsys):
     both = compare_kernels(sim_s=0.5, repeats=1, echo=None)
     assert both["same_pose"]  # the compiled kernels drive the same run
     assert both["ratio"] > 0 and len(both["readable"]["speeds"]) == len(both["compiled"]["speeds"]) == 1
+
+
+def test_bench_parts_time_every_compiled_part_and_find_it_agrees_with_its_readable_twin():
+    from daemon.bench.virtual import compare_parts
+
+    parts = compare_parts(calls=4, seed=3)
+    names = " | ".join(parts)
+    for part in ("LRF ray caster", "footprint clearance", "assist step", "device tick"):
+        assert part in names
+    for name, r in parts.items():
+        assert r["calls"] == 4 and r["readable_us"] > 0 and r["compiled_us"] > 0, name
+        assert r["disagreements"] == 0, name  # same results on the same inputs (each twin keeps its own state)

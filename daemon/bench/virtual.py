@@ -183,10 +183,14 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
     Returns
     -------
     dict
-        ``{part: {"readable_us", "compiled_us", "ratio", "calls"}}`` (medians per call, CPU µs;
-        ratio = readable / compiled).
+        ``{part: {"readable_us", "compiled_us", "ratio", "calls", "disagreements"}}`` (medians
+        per call, CPU µs; ratio = readable / compiled; disagreements: calls whose results differ,
+        bit for bit for the caster and the device, to 1e-12 for the clearance, to
+        :data:`daemon.bench.assist.RTOL` for the assist step).
     """
     import dataclasses
+    import math
+    import operator
     import time
 
     import numpy as np
@@ -194,6 +198,7 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
     from daemon import config as cfgmod
     from daemon.laws import vars_of
     from daemon.assist import ProposedAssist
+    from daemon.bench.assist import compare_outputs
     from device_sim.device import HapticDevice
     from robot_sim import collision, collision_numba, lrf, lrf_numba
     from robot_sim.world import load_world
@@ -207,7 +212,7 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
 
     def rays(impl, i):
         sx, sy, sth = lrf.sensor_pose(poses[i], p)
-        impl((sx, sy), sth + angles, world.segments, world.circles)
+        return impl((sx, sy), sth + angles, world.segments, world.circles)
 
     scans = []
     for pose in poses:
@@ -240,45 +245,54 @@ def compare_parts(calls: int = 400, seed: int = 0) -> dict:
     def device(k, i):
         step = devices[k].step
         for (f1, f2), (x1, x2) in zip(forces[i], targets[i]):
-            step(dt, f1, f2, x1, x2)
+            out = step(dt, f1, f2, x1, x2)
+        return out
 
     parts = {
         f"LRF ray caster ({p.beams} beams, {world.segments.shape[0]} segments, {world.circles.shape[0]} circles)": (
             lambda i: rays(lrf.ray_ranges, i),
             lambda i: rays(lrf_numba.ray_ranges, i),
             1,
+            np.array_equal,  # bit-identical
         ),
         "footprint clearance": (
             lambda i: collision.clearance(world, poses[i], r.D, r.length),
             lambda i: collision_numba.clearance(world, poses[i], r.D, r.length),
             1,
+            lambda a, b: math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-15),
         ),
         f"assist step (N = {cfg.proposed.N} arcs and the current motion, the scan at the pose)": (
             lambda i: laws["readable"].step(*scans[i]),
             lambda i: laws["compiled"].step(*scans[i]),
             1,
+            lambda a, b: not compare_outputs(a, b),  # rtol 1e-9, case and arc exactly
         ),
         "device tick (both axes: plant, encoder, filter, DOB, RFOB, force control)": (
             lambda i: device("readable", i),
             lambda i: device("compiled", i),
             DEVICE_BATCH,
+            operator.eq,  # bit-identical
         ),
     }
     out = {}
-    for name, (readable, compiled, per_sample) in parts.items():
-        compiled(0)  # numba compiles or loads its cache
+    for name, (readable, compiled, per_sample, agree) in parts.items():
+        readable(0), compiled(0)  # numba compiles or loads its cache; both stateful twins advance alike
         times: dict[str, list[float]] = {"readable": [], "compiled": []}
+        disagreements = 0
         for i in range(calls):
+            got = {}
             for kind, fn in (("readable", readable), ("compiled", compiled)):
                 c0 = time.thread_time_ns()
-                fn(i)
+                got[kind] = fn(i)
                 times[kind].append((time.thread_time_ns() - c0) * 1e-3 / per_sample)
+            disagreements += not agree(got["readable"], got["compiled"])
         med = {k: statistics.median(v) for k, v in times.items()}
         out[name] = {
             "readable_us": med["readable"],
             "compiled_us": med["compiled"],
             "ratio": med["readable"] / med["compiled"] if med["compiled"] > 0 else float("inf"),
             "calls": calls,
+            "disagreements": disagreements,
         }
     return out
 
@@ -310,7 +324,10 @@ def _main(argv=None) -> int:
         pstats.Stats(prof).sort_stats("tottime").print_stats(30)
         return 0
     for name, r in compare_parts().items():
-        print(f"{name}: readable {r['readable_us']:.1f} us, compiled {r['compiled_us']:.1f} us, ratio {r['ratio']:.1f}")
+        print(
+            f"{name}: readable {r['readable_us']:.1f} us, compiled {r['compiled_us']:.1f} us, ratio {r['ratio']:.1f}, "
+            f"{r['disagreements']} of {r['calls']} calls disagree"
+        )
     compare_kernels(args.sim_s, args.repeats, args.overrides)
     return 0
 
