@@ -130,6 +130,7 @@ def test_bad_tune_options_are_one_line_errors():
         (["--world", "nowhere.toml"], "nowhere.toml"),
         (["--sampler", "grid"], "--sampler: expected tpe, nsga2; got 'grid'"),
         (["--time-limit", "nan"], "--time-limit: expected 1 to 3600 s"),
+        (["--study", "x" * 129], "--study: expected a name of 1 to 128 printable characters"),
     ):
         code, _, err = tune("--storage", "sqlite:///:memory:", *args)
         assert code == 2 and err.count("\n") == 1 and expected in err, (args, err)

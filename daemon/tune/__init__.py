@@ -35,6 +35,11 @@ def _check_args(args, cfg):
         ("--seed", 0 <= args.seed < 2**31 - 1, "0 to 2^31 - 2"),
         ("--check-seed", args.check_seed is None or 0 <= args.check_seed < 2**31 - 1, "0 to 2^31 - 2"),
         ("--sampler", args.sampler in SAMPLERS, ", ".join(SAMPLERS)),
+        (
+            "--study",
+            1 <= len(args.study) <= 128 and args.study.isprintable(),
+            "a name of 1 to 128 printable characters",
+        ),
     ]
     for name, ok, want in checks:
         if not ok:
