@@ -187,14 +187,16 @@ def segment(points: np.ndarray, p: TrackerParams) -> Clusters:
     stops = np.append(starts[1:], m).astype(int)
     if m == 0:
         return Clusters(np.zeros((0, 2)), np.zeros(0), starts, stops, np.zeros(0, dtype=bool))
-    count = stops - starts
-    chord = np.linalg.norm(points[stops - 1] - points[starts], axis=1)
-    dist = np.linalg.norm(points, axis=1)
+    dist = np.hypot(points[:, 0], points[:, 1])
     nearest = np.minimum.reduceat(dist, starts)
-    keep = (count >= p.min_points) & (chord <= p.max_extent) & (nearest <= p.max_range)
-    mean = np.add.reduceat(points, starts, axis=0) / count[:, None]
+    chord = np.hypot(*(points[stops - 1] - points[starts]).T)
+    keep = (stops - starts >= p.min_points) & (chord <= p.max_extent) & (nearest <= p.max_range)
+    order = np.flatnonzero(keep)[np.argsort(nearest[keep], kind="stable")]  # only these go on
+    starts, stops, chord = starts[order], stops[order], chord[order]
+    total = np.vstack([np.zeros((1, 2)), np.cumsum(points, axis=0)])
+    mean = (total[stops] - total[starts]) / (stops - starts)[:, None]
     rho = 0.5 * chord
-    away = mean / np.maximum(np.linalg.norm(mean, axis=1), 1e-9)[:, None]
+    away = mean / np.maximum(np.hypot(mean[:, 0], mean[:, 1]), 1e-9)[:, None]
     centres = mean + (0.25 * math.pi) * rho[:, None] * away  # mean of a half circle: (pi/4) rho in front
     prev, nxt = np.maximum(starts - 1, 0), np.minimum(stops, m - 1)
     near_prev = (starts > 0) & (_bearing_gap(points[starts], points[prev]) <= p.occlusion_angle)
@@ -202,9 +204,8 @@ def segment(points: np.ndarray, p: TrackerParams) -> Clusters:
     occluded = (near_prev & (dist[prev] < dist[starts] - p.cluster_gap)) | (
         near_next & (dist[nxt] < dist[stops - 1] - p.cluster_gap)
     )
-    order = np.flatnonzero(keep)[np.argsort(nearest[keep], kind="stable")]
-    radii = np.clip(rho[order], p.radius_min, p.radius_max)
-    return Clusters(centres[order], radii, starts[order], stops[order], occluded[order])
+    radii = np.clip(rho, p.radius_min, p.radius_max)
+    return Clusters(centres, radii, starts, stops, occluded)
 
 
 def _bearing_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -328,14 +329,16 @@ class Tracker:
         assigned[track_of] = cluster_of
         self._age += 1
         self._unseen[track_of] = 0.0
-        self._hits = ((self._hits << 1) | np.isin(np.arange(self._x.shape[0]), track_of)) & (
-            (1 << p.confirm_window) - 1
-        )
+        hit = np.zeros(self._x.shape[0], dtype=int)
+        hit[track_of] = 1
+        self._hits = ((self._hits << 1) | hit) & ((1 << p.confirm_window) - 1)
         self._confirmed |= _popcount(self._hits) >= p.confirm_hits
         keep = (self._unseen <= p.delete_after) & (self._confirmed | (self._age < p.confirm_window))
         self._select(keep)
         assigned = assigned[keep]
-        new = np.setdiff1d(np.flatnonzero(~clusters.occluded), cluster_of)  # nearest first
+        free = ~clusters.occluded
+        free[cluster_of] = False
+        new = np.flatnonzero(free)  # nearest first
         new = new[: max(p.max_tracks - self._x.shape[0], 0)]
         self._birth(clusters, new)
         assigned = np.concatenate([assigned, new])
