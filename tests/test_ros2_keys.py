@@ -103,3 +103,19 @@ def test_bad_attachments_are_one_error(bad):
 def test_bad_names_are_refused(call):
     with pytest.raises(KeyFormatError):
         call()
+
+
+def test_the_config_and_the_nodes_import_without_rosbags():
+    """Every process loads the config (``[ros2]`` names are checked by daemon.ros2.keys) but only
+    the ROS 2 bridge serialises CDR: rosbags' type stores (~0.1 CPU-s per process start) stay
+    unloaded until a type hash or a CDR message is asked for."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, daemon.config, daemon.cli, daemon.nodes.device, daemon.nodes.robot, daemon.nodes.assist;"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rosbags'))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
+    assert keys.type_hash("sensor_msgs/msg/LaserScan") == LASER_HASH  # and loaded when asked for

@@ -26,8 +26,6 @@ import struct
 
 import xxhash
 
-from daemon.ros2.cdr import TYPESTORE
-
 ADMIN_SPACE = "@ros2_lv"
 NODE, PUBLISHER, SUBSCRIBER = "NN", "MP", "MS"
 GID_LEN = 16
@@ -70,6 +68,8 @@ def dds_type_name(ros_type: str) -> str:
 
 def type_hash(ros_type: str) -> str:
     """REP-2016 type hash ``RIHS01_<64 hex>`` (from the Jazzy definitions in ``rosbags``)."""
+    from daemon.ros2.cdr import TYPESTORE  # imported here: rosbags' type stores cost every process ~0.1 CPU-s
+
     return TYPESTORE.hash_rihs01(ros_type)
 
 
