@@ -3,6 +3,59 @@ import pytest
 from system import System, wait_for
 
 
+# The suite's schedule on a few cores (pytest-xdist, ``--dist loadgroup`` in pyproject.toml).
+# Modules whose tests share one expensive module-scoped fixture (a system of node processes,
+# a Dask cluster, a benchmark run): all their tests go to one worker, which builds it once.
+SHARED_FIXTURE_MODULES = (
+    "test_hostile.py",  # three node processes under attack
+    "test_system_cli.py",  # three node processes
+    "test_executor.py",  # a Dask LocalCluster
+    "test_bench_transport.py",  # a quick transport benchmark
+    "test_bench_assist.py",  # seeded scans
+    "test_report_figures.py",  # a synthetic experiment
+)
+# Modules started first, the longest first (per-module sums of --durations, -n 2), so that no
+# long test starts last while the other worker has nothing left; the rest follow as collected.
+LONGEST_FIRST = (
+    "test_hostile.py",
+    "test_faults.py",
+    "test_system_processes.py",
+    "test_ros2_system.py",
+    "test_viz_record.py",
+    "test_underload.py",
+    "test_supervisor.py",
+    "test_viz_drive.py",
+    "test_virtual_system.py",
+    "test_experiment.py",
+    "test_sim_state.py",
+    "test_executor.py",
+    "test_fuzz.py",
+    "test_viz_live.py",
+    "test_bench_system.py",
+    "test_system_notify.py",
+    "test_system_cli.py",
+    "test_net_acl.py",
+    "test_runtime_zenoh.py",
+    "test_net_netns.py",
+    "test_net_tls.py",
+    "test_bench_transport.py",
+)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Order the modules longest first (a stable sort: each module's tests stay together and in
+    order, so a module-scoped fixture is set up once) and group the tests of a shared fixture:
+    the session's ``running_system`` and the modules of SHARED_FIXTURE_MODULES."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+    for item in items:
+        if item.path.name in SHARED_FIXTURE_MODULES:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+        elif "running_system" in item.fixturenames:
+            item.add_marker(pytest.mark.xdist_group("running_system"))
+
+
 @pytest.hookimpl(wrapper=True, tryfirst=True)
 def pytest_runtest_makereport(item, call):
     """Keep each phase's report on the test item (``item.rep_call``): a fixture can then tell
@@ -24,8 +77,8 @@ def system():
 def make_system():
     made = []
 
-    def make(*overrides):
-        sut = System(*overrides)
+    def make(*overrides, compiled=False):
+        sut = System(*overrides, compiled=compiled)
         made.append(sut)
         return sut
 
@@ -39,8 +92,8 @@ def running_system():
     """One system of the three node processes (``run`` each, healthy), shared by the tests that
     only read it or send it input it must reject; under pytest-xdist, one per worker that runs
     such a test.  A test that changes the system (parameters, kills, injection) takes
-    ``make_system`` instead."""
-    sut = System()
+    ``make_system`` instead.  It runs the shipped default (the compiled kernels)."""
+    sut = System(compiled=True)
     sut.run_nodes()
     wait_for(lambda: sut.status()["healthy"], what="the shared system healthy")
     yield sut

@@ -7,6 +7,7 @@ Conditions are awaited by polling with generous deadlines, never by fixed sleeps
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import random
@@ -108,13 +109,40 @@ class Output:
         return "\n".join(self.lines)
 
 
-class System:
-    """A system under test: its settings, a Zenoh client session and the processes it started."""
+def readable_kernels() -> list[str]:
+    """``SECTION.compiled=false`` for every config section that has a compiled (numba) kernel.
 
-    def __init__(self, *overrides: str):
+    numba costs each node process ~0.55 CPU-s at start (its import and target set-up: measured
+    1.1-1.4 against 0.55-0.8 CPU-s to healthy per node on this VM) and nothing in steady state
+    (device, robot, assist 0.12/0.07/0.07 cores compiled, 0.11/0.09/0.09 readable).  A suite that
+    starts some hundred node processes on two cores pays that in wall time, so the harness runs
+    the readable kernels unless a test asks for the shipped default (``compiled=True``).  The
+    kernels give the same answers (their unit tests compare them with the readable code)."""
+    defaults = config_mod.load(None, [])
+    return [
+        f"{f.name}.compiled=false"
+        for f in dataclasses.fields(defaults)
+        if dataclasses.is_dataclass(section := getattr(defaults, f.name)) and hasattr(section, "compiled")
+    ]
+
+
+class System:
+    """A system under test: its settings, a Zenoh client session and the processes it started.
+
+    ``overrides`` are ``--set`` settings for every process it starts; ``compiled=True`` runs the
+    nodes on the shipped default (the compiled kernels) instead of the readable ones
+    (:func:`readable_kernels`)."""
+
+    def __init__(self, *overrides: str, compiled: bool = False):
         self.port_base = free_port_base()
         self.namespace = f"test/{uuid.uuid4().hex[:8]}"
-        self.overrides = [f"zenoh.port_base={self.port_base}", f"system.namespace={self.namespace}", *overrides]
+        kernels = [] if compiled else readable_kernels()
+        self.overrides = [
+            f"zenoh.port_base={self.port_base}",
+            f"system.namespace={self.namespace}",
+            *kernels,
+            *overrides,
+        ]
         self.config = config_mod.load(None, self.overrides)
         self.procs: list[subprocess.Popen] = []
         self.outputs: dict[int, Output] = {}

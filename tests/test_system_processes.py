@@ -12,7 +12,7 @@ from system import DEADLINE_S, ReferenceLoop, dumps, node_pids, fake_notify_sock
 
 
 def test_up_brings_three_nodes_alive_and_the_operator_drives(make_system):
-    sut = make_system()
+    sut = make_system(compiled=True)  # the shipped default: the compiled kernels in the node processes
     up = sut.up()
     s = wait_for(lambda: (st := sut.status())["healthy"] and st, what="healthy status")
     # the device's 1 kHz loop keeps 90 % of the share of ticks a reference loop (an empty step, its
@@ -47,7 +47,7 @@ def test_up_brings_three_nodes_alive_and_the_operator_drives(make_system):
 
 def test_obstacle_ahead_gives_a_force_and_switching_method_changes_it(make_system):
     # the operator holds the handle straight ahead; the cabinet in the top corridor is ahead
-    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0")
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0", compiled=True)
     sut.run_nodes()
     a = wait_for(
         lambda: (d := sut.node("assist")).get("case") in (1, 2) and d, what="proposed assist engaged (case 1 or 2)"
