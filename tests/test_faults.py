@@ -8,6 +8,7 @@ import time
 import pytest
 
 from daemon.messages import AssistForce, CmdVel
+from daemon.supervisor import HEALTHY_RESET_S
 from system import ReferenceLoop, node_pids, ticks_kept, wait_for
 
 
@@ -98,6 +99,9 @@ def test_under_up_every_killed_node_is_restarted_at_once_and_healthy_again_ten_t
     wait_for(lambda: sut.status()["healthy"], what="healthy")
     for k in range(10):
         name = ("device", "robot", "assist")[k % 3]
+        # the back-off is reset once a node has been ready HEALTHY_RESET_S: the node about to be
+        # killed must have been up that long (the two rounds since its own restart usually gave it)
+        wait_for(lambda: sut.node(name)["uptime_s"] > HEALTHY_RESET_S + 0.5, what=f"{name} ready (round {k})")
         pid = node_pids(sut.status())[name]
         os.kill(pid, signal.SIGKILL)
         wait_for(
@@ -106,8 +110,6 @@ def test_under_up_every_killed_node_is_restarted_at_once_and_healthy_again_ten_t
             interval_s=0.05,
             what=f"{name} back (round {k})",
         )
-        # the back-off is reset once a node has been ready 2 s: wait for that before the next kill
-        wait_for(lambda: sut.node(name)["uptime_s"] > 2.5, what=f"{name} ready 2.5 s (round {k})")
     restarts = [line for line in out.lines if "restarting in" in line]
     assert len(restarts) == 10, out.text()
     assert all(line.endswith("restarting in 0.1 s") for line in restarts), restarts
