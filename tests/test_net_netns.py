@@ -270,15 +270,11 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
         }
 
         # --- remote status from the operator station, through the robot host's address
-        proc = net.cli(
-            "op",
-            "status",
-            "--json",
-            "--set",
-            f"system.namespace={ns}",
-            "--connect",
-            f"tcp/{net.addr['rb']}:{site.port('robot')}",
-        )
+        def op_status(*form: str):
+            robot_ep = f"tcp/{net.addr['rb']}:{site.port('robot')}"
+            return net.cli("op", "status", *form, "--set", f"system.namespace={ns}", "--connect", robot_ep)
+
+        proc = op_status("--json")
         st = json.loads(proc.stdout)
         assert proc.returncode == 0 and st["healthy"], proc.stdout[-3000:] + proc.stderr
         for h, node in HOSTS.items():
@@ -286,9 +282,7 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
             assert net.addr[h] in host and (not net.uts or host.startswith(net.hostname(h))), (node, host)
         rtt = st["net"]["device"]["rtt_ms"]["robot"]
         assert rtt["ok"] > 0 and 0.0 < rtt["p50_ms"] < 100.0, rtt
-        table = net.cli(
-            "op", "status", "--set", f"system.namespace={ns}", "--connect", f"tcp/{net.addr['rb']}:{site.port('robot')}"
-        ).stdout
+        table = op_status().stdout
         assert "device -> robot" in table and f"tcp/{net.addr['op']}" in table and "[eth0]" in table, table
 
         # --- the operator station loses its link
@@ -354,21 +348,7 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
             what="assist forces back at the device",
         )
         st = wait_for(
-            lambda: (
-                (
-                    p := net.cli(
-                        "op",
-                        "status",
-                        "--json",
-                        "--set",
-                        f"system.namespace={ns}",
-                        "--connect",
-                        f"tcp/{net.addr['rb']}:{site.port('robot')}",
-                    )
-                ).returncode
-                == 0
-                and json.loads(p.stdout)
-            ),
+            lambda: (p := op_status("--json")).returncode == 0 and json.loads(p.stdout),
             timeout_s=20,
             interval_s=0.5,
             what="healthy again",
