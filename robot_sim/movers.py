@@ -40,6 +40,7 @@ Bounds (:data:`BOUNDS`) are checked; every error names the field, as the rest of
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -107,18 +108,17 @@ class Mover:
         legs = np.diff(pts, axis=0)
         lengths = np.hypot(legs[:, 0], legs[:, 1])
         dirs = legs / lengths[:, None]
-        # the timeline: per leg a pause at its start point (if any), then the walk along it
-        t0, p0, vel, yaw, t = [], [], [], [], 0.0
-        for a, d, n in zip(pts[:-1], dirs, lengths):
+        # the timeline: per leg a pause at its start point (if any), then the walk along it; pieces
+        # (t0, x0, y0, vx, vy, yaw) of Python floats (a few us per look-up, no array overhead)
+        pieces, t = [], 0.0
+        for (ax, ay), (dx, dy), n in zip(pts[:-1].tolist(), dirs.tolist(), lengths.tolist()):
             for v, dur in ((0.0, self.pause), (self.speed, n / self.speed)):
                 if dur > 0.0:
-                    t0.append(t), p0.append(a), vel.append(v * d), yaw.append(math.atan2(d[1], d[0]))
+                    pieces.append((t, ax, ay, v * dx, v * dy, math.atan2(dy, dx)))
                     t += dur
-        object.__setattr__(self, "_t0", _ro(t0))
-        object.__setattr__(self, "_p0", _ro(p0))
-        object.__setattr__(self, "_vel", _ro(vel))
-        object.__setattr__(self, "_yaw", _ro(yaw))
-        object.__setattr__(self, "_end", (float(pts[-1, 0]), float(pts[-1, 1]), float(yaw[-1])))
+        object.__setattr__(self, "_pieces", tuple(pieces))
+        object.__setattr__(self, "_starts", tuple(q[0] for q in pieces))
+        object.__setattr__(self, "_end", (float(pts[-1, 0]), float(pts[-1, 1]), pieces[-1][5]))
         object.__setattr__(self, "period", t)
         object.__setattr__(self, "path_length", float(lengths.sum()))
 
@@ -138,16 +138,11 @@ class Mover:
             x, y, yaw = self._end
             return (x, y, 0.0, 0.0, yaw)
         tau = math.fmod(tau, self.period)
-        i = min(int(np.searchsorted(self._t0, tau, side="right")) - 1, self._t0.shape[0] - 1)
-        (px, py), (vx, vy), u = self._p0[i], self._vel[i], tau - self._t0[i]
-        still = float(t) < self.delay
-        return (
-            float(px + vx * u),
-            float(py + vy * u),
-            0.0 if still else float(vx),
-            0.0 if still else float(vy),
-            float(self._yaw[i]),
-        )
+        t0, px, py, vx, vy, yaw = self._pieces[max(bisect.bisect_right(self._starts, tau) - 1, 0)]
+        u = tau - t0
+        if float(t) < self.delay:
+            return (px + vx * u, py + vy * u, 0.0, 0.0, yaw)
+        return (px + vx * u, py + vy * u, vx, vy, yaw)
 
     def position(self, t: float) -> tuple[float, float]:
         """(x, y) at world time ``t`` (s), m."""
@@ -194,7 +189,7 @@ def geometry(movers, t: float) -> tuple[np.ndarray, np.ndarray]:
     """
     circles, boxes = [], []
     for m in movers:
-        x, y, _, _, yaw = m.state(t)
+        x, y, _vx, _vy, yaw = m.state(t)
         if m.shape == "circle":
             circles.append([x, y, m.radius])
         else:

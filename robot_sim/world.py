@@ -137,6 +137,12 @@ def _ro(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` (a fresh float array) made read-only in place."""
+    a.flags.writeable = False
+    return a
+
+
 def box_segments(cx: float, cy: float, sx: float, sy: float, yaw: float) -> np.ndarray:
     """The 4 edges of a box.
 
@@ -351,9 +357,9 @@ class World:
         edges = [box_segments(*b) for b in boxes.tolist()]
         return dataclasses.replace(
             self,
-            segments=_ro(np.vstack([self.segments, *edges])),
-            circles=_ro(np.vstack([self.circles, circles])),
-            boxes=_ro(np.vstack([self.boxes, boxes])),
+            segments=_frozen(np.concatenate([self.segments, *edges])),
+            circles=_frozen(np.concatenate([self.circles, circles])),
+            boxes=_frozen(np.concatenate([self.boxes, boxes])),
             movers=(),
         )
 

@@ -54,7 +54,8 @@ class RobotNode(Node):
         super().__init__(config, bus, clock)
         self.world_spec = load_world(config.robot.world)  # the file: walls and movers
         self.world_t0 = 0.0  # world time at started_ns, s (a resumed run continues its movers)
-        self.world = self.world_spec.at(0.0)  # the world now (refreshed each step and scan)
+        self.world = self.world_spec.at(0.0)  # the world now (refreshed each step and scan) ...
+        self.world_at = 0.0  # ... at this world time, s
         self.cmd_in = self.subscribe("device/cmd_vel", CmdVel)
         self.odom_out = self.publisher("robot/odom")
         self.scan_out = self.publisher("robot/scan")
@@ -96,9 +97,10 @@ class RobotNode(Node):
         return self.world_t0 + (t_ns - self.started_ns) * 1e-9
 
     def refresh_world(self, t_ns: int) -> None:
-        """``world`` at ``t_ns`` (a no-op without movers)."""
-        if self.world_spec.movers:
-            self.world = self.world_spec.at(self.world_time(t_ns))
+        """``world`` at ``t_ns`` (a no-op without movers, or when it is already at that time)."""
+        t = self.world_time(t_ns)
+        if self.world_spec.movers and t != self.world_at:
+            self.world, self.world_at = self.world_spec.at(t), t
 
     # ---- tasks -------------------------------------------------------------------------------
     def move(self, t_ns: int, dt: float) -> None:
