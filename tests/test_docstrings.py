@@ -16,10 +16,9 @@ import re
 import pytest
 
 PACKAGES = ["daemon.assist", "robot_sim", "device_sim"]
-NOT_YET = {"daemon.assist.compensation"}  # latency compensation: its numpydoc is still to be written
 # the simulated subject (hand, operator, perception, subject, subjects) and the course validator:
 # their numpydoc is still to be written
-NOT_YET |= {
+NOT_YET = {
     "device_sim.hand",
     "device_sim.operator",
     "device_sim.perception",
