@@ -85,6 +85,8 @@ def run(quick: bool = False, echo=None) -> Section:
             "serial",
             n_runs / serial["cpu_s"],
         )
+    for r in results:  # how much of the machine the runs got: 2 workers can only scale on 2 free cores
+        s.add(f"{r['kind']} x {r['workers']}: cores used (CPU s / wall s)", r["cpu_s"] / r["wall_s"], "cores")
     for kind in ("pool", "dask"):
         w1, w2 = by[(kind, 1)]["wall_s"], by[(kind, 2)]["wall_s"]
         s.add(f"{kind}: wall time of the sweep, 2 workers", w2, "s", "1 worker", w1)
