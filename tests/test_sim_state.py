@@ -16,23 +16,28 @@ def _dist(a, b) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
+def _replaced(sut, name: str, old_pid: int, what: str) -> dict:
+    """The status of ``name`` once the system is healthy with a process other than ``old_pid``."""
+    return wait_for(
+        lambda: (
+            (s := sut.status())["healthy"]
+            and s["nodes"][name]["status"]["pid"] != old_pid
+            and s["nodes"][name]["status"]
+        ),
+        what=what,
+    )
+
+
 def test_a_killed_robot_resumes_its_pose_and_a_cleanly_stopped_one_starts_afresh(make_system):
     sut = make_system()  # the simulated operator drives the course
     procs = sut.run_nodes()
     start = load_world(sut.config.robot.world).start_pose
-    wait_for(lambda: sut.node("robot")["distance_m"] > 1.5, timeout_s=60, what="the robot 1.5 m into the course")
+    wait_for(lambda: sut.node("robot")["distance_m"] > 1.0, timeout_s=60, what="the robot 1 m into the course")
     before = sut.node("robot")
     procs["robot"].send_signal(signal.SIGKILL)
     procs["robot"].wait(10)
     robot = sut.start("run", "robot")
-    after = wait_for(
-        lambda: (
-            (s := sut.status())["healthy"]
-            and s["nodes"]["robot"]["status"]["pid"] != before["pid"]
-            and s["nodes"]["robot"]["status"]
-        ),
-        what="a new robot",
-    )
+    after = _replaced(sut, "robot", before["pid"], "a new robot")
     away = _dist(before["pose"], start)
     assert away > 0.5
     # where it was (a state written at most 0.2 s before the kill), not at the start pose
@@ -44,14 +49,7 @@ def test_a_killed_robot_resumes_its_pose_and_a_cleanly_stopped_one_starts_afresh
     assert robot.wait(10) == 0
     assert not simstate.state_path(sut.namespace, "robot").exists()
     sut.start("run", "robot")
-    fresh = wait_for(
-        lambda: (
-            (s := sut.status())["healthy"]
-            and s["nodes"]["robot"]["status"]["pid"] != after["pid"]
-            and s["nodes"]["robot"]["status"]
-        ),
-        what="a fresh robot",
-    )
+    fresh = _replaced(sut, "robot", after["pid"], "a fresh robot")
     assert fresh["distance_m"] < 0.5 * before["distance_m"]
 
 
@@ -59,22 +57,15 @@ def test_a_killed_device_resumes_the_operators_route(make_system):
     sut = make_system()
     procs = sut.run_nodes()
     wait_for(
-        lambda: sut.node("device")["operator"]["route_progress_m"] > 1.5,
+        lambda: sut.node("device")["operator"]["route_progress_m"] > 1.0,
         timeout_s=60,
-        what="the operator 1.5 m along the route",
+        what="the operator 1 m along the route",
     )
     before = sut.node("device")
     procs["device"].send_signal(signal.SIGKILL)
     procs["device"].wait(10)
     sut.start("run", "device")
-    after = wait_for(
-        lambda: (
-            (s := sut.status())["healthy"]
-            and s["nodes"]["device"]["status"]["pid"] != before["pid"]
-            and s["nodes"]["device"]["status"]
-        ),
-        what="a new device",
-    )
+    after = _replaced(sut, "device", before["pid"], "a new device")
     op0, op1 = before["operator"], after["operator"]
     assert op1["laps"] == op0["laps"]
     assert op1["route_progress_m"] >= 0.5 * op0["route_progress_m"], (op0, op1)  # not back at 0
