@@ -94,9 +94,9 @@ def cmd_tune(args, cfg) -> int:
 
 
 def write_outputs(study, setup, refs: dict, out: Path, args, executor) -> list[Path]:
-    from daemon.report.tables import metrics_csv
+    """trials.csv, pareto.md, pareto.png, recommended.toml and (unless --no-check) the held-out check."""
     from daemon.tune import report
-    from daemon.tune.study import Progress, recommended, trial_rows
+    from daemon.tune.study import recommended, trial_rows
 
     out.mkdir(parents=True, exist_ok=True)
     rows, rec = trial_rows(study), recommended(study, refs)
@@ -108,22 +108,29 @@ def write_outputs(study, setup, refs: dict, out: Path, args, executor) -> list[P
         return written
     (out / "recommended.toml").write_text(report.recommended_toml(rec, args.study, setup))
     written.append(out / "recommended.toml")
-    if args.no_check:
-        return written
+    if not args.no_check:
+        written += write_heldout(rec["params"], setup, out, args, executor)
+    return written
+
+
+def write_heldout(rec_params: dict, setup, out: Path, args, executor) -> list[Path]:
+    """Run the held-out check and write heldout.csv and heldout.md."""
+    from daemon.report.tables import metrics_csv
+    from daemon.tune import report
+    from daemon.tune.study import Progress
+
     seed = args.check_seed if args.check_seed is not None else setup.seed + 1000
     worlds = list(dict.fromkeys([setup.world, args.check_world]))
-    progress = Progress(2 * len(worlds) * args.check_population, 0)
+    progress = Progress(2 * len(worlds) * args.check_population)
     progress.trial_text = "(held-out check)"
-    by_world = {}
-    for w in worlds:
-        by_world[w] = report.heldout(
-            setup, rec["params"], executor, progress, world=w, seed=seed, population=args.check_population
+    try:
+        by_world = report.heldout(
+            setup, rec_params, executor, progress, worlds=worlds, seed=seed, population=args.check_population
         )
-    progress.finish()
-    written.append(metrics_csv([r for rows in by_world.values() for r in rows], out / "heldout.csv"))
+    finally:
+        progress.finish()
     (out / "heldout.md").write_text(report.heldout_markdown(by_world, seed))
-    written.append(out / "heldout.md")
-    return written
+    return [metrics_csv([r for rows in by_world.values() for r in rows], out / "heldout.csv"), out / "heldout.md"]
 
 
 def register(subparsers, add_common) -> None:

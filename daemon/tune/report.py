@@ -113,20 +113,24 @@ def recommended_toml(rec: dict, study_name: str, setup) -> str:
     return space.toml_fragment(rec["params"], header)
 
 
-def heldout(setup, rec_params: dict, executor, progress, *, world: str, seed: int, population: int) -> list[dict]:
-    """Rows of the recommended set ("tuned") and the defaults ("default") on ``world``."""
+def heldout(setup, rec_params: dict, executor, progress, *, worlds: list[str], seed: int, population: int) -> dict:
+    """``{world: rows}`` of the recommended set ("tuned") and the defaults ("default"), all the
+    runs submitted at once."""
     from dataclasses import replace
 
     from daemon.tune.study import jobs, run_rows
     from device_sim.subjects import population as names
 
-    check = replace(setup, world=world)
     subjects = names(population)
-    rows = []
-    for label, params in (("default", space.defaults()), ("tuned", rec_params)):
-        for row in run_rows(executor, jobs(check, subjects, "proposed", params, seed=seed), progress):
-            rows.append({**row, "method": label, "check_world": world})
-    return rows
+    labels = [
+        (w, label, params) for w in worlds for label, params in (("default", space.defaults()), ("tuned", rec_params))
+    ]
+    job_list = [j for w, _, params in labels for j in jobs(replace(setup, world=w), subjects, "proposed", params, seed)]
+    rows = iter(run_rows(executor, job_list, progress))
+    by_world: dict[str, list[dict]] = {w: [] for w in worlds}
+    for w, label, _ in labels:
+        by_world[w] += [{**next(rows), "method": label, "check_world": w} for _ in subjects]
+    return by_world
 
 
 def heldout_markdown(rows_by_world: dict[str, list[dict]], seed: int) -> str:

@@ -75,8 +75,8 @@ def jobs(setup: Setup, subjects: list[str], method: str, params: dict, seed: int
 class Progress:
     """One line on stderr: a bar of runs done, trials, the best set so far and an ETA."""
 
-    def __init__(self, total_runs: int, trials: int, out=None):
-        self.total, self.trials, self.out = max(total_runs, 1), trials, out or sys.stderr
+    def __init__(self, total_runs: int, out=None):
+        self.total, self.out = max(total_runs, 1), out or sys.stderr
         self.done, self.t0, self.best, self.trial_text = 0, time.monotonic(), "", ""
 
     def run_done(self) -> None:
@@ -173,9 +173,10 @@ def baselines(study, setup: Setup, subjects: list[str], executor, progress: Prog
     if "baseline" in study.user_attrs:
         return study.user_attrs["baseline"]
     progress.trial_text = "(references: no assist, defaults)"
-    refs = {}
-    for label, method, params in (("none", "none", {}), ("defaults", "proposed", space.defaults())):
-        refs[label] = obj.score(run_rows(executor, jobs(setup, subjects, method, params), progress), setup.penalty_s)
+    n = len(subjects)
+    both = jobs(setup, subjects, "none", {}) + jobs(setup, subjects, "proposed", space.defaults())
+    rows = run_rows(executor, both, progress)  # one batch: the workers never wait for a half
+    refs = {"none": obj.score(rows[:n], setup.penalty_s), "defaults": obj.score(rows[n:], setup.penalty_s)}
     study.set_user_attr("baseline", refs)
     return refs
 
@@ -224,7 +225,7 @@ def optimise(study, setup: Setup, trials: int, executor, out=None) -> dict:
     subjects = population(setup.population)
     todo = max(trials - len(complete_trials(study)), 0)
     refs_runs = 0 if "baseline" in study.user_attrs else 2 * len(subjects)
-    progress = Progress(refs_runs + todo * len(subjects), trials, out)
+    progress = Progress(refs_runs + todo * len(subjects), out)
     try:
         refs = baselines(study, setup, subjects, executor, progress)
         progress.best = best_text(study, refs) if complete_trials(study) else ""
