@@ -271,6 +271,8 @@ class HapticDevice:
             self._tick = kernel.tick
             self._state = np.zeros((2, len(kernel.STATE)))
         self._carry_hand_mass()
+        if self._tick is not None:  # compile (or load from numba's cache) now, not in the first 1 kHz tick
+            self._tick(self._p, np.zeros_like(self._state), 1.0 / p.rate_hz, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.ramp_s = p.ramp_s
         self.configure()
 
@@ -408,7 +410,9 @@ class HapticDevice:
             if not self._in_state:
                 st[0], st[1] = (axis.state() for axis in self._axes)
                 self._in_state = True
-            self._tick(self._p, st, dt, self.active, f1, f2, x_des1, x_des2, hand.K_h, hand.B_h)
+            # floats as at the warm-up call: an int argument would make numba compile another version
+            args = (float(dt), self.active, f1, f2, float(x_des1), float(x_des2), float(hand.K_h), float(hand.B_h))
+            self._tick(self._p, st, *args)
             r1, r2 = st.tolist()
             x1, v1, fh1, fr1, x2, v2, fh2, fr2 = r1[2], r1[3], r1[9], r1[7], r2[2], r2[3], r2[9], r2[7]
         else:

@@ -94,3 +94,19 @@ def test_a_tick_length_that_is_not_finite_and_positive_is_refused_by_both_paths(
     with pytest.raises(ValueError, match="dt must be finite and > 0"):
         dev.step(dt, 1.0, 1.0, 0.01, 0.01)
     assert [axis.state() for axis in dev.axes] == before  # nothing reached the plant
+
+
+def test_the_kernel_is_ready_after_construction_and_int_inputs_compile_nothing_new():
+    """The 1 kHz loop never waits for numba: the device compiles (or loads) its kernel when it is
+    built, and ticks with int arguments run the same float version."""
+    from device_sim import device_numba
+
+    dev = _device(True)
+    built = list(device_numba.tick.signatures)
+    assert built  # compiled (or loaded from the cache) by the constructor
+    dev.activate()
+    for _ in range(3):
+        dev.step(1e-3, 1, -1, 0, 0)  # ints where floats are expected
+    dev.set_operator(OperatorParams(K_h=200.0, B_h=10.0))
+    dev.step(1e-3, 0.5, 0.5, 0.01, 0.01)
+    assert list(device_numba.tick.signatures) == built
