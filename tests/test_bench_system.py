@@ -190,7 +190,10 @@ def test_bench_bad_input_is_one_clear_line(args, message):
 
 
 def test_bench_quick_json_has_every_section_and_finite_figures():
-    r = run_cli("bench", "--quick", "--json")
+    """The parts of the real system and its kernels; the executors part (process pools and a
+    Dask cluster running experiment laps: minutes even when quick, 137 s at load 12) has its
+    measurement tested in test_executor."""
+    r = run_cli("bench", "--quick", "--json", "--only", "system,assist,transport,virtual")
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads(r.stdout)
     names = [s["name"] for s in doc["sections"]]
