@@ -11,15 +11,17 @@ Decision (every ``correction_period``: intermittent corrections, acted on ``reac
 later, or ``surprise_delay`` later when something appears close that the previous look did not
 show):
 
-* pick a gap: among the directions in view whose judged free corridor (robot width plus
-  ``margin`` on each side) reaches ``NEED_M``, the one closest to the course direction; if none
-  does, the most open direction;
+* pick a gap: among the directions in view whose judged free corridor, as wide as the robot,
+  reaches ``PASS_M``, the best trade of openness and closeness to the course direction; if none
+  does, the most open direction (a person judges whether the robot fits against its width);
 * steer toward it (``steer_gain`` per radian), slow down in proportion to the heading change,
   where the judged free distance along the gap is short, and where the passage ahead looks
-  narrower than ``narrow_width``;
+  narrower than ``narrow_width``, down to a creep (``MIN_SPEED_FRACTION``) where it leaves less
+  than ``margin`` on each side of the robot;
 * pull back (ask for ``-back_speed`` for ``back_time``, turning toward the side that looks more
-  open) when the judged free distance straight ahead is below ``panic_dist``; not again within
-  another ``back_time``.
+  open) when the judged free distance straight ahead is below ``panic_dist``, or when the robot
+  has not got on along the course for ``STUCK_S`` while the subject asks it to move or faces
+  something closer than ``BACK_OPEN_M`` (the picture stands still: stuck, or facing a wall).
 
 Hand: device_sim.hand (admittance + voluntary response to the assist force).  These are models
 standing in for people, not people: they do not learn, tire or adapt to the assist.  Pure math;
@@ -50,7 +52,7 @@ BACK_AWAY_RAD = math.pi / 2  # ... or once the course lies this far to the other
 STRAIGHT_RAD = math.radians(10.0)  # the course counts as straight ahead within this angle
 STUCK_S = 2.0  # asking to move this long without getting on along the course: stuck
 STUCK_PROGRESS_M = 0.05
-STUCK_SPEED = 0.05  # m/s asked: "asking to move"
+STUCK_SPEED = 0.05  # m/s asked: "asking to move" (or facing something closer than BACK_OPEN_M)
 SLOW_DIST_M = 1.0  # below this judged free distance (beyond panic_dist) the subject slows down
 NEAR_AHEAD_M = 1.0  # the passage width is judged from what is seen this far ahead
 MIN_SPEED_FRACTION = 0.3  # a narrow passage is crept through, not stopped in
@@ -173,7 +175,7 @@ class SimulatedOperator:
         surprise = ahead < SURPRISE_NEAR_M and ahead < last - moved - SURPRISE_DROP_M
         self.last_ahead = (ahead, t_ns)
         cands = view.angles[::CANDIDATE_STEP]
-        free = np.array([view.free_along(float(a), hw + p.margin) for a in cands])
+        free = np.array([view.free_along(float(a), hw) for a in cands])  # does the robot fit
         back = self.pull_back(t_ns, ahead, cands, free, course_dir)
         if back is not None:
             return back, surprise
@@ -188,15 +190,18 @@ class SimulatedOperator:
         along = view.free_along(a, hw)
         room = min(1.0, max(0.0, (along - p.panic_dist) / SLOW_DIST_M))
         width = passage_width(view)
-        narrow = min(1.0, max(MIN_SPEED_FRACTION, (width - 2 * hw) / max(p.narrow_width - 2 * hw, 1e-6)))
+        fits = 2.0 * (hw + p.margin)  # the robot with its margin on each side
+        narrow = min(1.0, max(MIN_SPEED_FRACTION, (width - fits) / max(p.narrow_width - fits, 1e-6)))
         v = p.speed * room * narrow * max(0.0, math.cos(a_left))
         return (v, omega), surprise
 
-    def stuck(self, t: float) -> bool:
-        """The robot does not get on although the subject asks it to (the monitor's picture
-        stands still): no progress along the course for ``STUCK_S`` while asking to move."""
+    def stuck(self, t: float, ahead: float) -> bool:
+        """The robot does not get on although the subject asks it to, or faces something closer
+        than ``BACK_OPEN_M`` (the monitor's picture stands still: stuck, or creeping at a wall):
+        no progress along the course for ``STUCK_S`` meanwhile."""
         prog, t_mark = self.progress_mark
-        if self.follower.progress > prog + STUCK_PROGRESS_M or self.current[0] < STUCK_SPEED:
+        trying = self.current[0] >= STUCK_SPEED or ahead < BACK_OPEN_M
+        if self.follower.progress > prog + STUCK_PROGRESS_M or not trying:
             self.progress_mark = (self.follower.progress, t)
             return False
         return t - t_mark > STUCK_S
@@ -207,12 +212,13 @@ class SimulatedOperator:
         the course's direction (toward the side that looks more open when the course is
         straight ahead; the other way after ``BACK_FLIP_S`` without success, or once the
         course lies more than ``BACK_AWAY_RAD`` to the other side: a person does not turn its
-        back on where it is going) until the way ahead looks open again.  None when not pulling back."""
+        back on where it is going) until the way ahead looks open again.  None when not
+        pulling back."""
         p = self.params
         t = t_ns * 1e-9
         if self.back is None:
             scared = p.panic_dist > 0.0 and ahead < p.panic_dist
-            if not (scared or self.stuck(t)):
+            if not (scared or self.stuck(t, ahead)):
                 return None
             self.stuck_backoffs += not scared
             left = float(np.mean(np.minimum(free[cands > 0], OPEN_M)))

@@ -11,11 +11,28 @@ from robot_sim.world import load_world
 D, LENGTH = 0.19, 0.45
 # subject A, course, no assist (before this change): nose on the corner (3.4, 1.0) of the chicane box
 WEDGE = (3.609, 0.882)
+# that box and the course's outer walls as they were then (the course's obstacles moved since)
+WEDGE_WORLD = {
+    "start_pose": [1.0, 5.1, 0.0],
+    "start_line": [[1.8, 4.2], [1.8, 6.0]],
+    "finish_line": [[0.0, 3.6], [1.8, 3.6]],
+    "centreline": [[1.0, 5.1], [7.1, 5.1], [0.9, 4.0]],
+}
+WEDGE_TABLES = """
+[[polylines]]
+points = [[0.0, 0.0], [8.0, 0.0], [8.0, 6.0], [0.0, 6.0]]
+closed = true
+[[boxes]]
+center = [3.2, 1.4]
+size = [0.4, 0.8]
+"""
 
 
 @pytest.fixture(scope="module")
-def course():
-    return load_world("course")
+def course(tmp_path_factory):
+    path = tmp_path_factory.mktemp("wedge") / "wedge.toml"
+    path.write_text("".join(f"{k} = {v}\n" for k, v in WEDGE_WORLD.items()) + WEDGE_TABLES)
+    return load_world(str(path))
 
 
 def test_the_wedge_blocks_a_pure_turn(course):

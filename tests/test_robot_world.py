@@ -46,10 +46,9 @@ def test_course_has_a_centreline_not_a_route():
     from robot_sim.course import load_course
 
     assert np.array_equal(load_course("course").centreline, course_route())
-    a, b = course_route()[:2]  # the top corridor's middle runs 0.1 m from the cabinet's edge
-    assert any(
-        collides(load_world("course"), (*(a + s * (b - a)), 0.0), P.D, P.length) for s in np.linspace(0.0, 1.0, 61)
-    )
+    a, b = course_route()[:2]  # the top corridor's middle runs 0.3 m from the cabinet's edge
+    gaps = [clearance(load_world("course"), (*(a + s * (b - a)), 0.0), P.D, P.length) for s in np.linspace(0, 1, 61)]
+    assert min(gaps) < 0.15  # a robot on it would pass the cabinet at ~0.1 m: no avoidance planned in
 
 
 def course_route():

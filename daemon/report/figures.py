@@ -601,23 +601,33 @@ SWEEP_PANELS = (
 def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequence[str] | None = None) -> Path:
     """Latency sweep, 2×2: collisions, reversals (v_cmd), time and peak force command
     (|f_v| solid, |f_ω| dashed) vs the added delay ``latency_ms`` (missing/None = 0 ms); one
-    line per method: mean over subjects (repeated runs of a subject averaged first) with ± sd
-    error bars; NaN values (unfinished runs' time) are skipped."""
+    line per method, and per compensation setting when the rows have both (compensation on:
+    open squares): mean over subjects (repeated runs of a subject averaged first) with ± sd
+    error bars; NaN values (unfinished runs' time) are skipped.  One legend above the panels,
+    never over the data."""
     rows = list(rows)
     methods = list(methods) if methods is not None else method_order(r["method"] for r in rows)
+    comps = sorted({bool(r.get("compensation")) for r in rows})
+    arms = [(m, c) for m in methods for c in comps]
 
     def lat(r):
         v = r.get("latency_ms")
         return 0.0 if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
+    def label(m, c):
+        return m if len(comps) == 1 else f"{m}, compensation {'on' if c else 'off'}"
+
+    def style(m, c, j):
+        return {"color": _method_color(m, j), "marker": "s" if c else "o", "mfc": "white" if c else None, "ms": 4}
+
     lats = sorted({lat(r) for r in rows})
     fig = Figure(figsize=(9.0, 6.5), layout="constrained")
     axs = fig.subplots(2, 2, sharex=True).ravel()
 
-    def curve(m, metric):
+    def curve(m, c, metric):
         mu, sd = [], []
         for L in lats:
-            sub = [r for r in rows if lat(r) == L]
+            sub = [r for r in rows if lat(r) == L and bool(r.get("compensation")) == c]
             v = per_subject_values(sub, metric, m)
             a_, s_, n = _mean_sd(v.values())
             mu.append(a_)
@@ -626,19 +636,12 @@ def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequen
 
     for ax, (metric, ylabel) in zip(axs, SWEEP_PANELS):
         drawn = False
-        for j, m in enumerate(methods):
-            c = _method_color(m, j)
+        for j, (m, c) in enumerate(arms):
             series = (("peak_abs_f_v", "-"), ("peak_abs_f_omega", "--")) if metric == "peak" else ((metric, "-"),)
             for met, ls in series:
-                mu, sd = curve(m, met)
+                mu, sd = curve(m, c, met)
                 drawn |= bool(np.isfinite(mu).any())
-                ax.errorbar(lats, mu, yerr=sd, color=c, ls=ls, marker="o", ms=4, capsize=3)
-        handles = [Line2D([], [], color=_method_color(m, j), marker="o", ms=4, label=m) for j, m in enumerate(methods)]
-        if metric == "peak":
-            handles += [
-                Line2D([], [], color="black", ls="-", label="$|f_v^{cmd}|$"),
-                Line2D([], [], color="black", ls="--", label="$|f_\\omega^{cmd}|$"),
-            ]
+                ax.errorbar(lats, mu, yerr=sd, ls=ls, capsize=3, **style(m, c, methods.index(m)))
         if not drawn:
             ax.text(
                 0.5,
@@ -652,7 +655,12 @@ def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequen
             )
         ax.set_ylabel(ylabel)
         ax.grid(True, lw=0.4, alpha=0.5)
-        ax.legend(handles=handles, fontsize=7)
+    handles = [Line2D([], [], label=label(m, c), **style(m, c, methods.index(m))) for m, c in arms]
+    handles += [
+        Line2D([], [], color="black", ls="-", label="$|f_v^{cmd}|$"),
+        Line2D([], [], color="black", ls="--", label="$|f_\\omega^{cmd}|$"),
+    ]
+    fig.legend(handles=handles, fontsize=7, loc="outside upper center", ncol=min(len(handles), 4), frameon=False)
     for ax in axs[2:]:
         ax.set_xlabel("Added delay [ms]")
     n_subj = len({str(r.get("subject")) for r in rows})
