@@ -37,20 +37,26 @@ def test_laserscan_round_trip_places_beams_on_the_grid():
     np.testing.assert_array_equal(r, ranges)
 
 
-def test_laserscan_inbound_keeps_only_valid_returns():
-    msg = TYPESTORE.types[cdr.LASER_SCAN](
-        header=cdr.header(0, "laser"),
-        angle_min=-1.0,
-        angle_max=1.0,
-        angle_increment=0.5,
+def ros_scan(ranges, angle_min=-1.0, inc=0.5, range_min=0.02, range_max=30.0) -> bytes:
+    """A LaserScan as a ROS 2 driver sends it (CDR by rosbags): ``ranges`` (m) from ``angle_min``
+    every ``inc`` (rad), valid between ``range_min`` and ``range_max`` (m)."""
+    m = TYPESTORE.types[cdr.LASER_SCAN](
+        header=cdr.header(5, "laser"),
+        angle_min=angle_min,
+        angle_max=angle_min + inc * (len(ranges) - 1),
+        angle_increment=inc,
         time_increment=0.0,
-        scan_time=0.1,
-        range_min=0.1,
-        range_max=10.0,
-        ranges=np.array([np.nan, 0.05, 1.0, np.inf, 20.0], np.float32),
+        scan_time=0.025,
+        range_min=range_min,
+        range_max=range_max,
+        ranges=np.asarray(ranges, np.float32),
         intensities=np.zeros(0, np.float32),
     )
-    a, r = cdr.cdr_to_scan(bytes(TYPESTORE.serialize_cdr(msg, cdr.LASER_SCAN)))
+    return bytes(TYPESTORE.serialize_cdr(m, cdr.LASER_SCAN))
+
+
+def test_laserscan_inbound_keeps_only_valid_returns():
+    a, r = cdr.cdr_to_scan(ros_scan([np.nan, 0.05, 1.0, np.inf, 20.0], range_min=0.1, range_max=10.0))
     np.testing.assert_array_equal(a, [0.0])
     np.testing.assert_array_equal(r, [1.0])
 
@@ -142,21 +148,8 @@ def test_malformed_payloads_give_one_error():
 
 
 def test_too_many_beams_are_refused():
-    n = MAX_ARRAY_LEN + 1
-    msg = TYPESTORE.types[cdr.LASER_SCAN](
-        header=cdr.header(0, "l"),
-        angle_min=0.0,
-        angle_max=1.0,
-        angle_increment=1e-6,
-        time_increment=0.0,
-        scan_time=0.1,
-        range_min=0.1,
-        range_max=10.0,
-        ranges=np.ones(n, np.float32),
-        intensities=np.zeros(0, np.float32),
-    )
     with pytest.raises(Ros2DecodeError, match="ranges"):
-        cdr.cdr_to_scan(bytes(TYPESTORE.serialize_cdr(msg, cdr.LASER_SCAN)))
+        cdr.cdr_to_scan(ros_scan(np.ones(MAX_ARRAY_LEN + 1), angle_min=0.0, inc=1e-6))
 
 
 @settings(max_examples=300, deadline=None)

@@ -15,6 +15,7 @@ from daemon.ros2 import cdr
 from daemon.ros2.cdr import TYPESTORE
 from daemon.runtime.bus import InMemoryNetwork
 from daemon.runtime.clock import ManualClock
+from test_ros2_cdr import ros_scan
 
 NS = "ttc/robot0"
 T0 = 10**9
@@ -26,22 +27,6 @@ def make(*overrides):
     cfg = config_mod.load(None, list(overrides))
     node = Ros2Node(cfg, network.bus(), clock)
     return network.bus(), clock, node, cfg  # the other bus: "the ROS 2 robot" and the system's nodes
-
-
-def ros_scan(ranges, angle_min=-1.0, inc=0.5):
-    m = TYPESTORE.types[cdr.LASER_SCAN](
-        header=cdr.header(5, "laser"),
-        angle_min=angle_min,
-        angle_max=angle_min + inc * (len(ranges) - 1),
-        angle_increment=inc,
-        time_increment=0.0,
-        scan_time=0.025,
-        range_min=0.02,
-        range_max=30.0,
-        ranges=np.asarray(ranges, np.float32),
-        intensities=np.zeros(0, np.float32),
-    )
-    return bytes(TYPESTORE.serialize_cdr(m, cdr.LASER_SCAN))
 
 
 def test_ros_scan_and_odometry_become_the_assist_inputs():
