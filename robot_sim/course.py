@@ -35,14 +35,13 @@ from __future__ import annotations
 
 import math
 import sys
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from robot_sim.collision import clearance
-from robot_sim.world import World, WorldError, segments_cross, world_path
+from robot_sim.world import World, WorldError, read_world_file, segments_cross, world_path
 
 START_NEAR_M = 1.0  # the start pose must be this close to the centreline's first point
 
@@ -112,10 +111,9 @@ def load_course(name_or_path: str | Path, D: float = 0.19, length: float = 0.45)
         raise CourseError(str(err)) from None
     src = str(path)
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise CourseError(f"{src}: (syntax): not a readable TOML file: {err}".replace("\n", " ")) from None
+        data = read_world_file(path)  # with its base (robot_sim.world) merged in
+    except WorldError as err:
+        raise CourseError(str(err)) from None
     if "route" in data:
         raise CourseError(f"{src}: route: a course gives its centreline, not a hand-written route")
     if "centreline" not in data:

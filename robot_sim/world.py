@@ -3,6 +3,7 @@
 World file format (all lengths in metres, angles in radians, global frame Sigma_GL:
 x, y, theta CCW positive)::
 
+    base = "course"                      # optional: start from another world file (read_world_file)
     name = "course"                      # optional (default: the file's stem)
     description = "..."                  # optional
     start_pose = [1.0, 5.1, 0.0]         # x, y, theta of the robot at the start
@@ -208,13 +209,7 @@ class World:
     def load(cls, path: str | Path) -> "World":
         """Load a world file; raises :class:`WorldError` (a ValueError) naming file and field."""
         path = Path(path)
-        src = str(path)
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise WorldError(src, "(syntax)", f"not valid TOML: {exc}") from None
-        return cls.from_dict(data, source=src, default_name=path.stem)
+        return cls.from_dict(read_world_file(path), source=str(path), default_name=path.stem)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "<world>", default_name: str = "") -> "World":
@@ -413,6 +408,50 @@ class World:
             As for :meth:`crosses_start`.
         """
         return segments_cross(self.finish_line, p0, p1)
+
+
+TABLES = ("segments", "polylines", "boxes", "circles", "movers")  # arrays of tables: a base's come first
+
+
+def read_world_file(path: str | Path) -> dict[str, Any]:
+    """The parsed TOML of a world file with its ``base`` merged in.
+
+    ``base = "course"`` (a shipped name, or a path relative to this file) takes everything from
+    that file: its keys, unless this file sets them too, and its tables of obstacles and movers
+    (:data:`TABLES`) followed by this file's.  A base may not have a base itself.  Raises
+    :class:`WorldError` naming the file and ``(syntax)`` or ``base``.
+    """
+    data = _read_toml(Path(path))
+    if "base" not in data:
+        return data
+    src, base = str(path), data["base"]
+    if not isinstance(base, str):
+        raise WorldError(src, "base", f"expected a world's name or path, got {base!r}")
+    rel = Path(path).parent / base
+    try:
+        base_path = rel if base.endswith(".toml") and rel.is_file() else world_path(base)
+    except FileNotFoundError as err:
+        raise WorldError(src, "base", str(err)) from None
+    under = _read_toml(base_path)
+    if "base" in under:
+        raise WorldError(src, "base", f"{base_path} has a base itself (one level only)")
+    merged = {**under, **{k: v for k, v in data.items() if k not in TABLES and k != "base"}}
+    for key in TABLES:
+        if key in under or key in data:
+            merged[key] = [*_table_list(under.get(key, [])), *_table_list(data.get(key, []))]
+    return merged
+
+
+def _table_list(v) -> list:
+    return v if isinstance(v, list) else [v]  # a malformed value is named by World.from_dict
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise WorldError(str(path), "(syntax)", f"not valid TOML: {exc}".replace("\n", " ")) from None
 
 
 def _line_floats(line) -> tuple[float, float, float, float]:

@@ -292,3 +292,39 @@ def test_shipped_movers_never_walk_through_walls(name):
                 assert centre_distance(w, x, y) > m.radius and not inside_box(w, x, y), (m.name, t)
             else:
                 assert clearance(w, (x, y, yaw), 0.5 * m.size[1], m.size[0]) > 0.0, (m.name, t)
+
+
+# ---- a world file on a base ---------------------------------------------------------------------
+def test_a_world_file_takes_its_base_and_adds_to_it(tmp_path):
+    from robot_sim.world import read_world_file
+
+    (tmp_path / "b.toml").write_text(
+        'name = "b"\nstart_pose = [0.0, 0.0, 0.0]\nstart_line = [[0.5, -1.0], [0.5, 1.0]]\n'
+        "finish_line = [[3.0, -1.0], [3.0, 1.0]]\nroute = [[0.0, 0.0], [3.0, 0.0]]\n"
+        "[[circles]]\ncenter = [2.0, 2.0]\nradius = 0.5\n"
+    )
+    (tmp_path / "m.toml").write_text(
+        'base = "b.toml"\nname = "m"\n[[circles]]\ncenter = [4.0, 4.0]\nradius = 0.25\n'
+        '[[movers]]\nshape = "circle"\nradius = 0.15\nwaypoints = [[1, 2], [1, 4]]\nspeed = 1.0\nmode = "loop"\n'
+    )
+    w = World.load(tmp_path / "m.toml")
+    assert w.name == "m" and len(w.movers) == 1
+    np.testing.assert_array_equal(w.circles, [[2.0, 2.0, 0.5], [4.0, 4.0, 0.25]])  # the base's first
+    np.testing.assert_array_equal(w.route, [[0.0, 0.0], [3.0, 0.0]])
+    assert "base" not in read_world_file(tmp_path / "m.toml")
+
+
+@pytest.mark.parametrize(
+    "base, words",
+    [
+        ('"nowhere"', "no shipped world named 'nowhere'"),
+        ("3", "expected a world's name or path, got 3"),
+        ('"m2.toml"', "has a base itself (one level only)"),
+    ],
+)
+def test_a_bad_base_is_one_line_naming_it(tmp_path, base, words):
+    (tmp_path / "m2.toml").write_text('base = "course"\n')
+    (tmp_path / "m.toml").write_text(f"base = {base}\n")
+    with pytest.raises(WorldError) as err:
+        World.load(tmp_path / "m.toml")
+    assert str(err.value).startswith(f"{tmp_path / 'm.toml'}: base: ") and words in str(err.value)
