@@ -186,3 +186,19 @@ def test_the_subjects_camera_sees_the_movers_where_they_are():
     pose = vs.robot.state_xy.pose
     seen, static = op.camera.exact(op.world, pose), op.camera.exact(spec, pose)
     assert np.all(seen <= static) and np.any(seen < static - 0.2)
+
+
+def test_the_converter_refuses_bad_movers_and_draws_unknown_ones():
+    """A malformed ``robot/movers`` payload produces nothing and is counted; a mover the world
+    file does not list is drawn as a default person with its index for a name."""
+    from daemon.viz.convert import Converter
+
+    conv = Converter(config.load(None, ["robot.world=crossing"]))
+    bad = Movers(seq=1, t=1, world_t=0.0, x=[0.0], y=[0.0], vx=[0.0], vy=[0.0], yaw=[0.0]).to_bytes()
+    assert conv.convert("robot/movers", bad[:-2], 5) == [] and conv.rejected == {"robot/movers": 1}
+    five = Movers(seq=2, t=2, world_t=1.0, x=[1.0] * 5, y=[2.0] * 5, vx=[0.5] * 5, vy=[0.0] * 5, yaw=[0.0] * 5)
+    outs = conv.convert("robot/movers", five.to_bytes(), 6)
+    assert [o.topic for o in outs] == ["/robot/movers", "/world/movers"]
+    scene = outs[1].data
+    assert b"mover 4 0.5 m/s" in scene and b"crossing-top 0.5 m/s" in scene
+    assert json.loads(outs[0].data)["x"] == [1.0] * 5
