@@ -186,6 +186,22 @@ def test_the_subjects_camera_sees_the_movers_where_they_are():
     pose = vs.robot.state_xy.pose
     seen, static = op.camera.exact(op.world, pose), op.camera.exact(spec, pose)
     assert np.all(seen <= static) and np.any(seen < static - 0.2)
+    # every frame the camera takes is cast on the movers where they are at that frame's time
+    cam, frames = op.camera, []
+    capture = cam.capture
+
+    def spy(t_ns, world, pose):
+        capture(t_ns, world, pose)
+        if cam._last_ns == t_ns:  # a frame was taken
+            frames.append((t_ns, world.circles.copy(), world.boxes.copy()))
+
+    cam.capture = spy
+    vs.run(4.0)
+    assert len(frames) >= 0.9 * 3.0 / (cam.frame_ns * 1e-9)
+    for t_ns, circles, boxes in frames:
+        now = spec.at(vs.robot.world_time(t_ns))
+        np.testing.assert_array_equal(circles, now.circles)
+        np.testing.assert_array_equal(boxes, now.boxes)
 
 
 def test_the_converter_refuses_bad_movers_and_draws_unknown_ones():

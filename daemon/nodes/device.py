@@ -41,6 +41,7 @@ class DeviceNode(Node):
         self.cmd_out = self.publisher("device/cmd_vel")
         self.state_out = self.publisher("device/state")
         self.world_spec = load_world(c.robot.world)  # walls and movers (robot_sim.movers)
+        self.world_ns: int | None = None  # when the operator's world was last moved on
         self.operator = SimulatedOperator(
             self.world_spec,
             c.operator,
@@ -108,9 +109,11 @@ class DeviceNode(Node):
         """The simulated operator: where the hand wants the handles, from the robot's pose."""
         odom = self.odom_in.poll()
         if odom is not None:
-            if self.world_spec.movers:  # the camera shows the people where they are now (world time
-                # on this node's clock, since it started: the robot's in virtual time)
-                self.operator.world = self.world_spec.at((t_ns - self.started_ns) * 1e-9)
+            cam = self.operator.camera
+            if self.world_spec.movers and (self.world_ns is None or t_ns - self.world_ns >= cam.frame_ns):
+                # the camera shows the people where they are at its frame (its rule: a frame when
+                # frame_ns have passed); world time on this node's clock, the robot's in virtual time
+                self.operator.world, self.world_ns = self.world_spec.at((t_ns - self.started_ns) * 1e-9), t_ns
             self.operator.see(t_ns, (odom.x, odom.y, odom.theta))  # on the display from now on
         op = self.config.operator
         if op.intent == "hold":
