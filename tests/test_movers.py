@@ -228,6 +228,16 @@ def test_a_wall_in_front_hides_the_mover():
     assert math.isclose(centre_range(w, 1.0), 1.0, abs_tol=1e-9)
 
 
+def test_a_nearer_mover_hides_a_farther_one():
+    near = mover([[1.5, -1], [1.5, 1]], 1.0, "back_and_forth")  # on the axis at t = 1 s
+    far = mover([[2.5, 1], [2.5, -1]], 1.0, "back_and_forth")  # on the axis at t = 1 s too
+    w = World.from_arrays(segments=[[3, -2, 3, 2]], movers=[far, near])
+    assert math.isclose(centre_range(w, 1.0), 1.5 - 0.15, abs_tol=1e-9)
+    assert math.isclose(
+        centre_range(World.from_arrays(segments=[[3, -2, 3, 2]], movers=[far]), 1.0), 2.35, abs_tol=1e-9
+    )
+
+
 def test_a_cart_is_seen_by_its_edges():
     cart = mover([[2.4, -1], [2.4, 1]], 0.5, "back_and_forth", shape="box", size=(0.8, 0.6))
     w = World.from_arrays(movers=[cart])
