@@ -177,8 +177,15 @@ def states(movers, t: float) -> np.ndarray:
     return np.array([m.state(t) for m in movers], dtype=float).reshape(-1, 5)
 
 
-def geometry(movers, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """The movers as static obstacles at world time ``t`` (s).
+def geometry(movers, rows) -> tuple[np.ndarray, np.ndarray]:
+    """The movers as static obstacles where ``rows`` place them.
+
+    Parameters
+    ----------
+    movers : sequence of Mover
+        Their shapes and sizes.
+    rows : array_like
+        (N, 5) rows [x, y, vx, vy, yaw] of the same movers (m, m/s, rad), e.g. :func:`states`.
 
     Returns
     -------
@@ -188,8 +195,7 @@ def geometry(movers, t: float) -> tuple[np.ndarray, np.ndarray]:
         (B, 5) rows [cx, cy, sx, sy, yaw] of the box movers (m, rad).
     """
     circles, boxes = [], []
-    for m in movers:
-        x, y, _vx, _vy, yaw = m.state(t)
+    for m, (x, y, _vx, _vy, yaw) in zip(movers, np.asarray(rows, dtype=float).reshape(-1, 5).tolist()):
         if m.shape == "circle":
             circles.append([x, y, m.radius])
         else:

@@ -348,7 +348,23 @@ class World:
         """
         if not self.movers:
             return self
-        circles, boxes = movers_mod.geometry(self.movers, t)
+        return self.placed(self.mover_states(t))
+
+    def placed(self, rows) -> "World":
+        """This world with its movers where ``rows`` say (a static world, as :meth:`at`): e.g.
+        the ground truth a robot reported.
+
+        Parameters
+        ----------
+        rows : array_like
+            (N, 5) rows [x, y, vx, vy, yaw] of this world's N movers, in file order.
+
+        Returns
+        -------
+        World
+            A world without movers.
+        """
+        circles, boxes = movers_mod.geometry(self.movers, rows)
         edges = [box_segments(*b) for b in boxes.tolist()]
         return dataclasses.replace(
             self,

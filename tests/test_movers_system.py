@@ -174,34 +174,37 @@ def test_a_restarted_robot_continues_the_movers_clock(walk_in):
 
 
 def test_the_subjects_camera_sees_the_movers_where_they_are():
-    """The simulated subject's camera is cast on the world at the device's world time: a person
-    standing in its view shortens the lines of sight that pass through it."""
+    """The simulated subject's camera is cast on the world file's walls with the movers where
+    the robot last reported them (robot/movers, at its latest scan): a person in view shortens
+    the lines of sight through it, and every frame shows the movers of at most one scan ago."""
     vs = make("robot.world=crossing", seed=0)
     vs.run(1.0)
-    op, spec = vs.device.operator, vs.device.world_spec
+    dev = vs.device
+    op, spec = dev.operator, dev.world_spec
     t = vs.robot.world_time(vs.now_ns)
     (x, y), r = spec.movers[0].position(t), spec.movers[0].radius  # crossing-top
     people = op.world.circles[-3:]  # the world's three people (the cart is a box)
-    assert np.min(np.hypot(people[:, 0] - x, people[:, 1] - y)) < 0.05 and r in people[:, 2]  # at its last look
+    assert np.min(np.hypot(people[:, 0] - x, people[:, 1] - y)) < 0.05 and r in people[:, 2]
     pose = vs.robot.state_xy.pose
     seen, static = op.camera.exact(op.world, pose), op.camera.exact(spec, pose)
     assert np.all(seen <= static) and np.any(seen < static - 0.2)
-    # every frame the camera takes is cast on the movers where they are at that frame's time
     cam, frames = op.camera, []
     capture = cam.capture
 
     def spy(t_ns, world, pose):
         capture(t_ns, world, pose)
         if cam._last_ns == t_ns:  # a frame was taken
-            frames.append((t_ns, world.circles.copy(), world.boxes.copy()))
+            frames.append((t_ns, world.circles.copy(), world.boxes.copy(), dev.movers_in.last.world_t))
 
     cam.capture = spy
     vs.run(4.0)
     assert len(frames) >= 0.9 * 3.0 / (cam.frame_ns * 1e-9)
-    for t_ns, circles, boxes in frames:
-        now = spec.at(vs.robot.world_time(t_ns))
-        np.testing.assert_array_equal(circles, now.circles)
-        np.testing.assert_array_equal(boxes, now.boxes)
+    scan_s = 1.0 / vs.config.lrf.rate_hz
+    for t_ns, circles, boxes, reported_t in frames:
+        assert 0.0 <= vs.robot.world_time(t_ns) - reported_t <= scan_s + 1e-9  # at most one scan old
+        shown = spec.at(reported_t)
+        np.testing.assert_allclose(circles, shown.circles, atol=1e-6)  # float32 on the wire
+        np.testing.assert_allclose(boxes, shown.boxes, atol=1e-6)
 
 
 def test_the_converter_refuses_bad_movers_and_draws_unknown_ones():

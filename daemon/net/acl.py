@@ -6,7 +6,8 @@ role needs, nothing else:
 ===========  =====================================================================================
 role         may (ingress, i.e. what the ACL-enforcing instance accepts FROM that identity)
 ===========  =====================================================================================
-device       put ``device/cmd_vel``, ``device/state``; subscribe ``assist/force``, ``robot/odom``
+device       put ``device/cmd_vel``, ``device/state``; subscribe ``assist/force``, ``robot/odom``,
+             ``robot/movers`` (the simulated subject's camera shows the robot's movers)
 robot        put ``robot/odom``, ``robot/scan``, ``robot/event``, ``robot/movers`` (simulation truth);
              subscribe ``device/cmd_vel``
 assist       put ``assist/force``, ``assist/debug``; subscribe ``robot/scan``, ``robot/odom``,
@@ -75,7 +76,7 @@ PUTS = {
     "assist": ("assist/force", "assist/debug"),
 }
 SUBSCRIBES = {
-    "device": ("assist/force", "robot/odom"),
+    "device": ("assist/force", "robot/odom", "robot/movers"),  # movers: what its subject's camera shows
     "robot": ("device/cmd_vel",),
     "assist": ("robot/scan", "robot/odom", "device/cmd_vel"),  # cmd_vel: the conventional method's input
 }

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import math
 
-from daemon.messages import CLOCK_DOMAIN, AssistForce, CmdVel, DeviceState, Odom
+import numpy as np
+
+from daemon.messages import CLOCK_DOMAIN, AssistForce, CmdVel, DeviceState, Movers, Odom
 from daemon.nodes.base import Node, SampleWindow, Task, json_float
 from daemon.runtime.simstate import count, finite
 from device_sim.device import HapticDevice
@@ -38,6 +40,7 @@ class DeviceNode(Node):
         self.device = HapticDevice(c.device, c.operator, V_max=c.robot.V_max, Omega_max=c.robot.Omega_max)
         self.force_in = self.subscribe("assist/force", AssistForce)
         self.odom_in = self.subscribe("robot/odom", Odom)
+        self.movers_in = self.subscribe("robot/movers", Movers)  # where the robot's world has its people
         self.cmd_out = self.publisher("device/cmd_vel")
         self.state_out = self.publisher("device/state")
         self.world_spec = load_world(c.robot.world)  # walls and movers (robot_sim.movers)
@@ -109,11 +112,12 @@ class DeviceNode(Node):
         """The simulated operator: where the hand wants the handles, from the robot's pose."""
         odom = self.odom_in.poll()
         if odom is not None:
-            cam = self.operator.camera
-            if self.world_spec.movers and (self.world_ns is None or t_ns - self.world_ns >= cam.frame_ns):
-                # the camera shows the people where they are at its frame (its rule: a frame when
-                # frame_ns have passed); world time on this node's clock, the robot's in virtual time
-                self.operator.world, self.world_ns = self.world_spec.at((t_ns - self.started_ns) * 1e-9), t_ns
+            self.movers_in.poll()
+            m, cam = self.movers_in.last, self.operator.camera
+            if m is not None and (self.world_ns is None or t_ns - self.world_ns >= cam.frame_ns):
+                # the camera's next frame (its rule: frame_ns passed) shows the people where the
+                # robot last reported them (at its latest scan), as a video of the robot's world would
+                self.operator.world, self.world_ns = self.seen_world(m), t_ns
             self.operator.see(t_ns, (odom.x, odom.y, odom.theta))  # on the display from now on
         op = self.config.operator
         if op.intent == "hold":
@@ -124,6 +128,13 @@ class DeviceNode(Node):
         intended = handle_targets(v, w, r.V_max, r.Omega_max, self.config.device.L_max)
         felt = (self.out.f_cmd1, self.out.f_cmd2) if self.out is not None else (0.0, 0.0)  # the motor's force
         self.x_des = self.operator.hand_targets(t_ns, intended, felt)
+
+    def seen_world(self, m: Movers):
+        """The world file's walls with its movers where ``m`` places them; the walls alone when
+        ``m`` has another number of movers than the file (a robot in another world)."""
+        if len(m.x) != len(self.world_spec.movers):
+            return self.world_spec
+        return self.world_spec.placed(np.column_stack([m.x, m.y, m.vx, m.vy, m.yaw]))
 
     def publish(self, t_ns: int, dt: float) -> None:
         out = self.out
