@@ -111,6 +111,19 @@ def test_plot_sweep(tmp_path):
     check_png(p)
 
 
+def test_the_sweep_keeps_compensation_on_and_off_apart(tmp_path):
+    """A --compare-compensation sweep: the runs with and without compensation are two curves,
+    not averaged into one."""
+    rows = [
+        {"subject": s, "method": "proposed", "latency_ms": lat, "compensation": comp, "collisions": float(n)}
+        for s in "AB"
+        for lat, comp, n in ((0.0, False, 1), (0.0, True, 1), (200.0, False, 4), (200.0, True, 0))
+    ]
+    assert F.sweep_curve(rows, "proposed", False, "collisions")[1].tolist() == [1.0, 4.0]
+    assert F.sweep_curve(rows, "proposed", True, "collisions")[1].tolist() == [1.0, 0.0]
+    check_png(F.plot_sweep(rows, tmp_path / "sweep.png"))
+
+
 def test_no_significance_bracket_where_no_test_ran():
     from daemon.report.figures import test_ran
 

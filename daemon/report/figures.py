@@ -598,21 +598,34 @@ SWEEP_PANELS = (
 )
 
 
+def _latency(r: Mapping) -> float:
+    v = r.get("latency_ms")
+    return 0.0 if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def sweep_curve(rows: Sequence[Mapping], method: str, compensation: bool, metric: str):
+    """(delays, mean, sd) of ``metric`` over subjects for one method and compensation setting
+    (a subject's repeated runs averaged first; sd NaN where no value is finite)."""
+    lats = sorted({_latency(r) for r in rows})
+    mu, sd = [], []
+    for L in lats:
+        sub = [r for r in rows if _latency(r) == L and bool(r.get("compensation")) == compensation]
+        a_, s_, n = _mean_sd(per_subject_values(sub, metric, method).values())
+        mu.append(a_)
+        sd.append(s_ if n else math.nan)
+    return lats, np.array(mu), np.array(sd)
+
+
 def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequence[str] | None = None) -> Path:
     """Latency sweep, 2×2: collisions, reversals (v_cmd), time and peak force command
     (|f_v| solid, |f_ω| dashed) vs the added delay ``latency_ms`` (missing/None = 0 ms); one
     line per method, and per compensation setting when the rows have both (compensation on:
-    open squares): mean over subjects (repeated runs of a subject averaged first) with ± sd
-    error bars; NaN values (unfinished runs' time) are skipped.  One legend above the panels,
-    never over the data."""
+    open squares): :func:`sweep_curve` with ± sd error bars; NaN values (unfinished runs' time)
+    are skipped.  One legend above the panels, never over the data."""
     rows = list(rows)
     methods = list(methods) if methods is not None else method_order(r["method"] for r in rows)
     comps = sorted({bool(r.get("compensation")) for r in rows})
     arms = [(m, c) for m in methods for c in comps]
-
-    def lat(r):
-        v = r.get("latency_ms")
-        return 0.0 if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
     def label(m, c):
         return m if len(comps) == 1 else f"{m}, compensation {'on' if c else 'off'}"
@@ -620,26 +633,15 @@ def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequen
     def style(m, c, j):
         return {"color": _method_color(m, j), "marker": "s" if c else "o", "mfc": "white" if c else None, "ms": 4}
 
-    lats = sorted({lat(r) for r in rows})
     fig = Figure(figsize=(9.0, 6.5), layout="constrained")
     axs = fig.subplots(2, 2, sharex=True).ravel()
-
-    def curve(m, c, metric):
-        mu, sd = [], []
-        for L in lats:
-            sub = [r for r in rows if lat(r) == L and bool(r.get("compensation")) == c]
-            v = per_subject_values(sub, metric, m)
-            a_, s_, n = _mean_sd(v.values())
-            mu.append(a_)
-            sd.append(s_ if n else math.nan)
-        return np.array(mu), np.array(sd)
 
     for ax, (metric, ylabel) in zip(axs, SWEEP_PANELS):
         drawn = False
         for j, (m, c) in enumerate(arms):
             series = (("peak_abs_f_v", "-"), ("peak_abs_f_omega", "--")) if metric == "peak" else ((metric, "-"),)
             for met, ls in series:
-                mu, sd = curve(m, c, met)
+                lats, mu, sd = sweep_curve(rows, m, c, met)
                 drawn |= bool(np.isfinite(mu).any())
                 ax.errorbar(lats, mu, yerr=sd, ls=ls, capsize=3, **style(m, c, methods.index(m)))
         if not drawn:
