@@ -196,16 +196,17 @@ def _str_kind(choices: tuple[str, ...]) -> _Kind:
     return _Kind("str", check, str, 2 + max(lens), 1 + min(lens))
 
 
-def _array_kind(values: str = "finite") -> _Kind:
-    """float32 array: ``finite``, ``positive`` (finite and > 0) or ``ttc`` (>= 0, +inf ok)."""
+def _array_kind(values: str = "finite", max_len: int = MAX_ARRAY_LEN) -> _Kind:
+    """float32 array of at most ``max_len`` values: ``finite``, ``positive`` (finite and > 0) or
+    ``ttc`` (>= 0, +inf ok)."""
 
     def check(v):
         if type(v) is not bytes:
             raise _Bad(f"expected float32 bytes, got {_type_name(v)}")
         if len(v) % 4:
             raise _Bad(f"byte length {len(v)} is not a multiple of 4")
-        if len(v) > 4 * MAX_ARRAY_LEN:
-            raise _Bad(f"length {len(v) // 4} exceeds {MAX_ARRAY_LEN}")
+        if len(v) > 4 * max_len:
+            raise _Bad(f"length {len(v) // 4} exceeds {max_len}")
         a = np.frombuffer(v, _F4)
         if not a.size:
             return a
@@ -222,7 +223,7 @@ def _array_kind(values: str = "finite") -> _Kind:
     def enc(a):
         return np.asarray(a, _F4).reshape(-1).tobytes()
 
-    return _Kind("array", check, enc, 5 + 4 * MAX_ARRAY_LEN, 2)  # bin8 of 0 bytes
+    return _Kind("array", check, enc, 5 + 4 * max_len, 2)  # bin8 of 0 bytes
 
 
 U63 = _int_kind()
@@ -467,6 +468,7 @@ class RobotEvent(Message):
 
 
 MAX_MOVERS = 64  # robot_sim.movers.MAX_MOVERS
+_MOVER_ARRAY = _array_kind("finite", MAX_MOVERS)  # so a payload beyond 64 movers is refused unparsed
 
 
 @_message
@@ -475,18 +477,13 @@ class Movers(Message):
     in the world file's order: position (m), velocity (m/s), heading (rad), in Sigma_GL."""
 
     world_t: float = wire("wt", _float_kind(nonneg=True))
-    x: np.ndarray = wire("x", ARRAY)
-    y: np.ndarray = wire("y", ARRAY)
-    vx: np.ndarray = wire("vx", ARRAY)
-    vy: np.ndarray = wire("vy", ARRAY)
-    yaw: np.ndarray = wire("yaw", ARRAY)
+    x: np.ndarray = wire("x", _MOVER_ARRAY)
+    y: np.ndarray = wire("y", _MOVER_ARRAY)
+    vx: np.ndarray = wire("vx", _MOVER_ARRAY)
+    vy: np.ndarray = wire("vy", _MOVER_ARRAY)
+    yaw: np.ndarray = wire("yaw", _MOVER_ARRAY)
 
     _equal_len = (("x", "y", "vx", "vy", "yaw"),)
-
-    @classmethod
-    def _check_extra(cls, vals):
-        if len(vals["x"]) > MAX_MOVERS:
-            raise _Bad("x", f"at most {MAX_MOVERS} movers, got {len(vals['x'])}")
 
 
 MESSAGE_TYPES: tuple[type[Message], ...] = (

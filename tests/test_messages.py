@@ -226,12 +226,13 @@ REJECT = [
     ("event-kind", RobotEvent, with_(EVENT, k="explosion"), "kind", "one of"),
     ("movers-lengths-differ", Movers, with_(MOVERS, vy=f32(0)), "yaw", "length differs from x"),
     ("movers-world-t-negative", Movers, with_(MOVERS, wt=-1.0), "world_t", ">= 0"),
+    ("movers-oversized", Movers, with_(MOVERS, x=f32(*[0.0] * 1000)), "<payload>", "exceeds the bound"),
     (
         "movers-too-many",
         Movers,
         with_(MOVERS, **{k: f32(*[0.0] * 65) for k in ("x", "y", "vx", "vy", "yaw")}),
         "x",
-        "at most 64",
+        "length 65 exceeds 64",
     ),
 ]
 
