@@ -221,3 +221,22 @@ def test_the_converter_refuses_bad_movers_and_draws_unknown_ones():
     scene = outs[1].data
     assert b"mover 4 0.5 m/s" in scene and b"crossing-top 0.5 m/s" in scene
     assert json.loads(outs[0].data)["x"] == [1.0] * 5
+
+
+def test_the_trajectory_figures_draw_the_movers_paths():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from daemon.report.figures import draw_world
+    from robot_sim.world import load_world
+
+    w = load_world("crossing")
+    fig, ax = plt.subplots()
+    draw_world(ax, w)
+    paths = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    plt.close(fig)
+    assert len(paths) == len(w.movers)
+    for ln, m in zip(paths, w.movers):
+        np.testing.assert_array_equal(np.column_stack(ln.get_data()), m.waypoints)  # back and forth: no closing leg

@@ -239,7 +239,8 @@ def _resolve_world(world):
 
 
 def draw_world(ax, world) -> None:
-    """Walls (black), boxes and circles (grey), start line (green) and finish line (purple)."""
+    """Walls (black), boxes and circles (grey), movers' paths (orange, dashed), start line (green)
+    and finish line (purple)."""
     if world is None:
         return
     segs = np.asarray(world.segments, dtype=float).reshape(-1, 4)
@@ -252,6 +253,9 @@ def draw_world(ax, world) -> None:
         ax.add_patch(Polygon(corners, closed=True, fc="0.75", ec="black", lw=1.0, zorder=1))
     for cx, cy, r in np.asarray(world.circles, dtype=float).reshape(-1, 3):
         ax.add_patch(Circle((cx, cy), r, fc="0.75", ec="black", lw=1.0, zorder=1))
+    for i, m in enumerate(getattr(world, "movers", ())):  # where people and carts walk (robot_sim.movers)
+        path = np.vstack([m.waypoints, m.waypoints[:1]]) if m.mode == "loop" else np.asarray(m.waypoints)
+        ax.plot(*path.T, color="tab:orange", lw=1.0, ls="--", zorder=2, label="mover paths" if i == 0 else None)
     sl = np.asarray(world.start_line, dtype=float)
     fl = np.asarray(world.finish_line, dtype=float)
     ax.plot(sl[:, 0], sl[:, 1], color="tab:green", lw=3, zorder=3, label="start line")
