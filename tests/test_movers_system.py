@@ -240,3 +240,15 @@ def test_the_trajectory_figures_draw_the_movers_paths():
     assert len(paths) == len(w.movers)
     for ln, m in zip(paths, w.movers):
         np.testing.assert_array_equal(np.column_stack(ln.get_data()), m.waypoints)  # back and forth: no closing leg
+
+
+@pytest.mark.parametrize("world, listed", [("course", False), ("crossing", True)])
+def test_the_devices_movers_link_is_in_its_status_only_where_movers_are(world, listed):
+    """The device always declares robot/movers (the ACL grants it); its status lists the link
+    only in a world with movers, where messages come (a never-fed link would look dead)."""
+    vs = make(f"robot.world={world}", seed=0)
+    vs.run(0.5)
+    links = vs.status("device")["links"]
+    assert ("robot/movers" in links) is listed
+    if listed:
+        assert links["robot/movers"]["received"] > 0

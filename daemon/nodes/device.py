@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from daemon.messages import CLOCK_DOMAIN, AssistForce, CmdVel, DeviceState, Movers, Odom
-from daemon.nodes.base import Node, SampleWindow, Task, json_float
+from daemon.nodes.base import Node, SampleWindow, Subscription, Task, json_float
 from daemon.runtime.simstate import count, finite
 from device_sim.device import HapticDevice
 from device_sim.operator import handle_targets
@@ -40,11 +40,15 @@ class DeviceNode(Node):
         self.device = HapticDevice(c.device, c.operator, V_max=c.robot.V_max, Omega_max=c.robot.Omega_max)
         self.force_in = self.subscribe("assist/force", AssistForce)
         self.odom_in = self.subscribe("robot/odom", Odom)
-        self.movers_in = self.subscribe("robot/movers", Movers)  # where the robot's world has its people
+        # where the robot's world has its people (the camera shows them); declared always (the ACL
+        # grants it), a link of the status only in a world with movers (nothing comes in others)
+        self.movers_in = Subscription(self.bus, self.key("robot/movers"), Movers)
         self.cmd_out = self.publisher("device/cmd_vel")
         self.state_out = self.publisher("device/state")
         self.world_spec = load_world(c.robot.world)  # walls and movers (robot_sim.movers)
         self.world_ns: int | None = None  # when the operator's world was last moved on
+        if self.world_spec.movers:
+            self.links["robot/movers"] = self.movers_in
         self.operator = SimulatedOperator(
             self.world_spec,
             c.operator,
