@@ -171,7 +171,11 @@ class System:
 
     def up(self) -> subprocess.Popen:
         proc = self.start("up")
-        wait_for(lambda: "all nodes ready" in self.outputs[proc.pid].text(), what="up: all nodes ready")
+        out = self.outputs[proc.pid]
+        try:
+            wait_for(lambda: "all nodes ready" in out.text(), what="up: all nodes ready")
+        except AssertionError as err:
+            raise AssertionError(f"{err}; up said:\n{out.text()}") from None
         return proc
 
     def run_nodes(self, names=("device", "robot", "assist")) -> dict[str, subprocess.Popen]:
