@@ -16,7 +16,13 @@ import sys
 from daemon import config as config_mod
 
 # Modules that add commands: each has ``register(subparsers, add_common_options)``.
-EXTRA_COMMAND_MODULES = ("daemon.viz.cli", "daemon.net.cli", "daemon.bench.cli", "daemon.tune")
+EXTRA_COMMAND_MODULES = (
+    "daemon.viz.cli",
+    "daemon.net.cli",
+    "daemon.bench.cli",
+    "daemon.tune",
+    "daemon.moving_experiment",
+)
 
 EXIT_FAILURE = 1
 EXIT_USAGE = 2

@@ -12,7 +12,9 @@ def make_assist(config, method: str | None = None) -> AssistLaw:
     method = method or config.assist.method
     footprint = dict(half_width=config.robot.D, length=config.robot.length)
     if method == "proposed":
-        return ProposedAssist(**footprint, f_max=config.device.f_max, **vars_of(config.proposed))
+        return ProposedAssist(
+            **footprint, f_max=config.device.f_max, tracking=config.tracking, **vars_of(config.proposed)
+        )
     if method == "conventional":
         return ConventionalAssist(
             **footprint, f_max=config.device.f_max, omega_th=config.proposed.Omega_th, **vars_of(config.conventional)

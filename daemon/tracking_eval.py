@@ -72,7 +72,9 @@ class Score:
         )
 
 
-def person(name: str, waypoints, speed: float, mode: str = "back_and_forth", delay: float = 0.0, phase: float = 0.0) -> Mover:
+def person(
+    name: str, waypoints, speed: float, mode: str = "back_and_forth", delay: float = 0.0, phase: float = 0.0
+) -> Mover:
     """A person: a circle of 0.3 m diameter."""
     return Mover(name, "circle", (0.3, 0.3), np.asarray(waypoints, dtype=float), speed, mode, delay, phase)
 
@@ -151,7 +153,6 @@ def evaluate(drive: Drive, params: TrackerParams | None = None, lrf: LrfParams |
         dist = np.linalg.norm(tracks.state[conf, None, :2] - truth[None, :, :2], axis=2)
         rows, cols = linear_sum_assignment(np.where(dist <= MATCH_DIST, dist, 1e9)) if dist.size else ((), ())
         ok = [(r, c) for r, c in zip(rows, cols) if dist[r, c] <= MATCH_DIST]
-        matched_truth = {c for _, c in ok}
         matched_track = {conf[r] for r, _ in ok}
         due += int(is_due.sum())
         moving = np.hypot(truth[:, 2], truth[:, 3]) >= tracker.params.mover_speed

@@ -33,6 +33,8 @@ from daemon.params import ParamError, check, param
 from .lpf import FirstOrderLowPass
 from .output import AssistOutput
 from . import ttc
+from .tracking import TrackerParams
+from .ttc_moving import MovingObstacles
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,10 @@ class ProposedParams:
     G_LPF: float = param(1.0, unit="rad/s", lo=0.0, lo_open=True, doc="cut-off of the force low-pass filter (eq. 30)")
     hysteresis: float = param(
         0.1, unit="", lo=0.0, hi=1.0, doc="relative band above T_th before a case is left (anti-chatter)"
+    )
+    moving_obstacles: bool = param(
+        False,
+        doc="predict tracked moving obstacles ([tracking], docs/moving.md): each TTC is the smaller of the paper's over the scan and the movers' at constant velocity; false is the paper",
     )
     compiled: bool = param(
         True,
@@ -200,11 +206,23 @@ class ProposedAssist:
         Footprint length along x, m, centred on the robot centre.
     f_max : float, optional
         Device force limit, N, applied to both force targets before the filter.
+    tracking : TrackerParams, optional
+        The tracker's parameters when ``moving_obstacles`` is on.
     **params
         :class:`ProposedParams` fields.
     """
 
-    def __init__(self, *, half_width: float = 0.19, length: float = 0.0, f_max: float = math.inf, **params):
+    def __init__(
+        self,
+        *,
+        half_width: float = 0.19,
+        length: float = 0.0,
+        f_max: float = math.inf,
+        tracking: TrackerParams | None = None,
+        **params,
+    ):
+        self.tracking = tracking or TrackerParams()
+        self.moving: MovingObstacles | None = None  # the tracker while moving_obstacles is on
         self.half_width = float(half_width)
         self.length = float(length)
         self.f_max = float(f_max)
@@ -227,12 +245,16 @@ class ProposedAssist:
         self._curvature = candidate_curvatures(params.N, params.R_th)
         self._lpf_v.cutoff = self._lpf_omega.cutoff = params.G_LPF
         self._ttc = _compiled_ttc() if params.compiled else ttc
+        if params.moving_obstacles != (self.moving is not None):
+            self.moving = MovingObstacles(self.tracking) if params.moving_obstacles else None
 
     def reset(self) -> None:
         """Back to Case 0 with both filters at zero force."""
         self.case = 0
         self._lpf_v.reset()
         self._lpf_omega.reset()
+        if self.moving is not None:
+            self.moving.reset()
 
     def step(self, points, v_res: float, omega_res: float, dt: float) -> AssistOutput:
         """One scan of the proposed method (Fig. 6).
@@ -260,7 +282,9 @@ class ProposedAssist:
         arc_omega = v_res * self._curvature
         # Step 1 (TTC_res) and Step 3 (eq. 27: TTC_i of every arc at the same v_res) in one call
         # over the whole scan: the points are checked and the footprint judged once.
-        ttcs = self._ttc.arcs_time_to_collision(points, v_res, np.append(omega_res, arc_omega), **kw)
+        # moving_obstacles: the same TTC over the scan, plus the tracked movers (docs/moving.md)
+        ttc_of = self._ttc if self.moving is None else self.moving.scene(points, v_res, omega_res, dt, self._ttc)
+        ttcs = ttc_of.arcs_time_to_collision(points, v_res, np.append(omega_res, arc_omega), **kw)
         ttc_res = float(ttcs[0])
         band = 1.0 + p.hysteresis
         in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)  # Step 2

@@ -8,7 +8,7 @@ import time
 
 from daemon.bench.result import Section
 
-PARTS = ("system", "assist", "transport", "virtual", "executors")  # system = device loop, end to end, memory
+PARTS = ("system", "assist", "moving", "transport", "virtual", "executors")  # system = device loop, end to end, memory
 VIRTUAL_GOALS = {"readable": 20.0, "compiled": 50.0}  # simulated seconds per CPU second
 
 
@@ -58,6 +58,10 @@ def run_bench(
             from daemon.bench import assist
 
             sections.append(assist.run(quick=quick, echo=echo))
+        elif part == "moving":
+            from daemon.bench import moving
+
+            sections.append(moving.run(quick=quick, echo=echo))
         elif part == "transport":
             from daemon.bench import transport
 

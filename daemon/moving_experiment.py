@@ -1,0 +1,133 @@
+"""``ttc-assist moving-experiment``: does predicting moving obstacles help? (issue 16)
+
+Four arms on a course with movers (default ``crossing``), each the main experiment's run
+(:func:`daemon.experiment.simulate`: the same node code in virtual time, one lap per subject,
+seeded) with a method and overrides:
+
+* ``none``: no assist;
+* ``conventional``: the conventional method (section III);
+* ``proposed-static``: the paper's proposed method, ``proposed.moving_obstacles = false``;
+* ``proposed-moving``: the same with the moving-obstacle prediction on (docs/moving.md).
+
+The metrics are :func:`daemon.report.metrics.run_metrics`' (collisions, minimum clearance, time,
+hand effort, ...), summarised and paired per subject by :mod:`daemon.report` as in the main
+experiment (paired tests, confidence intervals), for the pairs in :data:`PAIRS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from pathlib import Path
+
+from daemon.experiment import NOT_TESTED, TIME_LIMIT_S, RunSpec, run_all
+
+ARMS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "none": ("none", ()),
+    "conventional": ("conventional", ()),
+    "proposed-static": ("proposed", ("proposed.moving_obstacles=false",)),
+    "proposed-moving": ("proposed", ("proposed.moving_obstacles=true",)),
+}
+PAIRS = (
+    ("proposed-moving", "proposed-static"),
+    ("proposed-moving", "none"),
+    ("proposed-static", "none"),
+    ("proposed-moving", "conventional"),
+)
+REPORTED = ("collisions", "contact_s", "min_clearance_m", "time_s", "effort_Ns", "case2_s", "reversals_cmd")
+
+
+def run_arms(
+    arms,
+    subjects,
+    *,
+    world: str = "crossing",
+    config_path=None,
+    base_overrides=(),
+    seed: int = 0,
+    workers: int = 2,
+    time_limit_s: float = TIME_LIMIT_S,
+    progress=sys.stderr,
+) -> list:
+    """Every subject with every arm -> RunTraces labelled with the arm (``trace.method``)."""
+    traces = []
+    for arm in arms:
+        method, overrides = ARMS[arm]
+        specs = [RunSpec(s, method, seed, time_limit_s=time_limit_s) for s in subjects]
+        base = (*base_overrides, f"robot.world={world}", *overrides)
+        for tr in run_all(specs, config_path, base, workers=workers, progress=progress):
+            traces.append(dataclasses.replace(tr, meta={**tr.meta, "method": arm}))
+    return traces
+
+
+def summarise(rows: list[dict]) -> tuple[str, dict]:
+    """Markdown (per-subject and per-arm tables, every pair's paired tests) and the tests."""
+    from daemon.report import stats, tables
+    from daemon.report.metrics import METRIC_KEYS
+
+    keys = [k for k in METRIC_KEYS if k in rows[0] and k not in NOT_TESTED]
+    arms = {r["method"] for r in rows}
+    all_tests = {f"{a} vs {b}": stats.paired_tests(rows, keys, a, b) for a, b in PAIRS if a in arms and b in arms}
+    first = next(iter(all_tests.values()), None)
+    md = tables.summary_markdown(rows, first)
+    n = len({r["subject"] for r in rows})
+    md += f"\n\nPower: {stats.power_note(n)}.\n"
+    for name, tests in all_tests.items():
+        md += f"\n## Paired tests: {name} (per subject)\n\n" + tables.significance_table(tests) + "\n"
+    return md, all_tests
+
+
+def cmd_moving_experiment(args, cfg) -> int:
+    """Arms none / conventional / proposed-static / proposed-moving on a course with movers; write metrics.csv and summary.md."""
+    from daemon.cli import UsageError
+    from daemon.report import tables
+    from daemon.report.metrics import run_metrics
+    from device_sim.subjects import parse_subjects
+    from robot_sim.course import CourseError, load_course
+
+    arms = [a.strip() for a in args.arms.split(",") if a.strip()]
+    unknown = [a for a in arms if a not in ARMS]
+    if unknown or not arms:
+        raise UsageError(f"--arms: expected a comma list of {', '.join(ARMS)}; got {args.arms!r}")
+    try:
+        subjects = parse_subjects(args.subjects)
+        load_course(args.world, cfg.robot.D, cfg.robot.length)
+    except (ValueError, CourseError) as err:
+        raise UsageError(f"{err}") from None
+    if not 1 <= args.workers <= 64:
+        raise UsageError(f"--workers: must be in [1, 64]; got {args.workers}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    traces = run_arms(
+        arms,
+        subjects,
+        world=args.world,
+        config_path=args.config,
+        base_overrides=tuple(args.overrides),
+        seed=args.seed,
+        workers=min(args.workers, os.cpu_count() or 1),
+        time_limit_s=args.time_limit,
+    )
+    rows = [run_metrics(tr) for tr in traces]
+    tables.metrics_csv(rows, out / "metrics.csv")
+    md, _ = summarise(rows)
+    (out / "summary.md").write_text(md)
+    print(f"wrote {out / 'metrics.csv'} and {out / 'summary.md'}")
+    return 0
+
+
+def register(subparsers, add_common) -> None:
+    """The ``moving-experiment`` subcommand (through ``daemon.cli.EXTRA_COMMAND_MODULES``)."""
+    p = subparsers.add_parser("moving-experiment", help=cmd_moving_experiment.__doc__)
+    p.add_argument("--arms", default=",".join(ARMS), help=f"comma list of {', '.join(ARMS)} (default: all)")
+    p.add_argument("--subjects", default="A-J", help="A-J, a range or a comma list (default A-J)")
+    p.add_argument("--world", default="crossing", help="course with movers (default crossing)")
+    p.add_argument("--workers", type=int, default=2, help="parallel runs (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="added to every subject's seeds (default 0)")
+    p.add_argument(
+        "--time-limit", type=float, default=TIME_LIMIT_S, help="virtual seconds per run at most (default 240)"
+    )
+    p.add_argument("--out", default="out/moving", help="output folder (default out/moving)")
+    add_common(p)
+    p.set_defaults(func=cmd_moving_experiment)
