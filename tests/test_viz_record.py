@@ -3,6 +3,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -268,7 +269,7 @@ def test_a_sigkilled_recorder_leaves_a_file_that_plot_reads(make_system, tmp_pat
     import os
     import signal
 
-    from daemon.viz.plot import STREAMS, read_recording
+    from daemon.viz.plot import STREAMS, plot_recording, read_recording
     from daemon.viz.record import read_messages
     from system import wait_for
 
@@ -292,7 +293,7 @@ def test_a_sigkilled_recorder_leaves_a_file_that_plot_reads(make_system, tmp_pat
         t = [r[0] for r in series[topic]]
         assert len(t) > 50 and (t[-1] - t[0]) > 2.5e9, topic  # the flushed seconds of each stream
     assert series["/robot/odom"][-1][0] - series["/robot/odom"][0][0] >= seen  # nothing on disk was lost
-    out = tmp_path / "plots"
-    p = sut.cli("plot", str(path), "--out", str(out))
-    assert p.returncode == 0, p.stderr
-    assert (out / "forces.png").stat().st_size > 5000
+    # what `ttc-assist plot` runs (the command itself is run on the live recording above)
+    written = plot_recording(str(path), str(tmp_path / "plots"))
+    assert (tmp_path / "plots" / "forces.png") in map(Path, written)
+    assert (tmp_path / "plots" / "forces.png").stat().st_size > 5000
