@@ -10,16 +10,20 @@ seeded) with a method and overrides:
 * ``proposed-moving``: the same with the moving-obstacle prediction on (docs/moving.md).
 
 The metrics are :func:`daemon.report.metrics.run_metrics`' (collisions, minimum clearance, time,
-hand effort, ...), summarised and paired per subject by :mod:`daemon.report` as in the main
-experiment (paired tests, confidence intervals), for the pairs in :data:`PAIRS`.
+hand effort, ...) plus the contact onsets split into those with a mover and those with the
+static world (:func:`contact_kinds`), summarised and paired per subject by :mod:`daemon.report`
+as in the main experiment (paired tests, confidence intervals), for the pairs in :data:`PAIRS`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from daemon.experiment import NOT_TESTED, TIME_LIMIT_S, RunSpec, run_all
 
@@ -61,19 +65,49 @@ def run_arms(
     return traces
 
 
+def contact_kinds(trace, world, half_diagonal: float) -> tuple[int, int]:
+    """Contact onsets with a mover and with the static world: an onset counts as a mover's when a
+    mover's centre lies within its own half size + the footprint's half diagonal + 5 cm of the
+    robot's centre at that moment (world time = run time in a virtual run).
+
+    Parameters
+    ----------
+    trace : daemon.report.trace.RunTrace
+        One run.
+    world : robot_sim.world.World
+        Its course, with the movers.
+    half_diagonal : float
+        sqrt((length/2)^2 + D^2) of the footprint, m.
+
+    Returns
+    -------
+    mover, static : int
+    """
+    reach = np.array([0.5 * max(m.size) for m in world.movers]) + half_diagonal + 0.05
+    mover = static = 0
+    for ev in trace.events:
+        if ev["kind"] != "collision":
+            continue
+        rows = world.mover_states(ev["t"])
+        near = np.hypot(rows[:, 0] - ev["x"], rows[:, 1] - ev["y"]) <= reach if len(rows) else np.zeros(0, bool)
+        mover, static = (mover + 1, static) if near.any() else (mover, static + 1)
+    return mover, static
+
+
 def summarise(rows: list[dict]) -> tuple[str, dict]:
     """Markdown (per-subject and per-arm tables, every pair's paired tests) and the tests."""
     from daemon.report import stats, tables
     from daemon.report.metrics import METRIC_KEYS
 
-    keys = [k for k in METRIC_KEYS if k in rows[0] and k not in NOT_TESTED]
+    extra = [k for k in ("mover_collisions", "static_collisions") if k in rows[0]]
+    keys = [k for k in METRIC_KEYS if k in rows[0] and k not in NOT_TESTED] + extra
     arms = {r["method"] for r in rows}
     all_tests = {f"{a} vs {b}": stats.paired_tests(rows, keys, a, b) for a, b in PAIRS if a in arms and b in arms}
     first = next(iter(all_tests.values()), None)
     md = tables.summary_markdown(rows, first)
     n = len({r["subject"] for r in rows})
     md += f"\n\nPower: {stats.power_note(n)}.\n"
-    for name, tests in all_tests.items():
+    for name, tests in list(all_tests.items())[1:]:  # the first pair is summary_markdown's own table
         md += f"\n## Paired tests: {name} (per subject)\n\n" + tables.significance_table(tests) + "\n"
     return md, all_tests
 
@@ -85,6 +119,7 @@ def cmd_moving_experiment(args, cfg) -> int:
     from daemon.report.metrics import run_metrics
     from device_sim.subjects import parse_subjects
     from robot_sim.course import CourseError, load_course
+    from robot_sim.world import load_world
 
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
     unknown = [a for a in arms if a not in ARMS]
@@ -110,6 +145,10 @@ def cmd_moving_experiment(args, cfg) -> int:
         time_limit_s=args.time_limit,
     )
     rows = [run_metrics(tr) for tr in traces]
+    world = load_world(args.world)
+    half_diagonal = math.hypot(0.5 * cfg.robot.length, cfg.robot.D)
+    for row, tr in zip(rows, traces):
+        row["mover_collisions"], row["static_collisions"] = contact_kinds(tr, world, half_diagonal)
     tables.metrics_csv(rows, out / "metrics.csv")
     md, _ = summarise(rows)
     (out / "summary.md").write_text(md)

@@ -4,12 +4,27 @@ runs are labelled with their arm, the summary pairs them, bad arguments are one 
 from __future__ import annotations
 
 import csv
+from types import SimpleNamespace
 
 import pytest
 
 from daemon.cli import main
-from daemon.moving_experiment import ARMS, PAIRS, run_arms, summarise
+from daemon.moving_experiment import ARMS, PAIRS, contact_kinds, run_arms, summarise
 from daemon.report.metrics import run_metrics
+from robot_sim.world import load_world
+
+
+def test_a_contact_is_a_movers_when_one_is_at_the_robot():
+    world = load_world("crossing")
+    m = world.movers[0]
+    x, y = m.position(3.0)
+    trace = SimpleNamespace(
+        events=[
+            {"t": 3.0, "kind": "collision", "x": x + 0.3, "y": y},
+            {"t": 3.0, "kind": "collision", "x": x + 3.0, "y": y},
+        ]
+    )
+    assert contact_kinds(trace, world, 0.29) == (1, 1)
 
 
 def test_two_arms_on_the_crossing_course():
@@ -43,5 +58,8 @@ def test_the_command_writes_its_tables(tmp_path):
     args = ["--arms", "none,proposed-moving", "--subjects", "A", "--workers", "1", "--time-limit", "4"]
     assert main(["moving-experiment", *args, "--out", str(tmp_path)]) == 0
     with open(tmp_path / "metrics.csv") as fh:
-        assert [row["method"] for row in csv.DictReader(fh)] == ["none", "proposed-moving"]
+        rows = list(csv.DictReader(fh))
+    assert [row["method"] for row in rows] == ["none", "proposed-moving"]
+    for row in rows:  # every contact onset is either a mover's or the static world's
+        assert int(row["mover_collisions"]) + int(row["static_collisions"]) == int(row["collisions"])
     assert "Paired tests: proposed-moving vs none" in (tmp_path / "summary.md").read_text()
