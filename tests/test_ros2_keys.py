@@ -113,7 +113,8 @@ def test_the_config_and_the_nodes_import_without_rosbags():
     import sys
 
     code = (
-        "import sys, daemon.config, daemon.cli, daemon.nodes.device, daemon.nodes.robot, daemon.nodes.assist;"
+        "import sys, daemon.config, daemon.cli, daemon.net.cli, daemon.nodes.device, daemon.nodes.robot,"
+        " daemon.nodes.assist, daemon.supervisor;"
         "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rosbags'))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

@@ -25,7 +25,7 @@ from __future__ import annotations
 import copy
 
 from daemon.net.acl import MESSAGES, NET_SUFFIX, _rule
-from daemon.ros2 import cdr, keys
+from daemon.ros2 import keys
 from daemon.ros2.params import TOPICS
 
 ROS2_ROLES = ("ros2", "ros2_robot")
@@ -34,6 +34,7 @@ KEY_FIELDS = ("mode", "source", "domain_id", "bridge_namespace", *TOPICS)  # the
 
 def ros_keys(r) -> dict[str, list[str]]:
     """The ROS keys by direction: ``to_robot`` (the bridge puts them) and ``from_robot``."""
+    from daemon.ros2 import cdr  # here: its rosbags type stores would load with every CLI process
 
     def key(topic: str, ros_type: str) -> str:
         if r.mode != "rmw_zenoh":
