@@ -29,7 +29,26 @@ __all__ = ["hand_force", "step_response", "Hand", "ForceResponse", "OperatorPara
 
 
 def hand_force(K_h: float, B_h: float, x_des: float, x: float, v: float) -> float:
-    """``K_h·(x_des − x) − B_h·ẋ`` (N).  Runs in the 1 kHz path."""
+    """``K_h·(x_des − x) − B_h·ẋ`` (N).  Runs in the 1 kHz path.
+
+    Parameters
+    ----------
+    K_h : float
+        Arm stiffness, N/m.
+    B_h : float
+        Arm damping, N·s/m.
+    x_des : float
+        The hand's target handle position (the intent), m.
+    x : float
+        Handle position, m.
+    v : float
+        Handle velocity ẋ, m/s.
+
+    Returns
+    -------
+    float
+        The force the arm applies to the handle, N.
+    """
     return K_h * (x_des - x) - B_h * v
 
 
@@ -37,7 +56,26 @@ def step_response(m: float, b: float, k: float, force: float, t: float) -> float
     """Handle position (m) ``t`` s after a force step ``force`` (N) on ``m·ẍ + b·ẋ + k·x = f``
     from rest at 0: ``x = f/k·(1 − e^{−ζω t}(cos ω_d t + ζω/ω_d · sin ω_d t))`` (under-damped),
     with ``ω = √(k/m)``, ``ζ = b/(2√(km))``, ``ω_d = ω√(1 − ζ²)``; the critically and
-    over-damped forms otherwise."""
+    over-damped forms otherwise.
+
+    Parameters
+    ----------
+    m : float
+        Moving mass, kg (> 0).
+    b : float
+        Damping, N·s/m.
+    k : float
+        Stiffness, N/m (> 0).
+    force : float
+        Height of the force step, N.
+    t : float
+        Time since the step, s (<= 0: 0).
+
+    Returns
+    -------
+    float
+        Handle position, m (``force/k`` once settled).
+    """
     if t <= 0.0:
         return 0.0
     w = math.sqrt(k / m)
@@ -53,7 +91,13 @@ def step_response(m: float, b: float, k: float, force: float, t: float) -> float
 
 
 class Hand:
-    """Spring-damper arm of :class:`OperatorParams` (the mass is carried by the device's plant)."""
+    """Spring-damper arm of :class:`OperatorParams` (the mass is carried by the device's plant).
+
+    Parameters
+    ----------
+    params : OperatorParams, optional
+        The subject's parameters (``K_h`` N/m, ``B_h`` N·s/m); the defaults when None.
+    """
 
     __slots__ = ("K_h", "B_h")
 
@@ -63,7 +107,22 @@ class Hand:
         self.B_h = p.B_h
 
     def force(self, x_des: float, x: float, v: float) -> float:
-        """Hand force on the handle (N).  Runs in the 1 kHz path."""
+        """Hand force on the handle (N): :func:`hand_force` with this arm.  Runs in the 1 kHz path.
+
+        Parameters
+        ----------
+        x_des : float
+            Target handle position, m.
+        x : float
+            Handle position, m.
+        v : float
+            Handle velocity, m/s.
+
+        Returns
+        -------
+        float
+            Force on the handle, N.
+        """
         return self.K_h * (x_des - x) - self.B_h * v
 
 
@@ -73,6 +132,11 @@ class ForceResponse:
     ``offsets(t_ns, felt)``: ``felt`` = the assist force the motor applies on each axis now (N).
     The subject acts on what it felt ``reaction_delay`` ago; while that is above
     ``force_threshold`` the target offset is ``yield_gain·f/K_h`` (m), else 0.
+
+    Parameters
+    ----------
+    params : OperatorParams
+        ``reaction_delay`` (s), ``force_threshold`` (N), ``yield_gain`` (-) and ``K_h`` (N/m).
     """
 
     def __init__(self, params: OperatorParams):
@@ -81,6 +145,21 @@ class ForceResponse:
         self._felt: collections.deque = collections.deque()
 
     def offsets(self, t_ns: int, felt: tuple[float, float]) -> tuple[float, float]:
+        """The target offsets (m) of the two handle axes at ``t_ns``, from the force felt a
+        reaction delay before.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+        felt : tuple of float
+            The assist force the motor applies now on (translational, angular) axis, N.
+
+        Returns
+        -------
+        tuple of float
+            (offset x1, offset x2), m; (0, 0) until a reaction delay of history is held.
+        """
         p = self.params
         buf = self._felt
         buf.append((t_ns, felt))

@@ -17,7 +17,13 @@ BACKSLIDE_M = 1.0  # ... and this far behind its progress (a robot that turned b
 
 
 class CourseTracker:
-    """Progress (m) along a polyline centreline; laps when the course loops."""
+    """Progress (m) along a polyline centreline; laps when the course loops.
+
+    Parameters
+    ----------
+    centreline : array_like, shape (K, 2)
+        The course's centreline in world coordinates, m, in driving order (K >= 2).
+    """
 
     def __init__(self, centreline):
         pts = np.asarray(centreline, dtype=float)
@@ -32,7 +38,18 @@ class CourseTracker:
         self.laps = 0
 
     def update(self, x: float, y: float) -> float:
-        """Progress of the closest centreline point within [progress, progress + window]."""
+        """Progress of the closest centreline point within [progress, progress + window].
+
+        Parameters
+        ----------
+        x, y : float
+            The robot's position seen by the subject, world frame, m.
+
+        Returns
+        -------
+        float
+            Progress along the centreline, m (never less than before).
+        """
         best_s, best_d = self.progress, math.inf
         for i, ((ax, ay), length) in enumerate(zip(self._pts[:-1], self._len)):
             s_a = self._s0[i]
@@ -48,12 +65,26 @@ class CourseTracker:
         return self.progress
 
     def at_end(self) -> bool:
+        """Whether the progress has reached the end of the centreline."""
         return self.progress >= self.total - 1e-6
 
     def restart(self) -> None:
+        """Start the next lap: progress 0, one lap more."""
         self.progress, self.laps = 0.0, self.laps + 1
 
     def point_at(self, s: float) -> tuple[float, float]:
+        """The centreline point at arc length ``s``.
+
+        Parameters
+        ----------
+        s : float
+            Arc length along the centreline, m (clamped to [0, total]).
+
+        Returns
+        -------
+        tuple of float
+            (x, y), world frame, m.
+        """
         s = min(max(s, 0.0), self.total)
         for i, length in enumerate(self._len):
             if s <= self._s0[i] + length or i == len(self._len) - 1:
@@ -64,7 +95,26 @@ class CourseTracker:
 
 
 def handle_targets(v_des: float, omega_des: float, V_max: float, Omega_max: float, L_max: float) -> tuple[float, float]:
-    """Invert eq. 7-8: the handle positions that command (v_des, omega_des), within the stroke."""
+    """Invert eq. 7-8: the handle positions that command (v_des, omega_des), within the stroke.
+
+    Parameters
+    ----------
+    v_des : float
+        Wanted translational velocity, m/s.
+    omega_des : float
+        Wanted angular velocity, rad/s.
+    V_max : float
+        Translational velocity at full stroke, m/s (eq. 7).
+    Omega_max : float
+        Angular velocity at full stroke, rad/s (eq. 8).
+    L_max : float
+        Handle stroke, m.
+
+    Returns
+    -------
+    tuple of float
+        (x1, x2): handle positions, m, each in [-L_max, L_max].
+    """
     x1 = L_max * v_des / V_max
     x2 = L_max * omega_des / Omega_max
     return max(-L_max, min(L_max, x1)), max(-L_max, min(L_max, x2))

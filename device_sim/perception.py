@@ -38,7 +38,17 @@ SCALE_TAU_S = 2.0  # time constant of the drift of that common error
 
 @dataclass(frozen=True)
 class View:
-    """One frame as the subject judges it, in the robot's frame at capture time."""
+    """One frame as the subject judges it, in the robot's frame at capture time.
+
+    Parameters
+    ----------
+    t_capture_ns : int
+        When the frame was captured, ns.
+    angles : numpy.ndarray, shape (N,)
+        Lines of sight relative to the heading, rad, left positive.
+    distances : numpy.ndarray, shape (N,)
+        Judged distances from the camera, m (inf: nothing within range).
+    """
 
     t_capture_ns: int
     angles: np.ndarray  # (N,) rad, relative to the heading, left positive
@@ -46,7 +56,20 @@ class View:
 
     def free_along(self, heading: float, half_width: float) -> float:
         """Judged free distance (m) of a corridor ``2·half_width`` wide in direction ``heading``
-        (relative to the robot's heading): the nearest seen point inside the corridor."""
+        (relative to the robot's heading): the nearest seen point inside the corridor.
+
+        Parameters
+        ----------
+        heading : float
+            Direction of the corridor relative to the robot's heading, rad.
+        half_width : float
+            Half the corridor's width, m.
+
+        Returns
+        -------
+        float
+            Distance along the corridor to the nearest seen point in it, m (inf: none).
+        """
         seen = np.isfinite(self.distances)
         d, rel = self.distances[seen], self.angles[seen] - heading
         along = d * np.cos(rel)
@@ -55,7 +78,29 @@ class View:
 
 
 class Camera:
-    """Forward camera + video latency + distance judgement of one subject."""
+    """Forward camera + video latency + distance judgement of one subject.
+
+    Parameters
+    ----------
+    fov_deg : float
+        Horizontal field of view, deg, in (0, 360).
+    view_range : float
+        Nothing is seen beyond this distance, m (> 0).
+    latency_s : float
+        Video latency: capture to monitor, s (>= 0).
+    bias : float
+        Distance-judgement bias, a fraction of the distance (> -1).
+    noise : float
+        Standard deviation of the judgement error, a fraction of the distance (>= 0).
+    rays : int
+        Lines of sight across the field of view (>= 2).
+    mount_x : float
+        Camera ahead of the robot's centre, m.
+    frame_period_s : float
+        Time between frames, s (> 0).
+    rng : numpy.random.Generator
+        The subject's random stream (the judgement errors).
+    """
 
     def __init__(
         self,
@@ -97,14 +142,38 @@ class Camera:
         self._frames: collections.deque[View] = collections.deque()
 
     def exact(self, world, pose) -> np.ndarray:
-        """True distances along the lines of sight from ``pose`` (inf beyond view_range)."""
+        """True distances along the lines of sight from ``pose`` (inf beyond view_range).
+
+        Parameters
+        ----------
+        world : robot_sim.world.World
+            The obstacles (segments and circles, m).
+        pose : tuple of float
+            The robot's (x m, y m, theta rad), world frame.
+
+        Returns
+        -------
+        numpy.ndarray, shape (rays,)
+            Distances from the camera, m.
+        """
         x, y, th = pose
         origin = (x + self.mount_x * math.cos(th), y + self.mount_x * math.sin(th))
         d = ray_ranges(origin, th + self.angles, world.segments, world.circles)
         return np.where(d <= self.view_range, d, np.inf)
 
     def judge(self, d: np.ndarray) -> np.ndarray:
-        """Judged distances of one frame: ``d·(1 + bias + noise·z)``, z ~ N(0, 1) (module doc)."""
+        """Judged distances of one frame: ``d·(1 + bias + noise·z)``, z ~ N(0, 1) (module doc).
+
+        Parameters
+        ----------
+        d : numpy.ndarray, shape (rays,)
+            True distances, m (inf: nothing in range).
+
+        Returns
+        -------
+        numpy.ndarray, shape (rays,)
+            Judged distances, m (inf where ``d`` is).
+        """
         rho = self._rho
         self._z_scale = rho * self._z_scale + math.sqrt(1.0 - rho * rho) * self.rng.standard_normal()
         z = math.sqrt(FRAME_SHARE) * self._z_scale + math.sqrt(1.0 - FRAME_SHARE) * self.rng.standard_normal(d.shape)
@@ -112,14 +181,35 @@ class Camera:
         return np.where(np.isfinite(d), seen, np.inf)
 
     def capture(self, t_ns: int, world, pose) -> None:
-        """Take a frame at ``t_ns`` if one is due (every ``frame_period_s``)."""
+        """Take a frame at ``t_ns`` if one is due (every ``frame_period_s``).
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+        world : robot_sim.world.World
+            The obstacles.
+        pose : tuple of float
+            The robot's (x m, y m, theta rad), world frame.
+        """
         if self._last_ns is not None and t_ns - self._last_ns < self.frame_ns:
             return
         self._last_ns = t_ns
         self._frames.append(View(t_ns, self.angles, self.judge(self.exact(world, pose))))
 
     def view(self, t_ns: int) -> View | None:
-        """The newest frame on the monitor at ``t_ns`` (captured at or before t - latency)."""
+        """The newest frame on the monitor at ``t_ns`` (captured at or before t - latency).
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+
+        Returns
+        -------
+        View or None
+            The frame, or None before the first one reaches the monitor.
+        """
         frames, cutoff = self._frames, t_ns - self.latency_ns
         while len(frames) > 1 and frames[1].t_capture_ns <= cutoff:
             frames.popleft()

@@ -65,20 +65,59 @@ SEED_STREAM = 1  # the camera's RNG stream (the course-direction error draws fro
 
 
 def wrap(a: float) -> float:
+    """The angle ``a`` (rad) wrapped to [-pi, pi].
+
+    Parameters
+    ----------
+    a : float
+        Angle, rad.
+
+    Returns
+    -------
+    float
+        The same direction in [-pi, pi], rad.
+    """
     return math.atan2(math.sin(a), math.cos(a))
 
 
 class DelayedPlace:
-    """The robot's place as the monitor shows it: ``delay_s`` old."""
+    """The robot's place as the monitor shows it: ``delay_s`` old.
+
+    Parameters
+    ----------
+    delay_s : float
+        Video latency, s.
+    """
 
     def __init__(self, delay_s: float):
         self.delay_ns = int(round(delay_s * 1e9))
         self._buf: collections.deque = collections.deque()
 
     def push(self, t_ns: int, pose) -> None:
+        """Keep the robot's pose at ``t_ns``.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+        pose : tuple of float
+            The robot's (x m, y m, theta rad), world frame.
+        """
         self._buf.append((t_ns, pose))
 
     def seen(self, t_ns: int):
+        """The pose the monitor shows at ``t_ns``: the newest one at least ``delay_s`` old.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+
+        Returns
+        -------
+        tuple of float or None
+            (x m, y m, theta rad), or None before the first pose is that old.
+        """
         cutoff, buf = t_ns - self.delay_ns, self._buf
         while len(buf) > 1 and buf[1][0] <= cutoff:
             buf.popleft()
@@ -87,7 +126,18 @@ class DelayedPlace:
 
 def passage_width(view: View) -> float:
     """Judged width of the passage just ahead: nearest seen point on the left plus on the right
-    among those less than ``NEAR_AHEAD_M`` ahead (inf when one side shows nothing)."""
+    among those less than ``NEAR_AHEAD_M`` ahead (inf when one side shows nothing).
+
+    Parameters
+    ----------
+    view : View
+        The frame the subject looks at.
+
+    Returns
+    -------
+    float
+        Judged width, m.
+    """
     d, a = view.distances, view.angles
     ok = np.isfinite(d)
     along, side = d[ok] * np.cos(a[ok]), d[ok] * np.sin(a[ok])
@@ -98,7 +148,21 @@ def passage_width(view: View) -> float:
 
 class SimulatedOperator:
     """``see(t_ns, pose)`` feeds the camera; ``intend(t_ns)`` -> (v_des, omega_des);
-    ``hand_targets(t_ns, intended, felt)`` -> where the hand holds the handles."""
+    ``hand_targets(t_ns, intended, felt)`` -> where the hand holds the handles.
+
+    Parameters
+    ----------
+    world : robot_sim.world.World
+        The course (obstacles and the route it follows), m.
+    params : OperatorParams
+        The subject's parameters (docs/subjects.md).
+    omega_max : float
+        The largest turn rate the subject asks for, rad/s.
+    half_width : float
+        The robot's half-width, m: what the subject judges passages against.
+    length : float
+        The robot's length, m (the camera sits at its front).
+    """
 
     def __init__(self, world, params: OperatorParams, *, omega_max: float, half_width: float, length: float):
         p = params
@@ -134,12 +198,33 @@ class SimulatedOperator:
         self._move_t_ns: int | None = None
 
     def see(self, t_ns: int, pose) -> None:
+        """Feed the camera and the monitor's delayed place with the robot's pose at ``t_ns``.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+        pose : tuple of float
+            The robot's (x m, y m, theta rad), world frame.
+        """
         self.camera.capture(t_ns, self.world, pose)
         self.place.push(t_ns, pose)
 
     # ---- decisions -----------------------------------------------------------------------
     def course_direction(self, t_ns: int) -> float | None:
-        """Where the course goes, relative to the heading the monitor shows (rad), or None."""
+        """Where the course goes, relative to the heading the monitor shows (rad), or None.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+
+        Returns
+        -------
+        float or None
+            Direction, rad (left positive); None before the monitor shows the robot or once
+            the course is done.
+        """
         pose = self.place.seen(t_ns)
         if pose is None:
             return None
@@ -157,7 +242,18 @@ class SimulatedOperator:
     def turn_to_come(self, t0_ns: int, t1_ns: int) -> float:
         """Efference copy: how far (rad) the subject's own asked turn rates, applied and pending,
         turn the robot between ``t0_ns`` (the frame it looks at) and ``t1_ns`` (when its new
-        decision takes effect)."""
+        decision takes effect).
+
+        Parameters
+        ----------
+        t0_ns, t1_ns : int
+            Start and end of the interval, ns.
+
+        Returns
+        -------
+        float
+            Turn, rad.
+        """
         steps = [*self.applied, *((t, cmd[1]) for t, cmd in self.pending), (t1_ns, 0.0)]
         total = 0.0
         for (ta, w), (tb, _) in zip(steps[:-1], steps[1:]):
@@ -167,7 +263,24 @@ class SimulatedOperator:
         return total
 
     def choose(self, t_ns: int, view: View, course_dir: float, t_apply_ns: int) -> tuple[tuple[float, float], bool]:
-        """(v, omega) from one look, and whether the look was a surprise."""
+        """(v, omega) from one look, and whether the look was a surprise.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+        view : View
+            The frame on the monitor.
+        course_dir : float
+            Where the course goes relative to the shown heading, rad.
+        t_apply_ns : int
+            When the decision will take effect, ns.
+
+        Returns
+        -------
+        tuple
+            ((v m/s, omega rad/s), surprise: bool).
+        """
         p, hw = self.params, self.half_width
         ahead = view.free_along(0.0, hw)
         last, t_last = self.last_ahead
@@ -198,7 +311,20 @@ class SimulatedOperator:
     def stuck(self, t: float, ahead: float) -> bool:
         """The robot does not get on although the subject asks it to, or faces something closer
         than ``BACK_OPEN_M`` (the monitor's picture stands still: stuck, or creeping at a wall):
-        no progress along the course for ``STUCK_S`` meanwhile."""
+        no progress along the course for ``STUCK_S`` meanwhile.
+
+        Parameters
+        ----------
+        t : float
+            Now, s.
+        ahead : float
+            Judged free distance straight ahead, m.
+
+        Returns
+        -------
+        bool
+            Whether the subject judges the robot stuck.
+        """
         prog, t_mark = self.progress_mark
         trying = self.current[0] >= STUCK_SPEED or ahead < BACK_OPEN_M
         if self.follower.progress > prog + STUCK_PROGRESS_M or not trying:
@@ -213,7 +339,26 @@ class SimulatedOperator:
         straight ahead; the other way after ``BACK_FLIP_S`` without success, or once the
         course lies more than ``BACK_AWAY_RAD`` to the other side: a person does not turn its
         back on where it is going) until the way ahead looks open again.  None when not
-        pulling back."""
+        pulling back.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+        ahead : float
+            Judged free distance straight ahead, m.
+        cands : numpy.ndarray, shape (C,)
+            Candidate directions relative to the heading, rad.
+        free : numpy.ndarray, shape (C,)
+            Judged free distance along each candidate, m.
+        course_dir : float
+            Where the course goes relative to the shown heading, rad.
+
+        Returns
+        -------
+        tuple of float or None
+            (v m/s, omega rad/s) while pulling back, else None.
+        """
         p = self.params
         t = t_ns * 1e-9
         if self.back is None:
@@ -237,6 +382,19 @@ class SimulatedOperator:
         return (-p.back_speed if t - start < p.back_time else 0.0), self.back[2]
 
     def intend(self, t_ns: int) -> tuple[float, float]:
+        """The velocities the subject wants at ``t_ns``: a new look every correction period,
+        acting a reaction delay later (later after a surprise).
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+
+        Returns
+        -------
+        tuple of float
+            (v_des m/s, omega_des rad/s).
+        """
         p = self.params
         while self.pending and self.pending[0][0] <= t_ns:
             t_apply, self.current = self.pending.popleft()
@@ -265,7 +423,22 @@ class SimulatedOperator:
     def hand_targets(self, t_ns: int, intended: tuple[float, float], felt: tuple[float, float]) -> tuple[float, float]:
         """The intended handle positions, reached by a smooth movement (first-order, time constant
         ``MOVE_TAU_S``: a correction is a submovement, not a step), plus the voluntary answer to
-        the felt assist force."""
+        the felt assist force.
+
+        Parameters
+        ----------
+        t_ns : int
+            Now, ns.
+        intended : tuple of float
+            Handle positions (x1, x2) that command the intended velocities, m.
+        felt : tuple of float
+            The assist force the motor applies now on each axis, N.
+
+        Returns
+        -------
+        tuple of float
+            Target handle positions (x1, x2), m.
+        """
         if self._move_t_ns is None:
             self._moved = list(intended)
         else:

@@ -44,10 +44,34 @@ RANGES: dict[str, tuple[str, float, float]] = {
 
 
 def name_of(i: int) -> str:
+    """Subject ``i``'s name: A-Z for 0-25, then S027, S028, ...
+
+    Parameters
+    ----------
+    i : int
+        Index in the population (>= 0).
+
+    Returns
+    -------
+    str
+        The name.
+    """
     return LETTERS[i] if i < len(LETTERS) else f"S{i + 1:03d}"
 
 
 def index_of(name: str) -> int:
+    """The index of subject ``name`` (the inverse of :func:`name_of`).
+
+    Parameters
+    ----------
+    name : str
+        A letter A-Z or S027, S028, ...
+
+    Returns
+    -------
+    int
+        Index in the population; ValueError for any other name.
+    """
     if len(name) == 1 and name in LETTERS:
         return LETTERS.index(name)
     if len(name) == 4 and name[0] == "S" and name[1:].isdigit() and int(name[1:]) > len(LETTERS):
@@ -56,7 +80,20 @@ def index_of(name: str) -> int:
 
 
 def draw(i: int, population_seed: int = POPULATION_SEED) -> dict:
-    """Subject ``i``'s ``[operator]`` parameters (and its seed)."""
+    """Subject ``i``'s ``[operator]`` parameters (and its seed).
+
+    Parameters
+    ----------
+    i : int
+        Index in the population (its own random stream ``(population_seed, i)``).
+    population_seed : int, optional
+        Seed of the population.
+
+    Returns
+    -------
+    dict
+        ``[operator]`` key -> value drawn from RANGES (in that key's unit), and ``seed``.
+    """
     rng = np.random.default_rng([population_seed, i])
     out: dict = {}
     for key, (kind, lo, hi) in RANGES.items():
@@ -73,22 +110,68 @@ def draw(i: int, population_seed: int = POPULATION_SEED) -> dict:
 
 
 def subject(name: str) -> dict:
+    """Subject ``name``'s ``[operator]`` parameters: :func:`draw` of its index.
+
+    Parameters
+    ----------
+    name : str
+        A subject name (A-Z, S027, ...).
+
+    Returns
+    -------
+    dict
+        As :func:`draw`.
+    """
     return draw(index_of(name))
 
 
 def subject_overrides(name: str) -> list[str]:
-    """``--set`` style overrides for subject ``name`` (drive the course once)."""
+    """``--set`` style overrides for subject ``name`` (drive the course once).
+
+    Parameters
+    ----------
+    name : str
+        A subject name (A-Z, S027, ...).
+
+    Returns
+    -------
+    list of str
+        ``operator.KEY=VALUE`` settings.
+    """
     return ["operator.intent=course", "operator.loop=false", *(f"operator.{k}={v}" for k, v in subject(name).items())]
 
 
 def population(n: int) -> list[str]:
+    """The names of the first ``n`` subjects.
+
+    Parameters
+    ----------
+    n : int
+        Population size, 1 to 999.
+
+    Returns
+    -------
+    list of str
+        Names of subjects 0 to n - 1.
+    """
     if not 1 <= n <= 999:
         raise ValueError(f"--population: expected 1 to 999 subjects, got {n}")
     return [name_of(i) for i in range(n)]
 
 
 def parse_subjects(spec: str) -> list[str]:
-    """``A-J``, ``A,C,E``, ``B`` or ``S027-S040`` -> list of subject names."""
+    """``A-J``, ``A,C,E``, ``B`` or ``S027-S040`` -> list of subject names.
+
+    Parameters
+    ----------
+    spec : str
+        Comma-separated names and ranges.
+
+    Returns
+    -------
+    list of str
+        The names in the order given, each once.
+    """
     names: list[str] = []
     for part in spec.replace(" ", "").split(","):
         if not part:

@@ -52,11 +52,22 @@ class CourseError(ValueError):
 
 @dataclass(frozen=True, eq=False)
 class Course:
+    """A checked course: its world and the centreline the subjects follow.
+
+    Parameters
+    ----------
+    world : World
+        Obstacles, start pose, start and finish lines.
+    centreline : numpy.ndarray, shape (K, 2)
+        The way the course goes, world frame, m, in driving order.
+    """
+
     world: World
     centreline: np.ndarray  # (K, 2), driving order
 
     @property
     def length_m(self) -> float:
+        """Length of the centreline, m."""
         return float(np.hypot(*np.diff(self.centreline, axis=0).T).sum())
 
 
@@ -76,7 +87,24 @@ def _crossings(line, pts: np.ndarray) -> list[float]:
 
 
 def validate(world: World, src: str, D: float, length: float) -> np.ndarray:
-    """The checks beyond the world format; returns the centreline."""
+    """The checks beyond the world format; returns the centreline.
+
+    Parameters
+    ----------
+    world : World
+        The parsed world of the course file.
+    src : str
+        The file, for the error messages.
+    D : float
+        The robot's half-width, m.
+    length : float
+        The robot's length, m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (K, 2)
+        The centreline, m; CourseError naming the key when a check fails.
+    """
     pts = np.asarray(world.route, dtype=float)
     if np.any(np.all(pts[1:] == pts[:-1], axis=1)):
         raise CourseError(f"{src}: centreline: two consecutive points coincide")
@@ -104,7 +132,22 @@ def validate(world: World, src: str, D: float, length: float) -> np.ndarray:
 
 def load_course(name_or_path: str | Path, D: float = 0.19, length: float = 0.45) -> Course:
     """Load and check a course file (a shipped name such as ``"narrow"`` or a path) for a
-    robot of half-width ``D`` and ``length`` (m).  Raises :class:`CourseError`."""
+    robot of half-width ``D`` and ``length`` (m).  Raises :class:`CourseError`.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        A shipped course name or a TOML file.
+    D : float, optional
+        The robot's half-width, m.
+    length : float, optional
+        The robot's length, m.
+
+    Returns
+    -------
+    Course
+        The world and its centreline.
+    """
     try:
         path = world_path(name_or_path)
     except FileNotFoundError as err:

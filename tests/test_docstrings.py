@@ -16,16 +16,6 @@ import re
 import pytest
 
 PACKAGES = ["daemon.assist", "robot_sim", "device_sim"]
-# the simulated subject (hand, operator, perception, subject, subjects) and the course validator:
-# their numpydoc is still to be written
-NOT_YET = {
-    "device_sim.hand",
-    "device_sim.operator",
-    "device_sim.perception",
-    "device_sim.subject",
-    "device_sim.subjects",
-    "robot_sim.course",
-}
 
 
 def modules():
@@ -33,8 +23,7 @@ def modules():
         pkg = importlib.import_module(pkg_name)
         yield pkg
         for info in pkgutil.iter_modules(pkg.__path__, pkg_name + "."):
-            if info.name not in NOT_YET:
-                yield importlib.import_module(info.name)
+            yield importlib.import_module(info.name)
 
 
 def public_objects():
