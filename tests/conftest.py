@@ -7,8 +7,10 @@ from system import System, wait_for
 # Modules whose tests share one expensive module-scoped fixture (a system of node processes,
 # a Dask cluster, a benchmark run): all their tests go to one worker, which builds it once.
 SHARED_FIXTURE_MODULES = (
+    "test_tune.py",  # a study of 4 trials (~100 CPU-s: built on both workers before it was grouped)
     "test_hostile.py",  # three node processes under attack
     "test_system_cli.py",  # three node processes
+    "test_runtime_zenoh.py",  # three node processes, driving
     "test_executor.py",  # a Dask LocalCluster
     "test_bench_transport.py",  # a quick transport benchmark
     "test_bench_assist.py",  # seeded scans
@@ -17,7 +19,9 @@ SHARED_FIXTURE_MODULES = (
 # Modules started first, the longest first (per-module sums of --durations, -n 2), so that no
 # long test starts last while the other worker has nothing left; the rest follow as collected.
 LONGEST_FIRST = (
+    "test_tune.py",
     "test_hostile.py",
+    "test_executor.py",
     "test_faults.py",
     "test_system_processes.py",
     "test_ros2_system.py",
@@ -28,7 +32,6 @@ LONGEST_FIRST = (
     "test_virtual_system.py",
     "test_experiment.py",
     "test_sim_state.py",
-    "test_executor.py",
     "test_fuzz.py",
     "test_viz_live.py",
     "test_bench_system.py",
