@@ -116,7 +116,9 @@ def readable_kernels() -> list[str]:
     1.1-1.4 against 0.55-0.8 CPU-s to healthy per node on this VM) and nothing in steady state
     (device, robot, assist 0.12/0.07/0.07 cores compiled, 0.11/0.09/0.09 readable).  A suite that
     starts some hundred node processes on two cores pays that in wall time, so the harness runs
-    the readable kernels unless a test asks for the shipped default (``compiled=True``).  The
+    the readable kernels unless a test asks for the shipped default (``compiled=True``): the
+    systems built once per run (``running_system``, the module systems of test_hostile,
+    test_system_cli and test_runtime_zenoh) and two tests of test_system_processes do.  The
     kernels give the same answers (their unit tests compare them with the readable code)."""
     defaults = config_mod.load(None, [])
     return [

@@ -84,7 +84,7 @@ class Hostile:
     the robot and the device send (for the saturation check)."""
 
     def __init__(self):
-        self.sut = System()
+        self.sut = System(compiled=True)  # built once per run: the shipped default (compiled kernels)
         self.cfg = self.sut.config
         self.procs: dict[str, subprocess.Popen] = {}
         self.wrapped: set[str] = set()  # nodes started under a prefix (their pid is the wrapper's child)

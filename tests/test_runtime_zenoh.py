@@ -349,7 +349,7 @@ def _rss_kb(pid: int) -> int:
 @pytest.fixture(scope="module")
 def running():
     """The three nodes as OS processes, driving (the simulated operator pushes the robot)."""
-    sut = System()
+    sut = System(compiled=True)  # built once per run: the shipped default (compiled kernels)
     try:
         procs = sut.run_nodes()
         wait_until(lambda: _link(sut, "assist", "robot/scan").get("received", 0) > 5, what="scans reach the assist")

@@ -24,7 +24,7 @@ NODES = ("device", "robot", "assist")
 
 @pytest.fixture(scope="module")
 def sut():
-    s = System()
+    s = System(compiled=True)  # built once per run: the shipped default (compiled kernels)
     s.run_nodes()
     wait_for(lambda: s.status()["healthy"], what="healthy")
     s.pids = {n: s.node(n)["pid"] for n in NODES}
