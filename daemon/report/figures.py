@@ -178,7 +178,7 @@ def plot_ttc(trace: RunTrace, path: str | Path, *, ttc_max: float = TTC_MAX_S) -
     predicted), are drawn as a band at the top of the axis labelled "∞", not left out as a gap;
     dashed line at T_th; Case 1/2 shading."""
     fig, (ax,) = _time_axes(trace, 1, 3.4)
-    ax.set_title(_run_title(trace, "Time to collision"), fontsize=10)
+    fig.suptitle(_run_title(trace, "Time to collision"), fontsize=10)  # above the legend
     sh = _shade_cases(ax, trace)
     ttc = np.array(trace.ttc, dtype=float)
     beyond = (ttc > ttc_max) | np.isposinf(ttc)
@@ -437,7 +437,7 @@ def plot_per_subject(
     ylabel = ylabel or METRIC_LABELS.get(metric, metric)
 
     fig = Figure(figsize=(9.0, 4.0), layout="constrained")
-    gs = fig.add_gridspec(1, 2, width_ratios=[max(len(subjects), 1), max(0.9 * len(methods), 1.8)])
+    gs = fig.add_gridspec(1, 2, width_ratios=[max(len(subjects), 1), max(1.3 * len(methods), 2.4)])
     ax = fig.add_subplot(gs[0, 0])
     axm = fig.add_subplot(gs[0, 1], sharey=ax)
     k = max(len(methods), 1)
@@ -478,7 +478,7 @@ def plot_per_subject(
     for v in vals.values():
         f = [u for u in v.values() if math.isfinite(u)]
         top = max([top, *f])
-    axm.set_xticks(range(len(methods)), methods, rotation=20)
+    axm.set_xticks(range(len(methods)), methods, rotation=30, ha="right", rotation_mode="anchor")
     axm.set_title("mean ± sd", fontsize=9)
     axm.tick_params(labelleft=False)
     axm.grid(True, axis="y", lw=0.4, alpha=0.5)
@@ -487,8 +487,9 @@ def plot_per_subject(
         h = top * 1.08 if top > 0 else 1.0
         axm.plot([i, i, jj, jj], [h * 0.97, h, h, h * 0.97], color="black", lw=1)
         p = res["p"]
-        txt = ("*" if res["significant"] else "n.s.") + (f"\np = {p:.3g}" if math.isfinite(p) else "")
-        axm.text((i + jj) / 2, h, txt, ha="center", va="bottom", fontsize=9 if res["significant"] else 7)
+        p_txt = "p < 0.001" if p < 0.001 else f"p = {p:.3g}"
+        txt = ("*" if res["significant"] else "n.s.") + (f"\n{p_txt}" if math.isfinite(p) else "")
+        axm.text((i + jj) / 2, h, txt, ha="center", va="bottom", fontsize=8 if res["significant"] else 7)
         ax.set_ylim(top=h * 1.3 if h > 0 else 1.0)
     ax.set_ylim(bottom=0.0 if all(u >= 0 for v in vals.values() for u in v.values() if math.isfinite(u)) else None)
     fig.suptitle(
@@ -625,7 +626,7 @@ def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequen
     (|f_v| solid, |f_ω| dashed) vs the added delay ``latency_ms`` (missing/None = 0 ms); one
     line per method, and per compensation setting when the rows have both (compensation on:
     open squares): :func:`sweep_curve` with ± sd error bars; NaN values (unfinished runs' time)
-    are skipped.  One legend above the panels, never over the data."""
+    are skipped.  One legend below the panels, never over the data."""
     rows = list(rows)
     methods = list(methods) if methods is not None else method_order(r["method"] for r in rows)
     comps = sorted({bool(r.get("compensation")) for r in rows})
@@ -666,7 +667,7 @@ def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequen
         Line2D([], [], color="black", ls="-", label="$|f_v^{cmd}|$"),
         Line2D([], [], color="black", ls="--", label="$|f_\\omega^{cmd}|$"),
     ]
-    fig.legend(handles=handles, fontsize=7, loc="outside upper center", ncol=min(len(handles), 4), frameon=False)
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=min(len(handles), 4), frameon=False)
     for ax in axs[2:]:
         ax.set_xlabel("Added delay [ms]")
     n_subj = len({str(r.get("subject")) for r in rows})
