@@ -1,8 +1,9 @@
 """What ``ttc-assist tune`` writes: trials and Pareto front (CSV, Markdown), the front's figure,
 the recommended set as a TOML fragment, and the held-out check against the defaults.
 
-The held-out check runs the recommended set and the declared defaults on subjects and seeds the
-study never saw (``check_seed``: another noise and subject-seed draw; by default more subjects),
+The held-out check runs the recommended set and the declared defaults on seeds the study never
+ran (``check_seed``: another noise and subject-seed draw) with the first ``check_population``
+subjects (by default 10: the tuning subjects and more),
 on the tuning course and on the other course, and compares them per subject with the paired
 tests of daemon/report/stats.py (Wilcoxon signed-rank primary, paired t-test, bootstrap CI).
 """
