@@ -162,6 +162,7 @@ class DaskExecutor(Executor):
             )
             self._client = Client(self._cluster)
             self.workers = workers
+            self.address = self._cluster.scheduler_address  # other clients may share this cluster
 
     def map(self, fn, items):
         from dask.distributed import as_completed

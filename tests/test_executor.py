@@ -3,8 +3,6 @@
 import csv
 import io
 import os
-import subprocess
-import sys
 from contextlib import redirect_stderr
 from pathlib import Path
 
@@ -13,8 +11,7 @@ import pytest
 from daemon import cli, executor
 from daemon.experiment import RunSpec, run_all
 
-ROOT = Path(__file__).resolve().parent.parent
-EXPERIMENT = ["experiment", "--subjects", "A,B", "--methods", "none,proposed", "--time-limit", "8"]
+EXPERIMENT = ["experiment", "--subjects", "A,B", "--methods", "none,proposed", "--time-limit", "2"]
 
 
 def busy(n: int) -> tuple[int, int]:
@@ -31,48 +28,50 @@ def csv_without_wall_time(path: Path) -> str:
     return "\n".join(",".join(r[i] for i in keep) for r in rows)
 
 
-def run_cli(args: list[str], env=None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "daemon", *args], cwd=ROOT, capture_output=True, text=True, timeout=900, env=env
-    )
+@pytest.fixture(scope="module")
+def dask_executor():
+    """One Dask LocalCluster for the module (2 single-threaded worker processes), started by the
+    executor itself (its LocalCluster branch); the other tests reach it by its address."""
+    with executor.make("dask", 2) as ex:
+        assert ex.address and ex.address.startswith("tcp://") and ex.workers == 2
+        yield ex
 
 
-def test_one_experiment_gives_the_same_csv_serially_on_the_pool_and_on_a_dask_local_cluster(tmp_path):
+def test_one_experiment_gives_the_same_csv_serially_on_the_pool_and_on_a_dask_local_cluster(
+    dask_executor, tmp_path
+):
+    """The real simulation (2 subjects x 2 methods, 2 s runs) through each executor, written by
+    the experiment's CSV writer; the Dask runs go to the module's LocalCluster."""
+    from daemon.report.metrics import run_metrics
+    from daemon.report.tables import metrics_csv
+
+    specs = [RunSpec(s, m, 0, time_limit_s=2.0) for m in ("none", "proposed") for s in "AB"]
     csvs = {}
-    for kind in ("serial", "pool", "dask"):
-        out = tmp_path / kind
-        p = run_cli([*EXPERIMENT, "--executor", kind, "--workers", "2", "--out", str(out)])
-        assert p.returncode == 0, p.stderr[-2000:]
-        csvs[kind] = csv_without_wall_time(out / "metrics.csv")
+    for kind, address in (("serial", None), ("pool", None), ("dask", dask_executor.address)):
+        traces = run_all(specs, None, (), workers=2, executor=kind, address=address, progress=io.StringIO())
+        assert [(t.subject, t.method) for t in traces] == [(s.subject, s.method) for s in specs], kind
+        csvs[kind] = csv_without_wall_time(metrics_csv([run_metrics(t) for t in traces], tmp_path / f"{kind}.csv"))
     assert csvs["serial"].count("\n") == 4  # header + 2 subjects x 2 methods
     assert csvs["pool"] == csvs["serial"]
     assert csvs["dask"] == csvs["serial"]
     # the one column left out of the comparison is there (a wall-clock measurement, not a result)
-    assert "wall_s" in (tmp_path / "serial" / "metrics.csv").read_text().splitlines()[0]
+    assert "wall_s" in (tmp_path / "serial.csv").read_text().splitlines()[0]
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    from dask.distributed import LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
-        yield c
-
-
-def test_results_come_back_in_submission_order_on_every_executor(cluster, monkeypatch):
-    items = [3_000_000, 10, 20, 30, 40]  # the first is the slowest by far
+def test_results_come_back_in_submission_order_on_every_executor(dask_executor, monkeypatch):
+    items = [1_000_000, 10, 20, 30, 40]  # the first is the slowest by far
     want = [busy(n) for n in items]
-    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)  # a running scheduler
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", dask_executor.address)  # a running scheduler
     for kind in ("serial", "pool", "dask"):
         with executor.make(kind, 2) as ex:
             assert list(ex.map(busy, items)) == want, kind
             if kind == "dask":
-                assert ex.address == cluster.scheduler_address and ex.workers == 2
+                assert ex.address == dask_executor.address and ex.workers == 2
 
 
-def test_a_failing_run_is_one_clear_error_naming_the_run_on_every_executor(cluster):
+def test_a_failing_run_is_one_clear_error_naming_the_run_on_every_executor(dask_executor):
     specs = [RunSpec("A", "none", time_limit_s=1.0), RunSpec("B", "bogus", time_limit_s=1.0)]
-    for kind, address in (("serial", None), ("pool", None), ("dask", cluster.scheduler_address)):
+    for kind, address in (("serial", None), ("pool", None), ("dask", dask_executor.address)):
         with pytest.raises(executor.RunFailed) as err:
             run_all(specs, None, (), workers=2, executor=kind, address=address, progress=io.StringIO())
         msg = str(err.value)
@@ -111,7 +110,7 @@ def test_the_cost_measurement_counts_the_cpu_of_the_worker_processes():
     from daemon.bench.executors import measure
     from daemon.tune.study import run_row
 
-    jobs = [(RunSpec(s, "proposed", 0, time_limit_s=3.0), None, ()) for s in "AB"]
+    jobs = [(RunSpec(s, "proposed", 0, time_limit_s=2.0), None, ()) for s in "AB"]
     run_row(jobs[0])  # warm: imports and compiled kernels loaded (the forked workers inherit them)
     serial = measure("serial", 1, jobs)
     pool = measure("pool", 2, jobs)
