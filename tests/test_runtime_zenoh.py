@@ -516,14 +516,16 @@ def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensatio
         for name in ("device", "robot"):
             sut.start("run", name)
         sut.start("run", "assist", prefix=("unshare", "-U", "-T", "--monotonic=1000"))
-        lk = wait_until(
-            lambda: (x := _link(sut, "assist", "robot/scan")).get("received", 0) > 20 and x,
-            what="scans reach the assist",
+        links = ("robot/scan", "robot/odom", "device/cmd_vel")
+        wait_until(
+            lambda: all(_link(sut, "assist", link).get("received", 0) > 20 for link in links),
+            what="scans, odometry and commands reach the assist",
         )
+        lk = _link(sut, "assist", "robot/scan")
         st = sut.node("assist")
         assert st["latency_compensation"] is True
         assert st["compensation_s"] == pytest.approx(0.020)  # force_delay only: the scan age is unknown
-        for link in ("robot/scan", "robot/odom", "device/cmd_vel"):
+        for link in links:
             x = _link(sut, "assist", link)
             assert x["latency_ms_p50"] is None and x["latency_ms_p99"] is None and x["foreign_clock"] > 0, link
         # the device shares the robot's clock: its latency on robot/odom is measured and small
