@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -98,6 +98,12 @@ class Mover:
     delay: float = 0.0
     phase: float = 0.0
     pause: float = 0.0
+    # derived in __post_init__ from the fields above (not arguments)
+    period: float = field(init=False, repr=False)  # s, length of the timeline
+    path_length: float = field(init=False, repr=False)  # m
+    _pieces: tuple = field(init=False, repr=False)  # (t0, x0, y0, vx, vy, yaw) per piece
+    _starts: tuple = field(init=False, repr=False)  # t0 of each piece, s
+    _end: tuple = field(init=False, repr=False)  # (x, y, yaw) at the last waypoint
 
     def __post_init__(self):
         pts = np.asarray(self.waypoints, dtype=float)
@@ -128,11 +134,22 @@ class Mover:
         return 0.5 * self.size[0]
 
     def state(self, t: float) -> tuple[float, float, float, float, float]:
-        """(x, y, vx, vy, yaw) at world time ``t`` (s): m, m/s, rad, in Sigma_GL.
+        """Where it is and how it moves at world time ``t``.
 
         On its timeline at ``tau = phase + max(0, t - delay)`` (modulo ``period``, except for
         ``once``, which stands at its last waypoint from ``tau >= period`` on); its velocity is
-        zero before ``delay``, while it pauses and once it has finished."""
+        zero before ``delay``, while it pauses and once it has finished.
+
+        Parameters
+        ----------
+        t : float
+            World time, s.
+
+        Returns
+        -------
+        tuple of float
+            (x, y, vx, vy, yaw): m, m/s, rad, in Sigma_GL.
+        """
         tau = self.phase + max(0.0, float(t) - self.delay)
         if self.mode == "once" and tau >= self.period:
             x, y, yaw = self._end
@@ -145,11 +162,23 @@ class Mover:
         return (px + vx * u, py + vy * u, vx, vy, yaw)
 
     def position(self, t: float) -> tuple[float, float]:
-        """(x, y) at world time ``t`` (s), m."""
+        """(x, y) at world time ``t``, m.
+
+        Parameters
+        ----------
+        t : float
+            World time, s.
+        """
         return self.state(t)[:2]
 
     def velocity(self, t: float) -> tuple[float, float]:
-        """(vx, vy) at world time ``t`` (s), m/s."""
+        """(vx, vy) at world time ``t``, m/s.
+
+        Parameters
+        ----------
+        t : float
+            World time, s.
+        """
         return self.state(t)[2:4]
 
 
@@ -207,8 +236,20 @@ KNOWN_KEYS = {"name", "shape", "radius", "size", "waypoints", "speed", "mode", "
 
 
 def parse(tables: list[dict], p) -> tuple[Mover, ...]:
-    """The ``[[movers]]`` tables -> movers; ``p`` is the world file's field checker
-    (:class:`robot_sim.world._Parser`), so an error reads ``FILE: movers[i].key: message``."""
+    """The ``[[movers]]`` tables -> movers.
+
+    Parameters
+    ----------
+    tables : list of dict
+        The ``[[movers]]`` tables of a world file, in file order.
+    p : robot_sim.world._Parser
+        The world file's field checker, so an error reads ``FILE: movers[i].key: message``.
+
+    Returns
+    -------
+    tuple of Mover
+        One per table, in file order.
+    """
     if len(tables) > MAX_MOVERS:
         p.fail("movers", f"at most {MAX_MOVERS} movers, got {len(tables)}")
     out, names = [], set()

@@ -375,8 +375,18 @@ class World:
         )
 
     def mover_states(self, t: float) -> np.ndarray:
-        """Ground truth at world time ``t`` (s): (N, 5) rows [x, y, vx, vy, yaw] of the movers in
-        file order (m, m/s, rad; Sigma_GL); see :func:`robot_sim.movers.states`."""
+        """Ground truth of the movers; see :func:`robot_sim.movers.states`.
+
+        Parameters
+        ----------
+        t : float
+            World time, s.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, 5) rows [x, y, vx, vy, yaw] of the movers in file order (m, m/s, rad; Sigma_GL).
+        """
         return movers_mod.states(self.movers, t)
 
     # -- queries -------------------------------------------------------------------------------
@@ -436,6 +446,11 @@ def read_world_file(path: str | Path) -> dict[str, Any]:
     that file: its keys, unless this file sets them too, and its tables of obstacles and movers
     (:data:`TABLES`) followed by this file's.  A base may not have a base itself.  Raises
     :class:`WorldError` naming the file and ``(syntax)`` or ``base``.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The world file.
     """
     data = _read_toml(Path(path))
     if "base" not in data:

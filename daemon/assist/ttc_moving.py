@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -195,7 +196,7 @@ class MovingScene:
         Prediction horizon and grid step, s.
     """
 
-    base: object
+    base: ModuleType
     centres: np.ndarray
     velocities: np.ndarray
     radii: np.ndarray
