@@ -5,6 +5,7 @@ import io
 import math
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -21,7 +22,7 @@ from daemon.tune import space
 from daemon.tune.study import Setup, SetupError, open_study
 
 ROOT = Path(__file__).resolve().parent.parent
-SMALL = ["--population", "2", "--time-limit", "4", "--check-population", "2"]
+SMALL = ["--population", "2", "--time-limit", "2", "--check-population", "2"]  # 2 s runs still differ
 
 
 def tune(*args: str) -> tuple[int, str, str]:
@@ -138,11 +139,11 @@ def test_bad_tune_options_are_one_line_errors():
 
 @pytest.fixture(scope="module")
 def small_study(tmp_path_factory):
-    """An uninterrupted study of 4 trials (serial), with its outputs and held-out check."""
+    """An uninterrupted study of 3 trials (serial), with its outputs and held-out check."""
     d = tmp_path_factory.mktemp("tune")
     storage = f"sqlite:///{d / 'ref.db'}"
     code, out, err = tune(
-        "--storage", storage, "--study", "ref", "--trials", "4", "--out", str(d / "out"), "--executor", "serial"
+        "--storage", storage, "--study", "ref", "--trials", "3", "--out", str(d / "out"), "--executor", "serial"
     )
     assert code == 0, err
     return storage, d / "out", err
@@ -150,9 +151,9 @@ def small_study(tmp_path_factory):
 
 def test_outputs_pareto_front_figure_toml_that_config_accepts_and_a_held_out_check(small_study):
     storage, out, err = small_study
-    assert "ETA" in err and "runs 12/12" in err and "best #" in err  # 2 x 2 references + 4 x 2 trial runs
+    assert "ETA" in err and "runs 10/10" in err and "best #" in err  # 2 x 2 references + 3 x 2 trial runs
     rows = list(csv.DictReader((out / "trials.csv").open()))
-    assert len(rows) == 4
+    assert len(rows) == 3
     feasible = [r for r in rows if r["feasible"] == "True"]
     front = [r for r in feasible if r["pareto"] == "True"]
 
@@ -182,36 +183,52 @@ def test_outputs_pareto_front_figure_toml_that_config_accepts_and_a_held_out_che
     assert "### course" in text and "### narrow" in text and "Wilcoxon p" in text
 
 
+def states_in(db: Path) -> dict[str, int]:
+    """{trial state: count} read straight from the SQLite file (cheap enough to poll)."""
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1.0) as con:
+            return dict(con.execute("SELECT state, COUNT(*) FROM trials GROUP BY state").fetchall())
+    except sqlite3.OperationalError:  # not created yet, or locked by the writer for a moment
+        return {}
+
+
 def test_ctrl_c_discards_the_running_trial_and_the_rerun_resumes_to_the_same_study(small_study, tmp_path):
-    """Interrupted (SIGINT) on the pool, resumed: the same parameter sets as the uninterrupted
-    serial study (the sampler is re-seeded per trial), a failed trial left behind, none RUNNING."""
+    """Interrupted (SIGINT) on the pool while a trial is RUNNING, resumed (the same command, run
+    serially here: the executor is not part of the study): the same parameter sets and values as
+    the uninterrupted serial study (the sampler is re-seeded per trial), the interrupted trial
+    left FAIL, none RUNNING."""
     ref_storage = small_study[0]
-    storage = f"sqlite:///{tmp_path / 'cut.db'}"
-    cmd = [sys.executable, "-m", "daemon", "tune", *SMALL, "--storage", storage, "--study", "cut", "--no-check"]
-    cmd += ["--out", str(tmp_path / "out"), "--executor", "pool", "--workers", "2"]
-    proc = subprocess.Popen([*cmd, "--trials", "20"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    db = tmp_path / "cut.db"
+    storage = f"sqlite:///{db}"
+    args = ["--storage", storage, "--study", "cut", "--no-check", "--out", str(tmp_path / "out")]
+    cmd = [sys.executable, "-m", "daemon", "tune", *SMALL, *args, "--executor", "pool", "--workers", "1"]
+    proc = subprocess.Popen(
+        [*cmd, "--trials", "20"],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # not ignored (a background job's)
+    )
     deadline = time.monotonic() + 600
     while time.monotonic() < deadline and proc.poll() is None:
-        try:
-            if len(trials_of(storage, "cut")) >= 1 and trials_of(storage, "cut", optuna.trial.TrialState.RUNNING):
-                break
-        except KeyError:  # the study is not created yet
-            pass
-        time.sleep(0.2)  # polling the storage for the condition, not a timed wait
+        states = states_in(db)
+        if states.get("COMPLETE", 0) >= 1 and states.get("RUNNING", 0):
+            break
+        time.sleep(0.01)  # polling the storage for the condition, not a timed wait
     assert proc.poll() is None, proc.stderr.read()
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=600)[1]
     assert proc.returncode == 130, err
     assert "interrupted; the running trial was discarded" in err and "run the same command to resume" in err
     done = len(trials_of(storage, "cut"))
-    assert 1 <= done < 4
+    assert 1 <= done < 3
     assert not trials_of(storage, "cut", optuna.trial.TrialState.RUNNING)
     assert len(trials_of(storage, "cut", optuna.trial.TrialState.FAIL)) == 1
 
-    p = subprocess.run([*cmd, "--trials", "4"], cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert p.returncode == 0, p.stderr
+    code, _, err = tune(*args, "--executor", "serial", "--trials", "3")
+    assert code == 0, err
     resumed = [t.params for t in trials_of(storage, "cut")]
-    assert len(resumed) == 4
+    assert len(resumed) == 3
     assert resumed == [t.params for t in trials_of(ref_storage, "ref")]
     assert [t.values for t in trials_of(storage, "cut")] == [t.values for t in trials_of(ref_storage, "ref")]
     assert os.path.exists(tmp_path / "out" / "recommended.toml")

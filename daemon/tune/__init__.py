@@ -79,8 +79,9 @@ def cmd_tune(args, cfg) -> int:
             refs = optimise(study, setup, args.trials, ex)
             written = write_outputs(study, setup, refs, out, args, ex)
     except KeyboardInterrupt:
-        from daemon.tune.study import complete_trials
+        from daemon.tune.study import complete_trials, fail_running
 
+        fail_running(study)
         print(
             f"\nttc-assist tune: interrupted; the running trial was discarded, {len(complete_trials(study))} "
             f"complete trials are in {args.storage} (study {args.study}); run the same command to resume",

@@ -158,9 +158,16 @@ def open_study(storage: str, name: str, setup: Setup):
             + "; ".join(f"{k}: stored {stored.get(k)!r}, now {now.get(k)!r}" for k in diff)
             + "); use another --study or the same options"
         )
+    fail_running(study)
+    return study
+
+
+def fail_running(study) -> None:
+    """Mark the trials left RUNNING as FAIL (one tuner per study): at start, and after Ctrl-C
+    wherever it landed (inside ``study.ask`` too)."""
+    optuna = _optuna()
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         study.tell(t.number, state=optuna.trial.TrialState.FAIL)
-    return study
 
 
 def complete_trials(study) -> list:
