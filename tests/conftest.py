@@ -7,7 +7,7 @@ from system import System, wait_for
 # Modules whose tests share one expensive module-scoped fixture (a system of node processes,
 # a Dask cluster, a benchmark run): all their tests go to one worker, which builds it once.
 SHARED_FIXTURE_MODULES = (
-    "test_tune.py",  # a study of 4 trials (~100 CPU-s: built on both workers before it was grouped)
+    "test_tune.py",  # a study of 3 trials (~5 CPU-s; built on both workers before it was grouped)
     "test_hostile.py",  # three node processes under attack
     "test_system_cli.py",  # three node processes
     "test_runtime_zenoh.py",  # three node processes, driving

@@ -37,9 +37,7 @@ def dask_executor():
         yield ex
 
 
-def test_one_experiment_gives_the_same_csv_serially_on_the_pool_and_on_a_dask_local_cluster(
-    dask_executor, tmp_path
-):
+def test_one_experiment_gives_the_same_csv_serially_on_the_pool_and_on_a_dask_local_cluster(dask_executor, tmp_path):
     """The real simulation (2 subjects x 2 methods, 2 s runs) through each executor, written by
     the experiment's CSV writer; the Dask runs go to the module's LocalCluster."""
     from daemon.report.metrics import run_metrics
