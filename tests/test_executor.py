@@ -23,7 +23,7 @@ def busy(n: int) -> tuple[int, int]:
 
 
 def csv_without_wall_time(path: Path) -> str:
-    rows = list(csv.reader(path.open()))
+    rows = list(csv.reader(path.read_text().splitlines()))
     keep = [i for i, name in enumerate(rows[0]) if name != "wall_s"]
     return "\n".join(",".join(r[i] for i in keep) for r in rows)
 

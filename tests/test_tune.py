@@ -152,7 +152,7 @@ def small_study(tmp_path_factory):
 def test_outputs_pareto_front_figure_toml_that_config_accepts_and_a_held_out_check(small_study):
     storage, out, err = small_study
     assert "ETA" in err and "runs 10/10" in err and "best #" in err  # 2 x 2 references + 3 x 2 trial runs
-    rows = list(csv.DictReader((out / "trials.csv").open()))
+    rows = list(csv.DictReader((out / "trials.csv").read_text().splitlines()))
     assert len(rows) == 3
     feasible = [r for r in rows if r["feasible"] == "True"]
     front = [r for r in feasible if r["pareto"] == "True"]
@@ -172,7 +172,7 @@ def test_outputs_pareto_front_figure_toml_that_config_accepts_and_a_held_out_che
     rec = next(r for r in rows if f"trial {r['trial']} **recommended**" in md)
     for d in space.SEARCH:
         assert getattr(cfg.proposed, d.name) == pytest.approx(float(rec[d.key]), rel=1e-12)
-    held = list(csv.DictReader((out / "heldout.csv").open()))
+    held = list(csv.DictReader((out / "heldout.csv").read_text().splitlines()))
     assert {(r["check_world"], r["method"]) for r in held} == {
         (w, m) for w in ("course", "narrow") for m in ("tuned", "default")
     }
