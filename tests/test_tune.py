@@ -19,7 +19,7 @@ from daemon import cli, config
 from daemon.params import ParamError
 from daemon.tune import objectives as obj
 from daemon.tune import space
-from daemon.tune.study import Setup, SetupError, open_study
+from daemon.tune.study import InterruptGuard, Setup, SetupError, open_study
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ["--population", "2", "--time-limit", "2", "--check-population", "2"]  # 2 s runs still differ
@@ -181,6 +181,23 @@ def test_outputs_pareto_front_figure_toml_that_config_accepts_and_a_held_out_che
     assert {float(r["T_th"]) for r in held if r["method"] == "tuned"} == {float(rec["proposed.T_th"])}
     text = (out / "heldout.md").read_text()
     assert "### course" in text and "### narrow" in text and "Wilcoxon p" in text
+
+
+def test_ctrl_c_outside_the_runs_is_held_until_the_next_runs_start():
+    """A SIGINT that lands in a storage write must not break it: held, then raised at the runs."""
+    guard, before, held = InterruptGuard(), signal.getsignal(signal.SIGINT), []
+    with pytest.raises(KeyboardInterrupt):
+        with guard.installed():
+            os.kill(os.getpid(), signal.SIGINT)  # between runs: held (no exception here)
+            held.append(guard.pending)
+            with guard.runs():  # the next trial's runs: raised before any starts
+                pytest.fail("the runs started after a held Ctrl-C")
+    assert held == [True]
+    assert signal.getsignal(signal.SIGINT) is before  # the handler restored
+    with pytest.raises(KeyboardInterrupt):  # inside the runs: at once
+        with InterruptGuard().installed() as g, g.runs():
+            os.kill(os.getpid(), signal.SIGINT)
+            pytest.fail("a Ctrl-C inside the runs was held")  # not reached: raised at the kill
 
 
 def states_in(db: Path) -> dict[str, int]:

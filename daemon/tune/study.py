@@ -20,8 +20,11 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 
 from daemon.tune import objectives as obj
@@ -96,11 +99,49 @@ class Progress:
         print(file=self.out, flush=True)
 
 
-def run_rows(executor, job_list: list, progress: Progress) -> list[dict]:
+class InterruptGuard:
+    """While installed, Ctrl-C (SIGINT) raises KeyboardInterrupt only inside :meth:`runs` (the
+    executor's runs); one that lands elsewhere, in a storage write that Optuna/SQLAlchemy would
+    turn into a storage error, is held until the next :meth:`runs` or the end of :meth:`installed`."""
+
+    def __init__(self):
+        self.pending, self.live = False, False
+
+    def _on_sigint(self, signum, frame) -> None:
+        if self.live:
+            raise KeyboardInterrupt
+        self.pending = True
+
+    @contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():  # signals: main thread only
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self._on_sigint)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        if self.pending:
+            raise KeyboardInterrupt
+
+    @contextmanager
+    def runs(self):
+        if self.pending:
+            raise KeyboardInterrupt
+        self.live = True
+        try:
+            yield
+        finally:
+            self.live = False
+
+
+def run_rows(executor, job_list: list, progress: Progress, guard: InterruptGuard | None = None) -> list[dict]:
     rows = []
-    for row in executor.map(run_row, job_list):
-        rows.append(row)
-        progress.run_done()
+    with guard.runs() if guard else nullcontext():
+        for row in executor.map(run_row, job_list):
+            rows.append(row)
+            progress.run_done()
     return rows
 
 
@@ -175,14 +216,14 @@ def complete_trials(study) -> list:
     return study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
 
 
-def baselines(study, setup: Setup, subjects: list[str], executor, progress: Progress) -> dict:
+def baselines(study, setup: Setup, subjects: list[str], executor, progress: Progress, guard=None) -> dict:
     """{"none": scores, "defaults": scores}: run once per study, then read from its attributes."""
     if "baseline" in study.user_attrs:
         return study.user_attrs["baseline"]
     progress.trial_text = "(references: no assist, defaults)"
     n = len(subjects)
     both = jobs(setup, subjects, "none", {}) + jobs(setup, subjects, "proposed", space.defaults())
-    rows = run_rows(executor, both, progress)  # one batch: the workers never wait for a half
+    rows = run_rows(executor, both, progress, guard)  # one batch: the workers never wait for a half
     refs = {"none": obj.score(rows[:n], setup.penalty_s), "defaults": obj.score(rows[n:], setup.penalty_s)}
     study.set_user_attr("baseline", refs)
     return refs
@@ -233,8 +274,8 @@ def optimise(study, setup: Setup, trials: int, executor, out=None) -> dict:
     todo = max(trials - len(complete_trials(study)), 0)
     refs_runs = 0 if "baseline" in study.user_attrs else 2 * len(subjects)
     progress = Progress(refs_runs + todo * len(subjects), out)
-    try:
-        refs = baselines(study, setup, subjects, executor, progress)
+    with InterruptGuard().installed() as guard, _finishing(progress):
+        refs = baselines(study, setup, subjects, executor, progress, guard)
         progress.best = best_text(study, refs) if complete_trials(study) else ""
         while (n := len(complete_trials(study))) < trials:
             study.sampler = make_sampler(setup.sampler, setup.seed + n)
@@ -243,7 +284,7 @@ def optimise(study, setup: Setup, trials: int, executor, out=None) -> dict:
             try:
                 params = space.suggest(trial)
                 scores = obj.score(
-                    run_rows(executor, jobs(setup, subjects, "proposed", params), progress), setup.penalty_s
+                    run_rows(executor, jobs(setup, subjects, "proposed", params), progress, guard), setup.penalty_s
                 )
                 trial.set_user_attr("scores", scores)
                 trial.set_constraint(CONSTRAINT, obj.constraint(scores, refs["none"]))
@@ -252,6 +293,12 @@ def optimise(study, setup: Setup, trials: int, executor, out=None) -> dict:
                 study.tell(trial, state=optuna.trial.TrialState.FAIL)
                 raise
             progress.best = best_text(study, refs)
+    return refs
+
+
+@contextmanager
+def _finishing(progress: Progress):
+    try:
+        yield
     finally:
         progress.finish()
-    return refs
