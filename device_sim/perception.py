@@ -100,6 +100,10 @@ class Camera:
         Time between frames, s (> 0).
     rng : numpy.random.Generator
         The subject's random stream (the judgement errors).
+    ray_caster : callable, optional
+        ``(origin, directions, segments, circles) -> (K,) ranges``: :func:`robot_sim.lrf.ray_ranges`
+        (default) or its compiled twin :func:`robot_sim.lrf_numba.ray_ranges` (bit-identical), as
+        :func:`robot_sim.lrf.caster` picks it.
     """
 
     def __init__(
@@ -114,6 +118,7 @@ class Camera:
         mount_x: float,
         frame_period_s: float,
         rng: np.random.Generator,
+        ray_caster=ray_ranges,
     ):
         if not (
             0.0 < fov_deg < 360.0
@@ -136,6 +141,7 @@ class Camera:
         self.mount_x = float(mount_x)
         self.frame_ns = int(round(frame_period_s * 1e9))
         self.rng = rng
+        self.ray_caster = ray_caster
         self._rho = math.exp(-frame_period_s / SCALE_TAU_S)
         self._z_scale = float(rng.standard_normal())  # the common error, stationary from the start
         self._last_ns: int | None = None
@@ -158,7 +164,7 @@ class Camera:
         """
         x, y, th = pose
         origin = (x + self.mount_x * math.cos(th), y + self.mount_x * math.sin(th))
-        d = ray_ranges(origin, th + self.angles, world.segments, world.circles)
+        d = self.ray_caster(origin, th + self.angles, world.segments, world.circles)
         return np.where(d <= self.view_range, d, np.inf)
 
     def judge(self, d: np.ndarray) -> np.ndarray:

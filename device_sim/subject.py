@@ -35,6 +35,8 @@ import math
 
 import numpy as np
 
+from robot_sim.lrf import ray_ranges
+
 from .hand import ForceResponse
 from .operator import CourseTracker
 from .params import OperatorParams
@@ -162,9 +164,21 @@ class SimulatedOperator:
         The robot's half-width, m: what the subject judges passages against.
     length : float
         The robot's length, m (the camera sits at its front).
+    ray_caster : callable, optional
+        The camera's ray caster (:class:`device_sim.perception.Camera`); default the readable
+        :func:`robot_sim.lrf.ray_ranges`.
     """
 
-    def __init__(self, world, params: OperatorParams, *, omega_max: float, half_width: float, length: float):
+    def __init__(
+        self,
+        world,
+        params: OperatorParams,
+        *,
+        omega_max: float,
+        half_width: float,
+        length: float,
+        ray_caster=ray_ranges,
+    ):
         p = params
         self.world, self.params = world, p
         self.omega_max, self.half_width = float(omega_max), float(half_width)
@@ -179,6 +193,7 @@ class SimulatedOperator:
             mount_x=0.5 * length,
             frame_period_s=FRAME_PERIOD_S,
             rng=np.random.default_rng([p.seed, SEED_STREAM]),
+            ray_caster=ray_caster,
         )
         self.place = DelayedPlace(p.video_latency)
         self.course_rng = np.random.default_rng([p.seed, SEED_STREAM + 1])

@@ -92,3 +92,20 @@ def test_nothing_in_range_stays_unseen_and_the_corridor_query():
     view = View(0, cam.angles, camera().exact(box, (0.0, 0.0, 0.0)))
     assert view.free_along(0.0, 0.2) == pytest.approx(2.0)
     assert math.isinf(view.free_along(math.radians(20), 0.2))  # aiming 20 degrees left clears it
+
+
+def test_the_compiled_caster_sees_what_the_readable_one_sees():
+    """The camera casts with the caster the [lrf] compiled switch picks (daemon/nodes/device.py):
+    its twin must give the same distances bit for bit, seeded random scenes and poses."""
+    from robot_sim import lrf_numba
+
+    if not lrf_numba.available():
+        pytest.fail("numba is a test dependency: robot_sim.lrf_numba must compile")
+    rng = np.random.default_rng(7)
+    readable, compiled = camera(), camera(ray_caster=lrf_numba.ray_ranges)
+    for _ in range(20):
+        segs = rng.uniform(-4.0, 4.0, (8, 4))
+        circles = np.column_stack([rng.uniform(-4.0, 4.0, (5, 2)), rng.uniform(0.1, 0.5, 5)])
+        world = World.from_arrays(segs, circles)
+        pose = (*rng.uniform(-1.0, 1.0, 2), rng.uniform(-math.pi, math.pi))
+        assert np.array_equal(readable.exact(world, pose), compiled.exact(world, pose))

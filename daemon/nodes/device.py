@@ -23,6 +23,7 @@ from daemon.runtime.simstate import count, finite
 from device_sim.device import HapticDevice
 from device_sim.operator import handle_targets
 from device_sim.subject import SimulatedOperator
+from robot_sim.lrf import caster as lrf_caster
 from robot_sim.world import load_world
 
 PUBLISH_PERIOD_S = 0.01  # cmd_vel and state at 100 Hz (DESIGN §2)
@@ -55,6 +56,7 @@ class DeviceNode(Node):
             omega_max=c.robot.Omega_max,
             half_width=c.robot.D,
             length=c.robot.length,
+            ray_caster=lrf_caster(c.lrf),  # the camera casts as the robot's LRF does (same switch)
         )
         self.follower = self.operator.follower
         self.x_des = (0.0, 0.0)
