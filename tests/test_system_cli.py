@@ -85,6 +85,9 @@ def test_a_valid_set_is_answered_by_every_owner_and_read_back(sut):
     assert sut.cli("set", "timeouts.scan", "0.25").returncode == 0
 
 
+FLOOD_MIN_QUERIES = 1000  # ~500/s for 3 s when the test process gets its share of the CPU
+
+
 def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keeps_flowing(sut):
     """~500 status queries a second for 3 s: each node answers at most QUERIES_PER_SERVICE per
     service tick (the rest are refused and counted); the device's 1 kHz rate is not halved
@@ -107,7 +110,7 @@ def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keep
     )
     sess = sut.bus.session
     sent = 0
-    while ref.poll() is None:
+    while ref.poll() is None or sent < FLOOD_MIN_QUERIES:  # a starved test process floods longer, not less
         for _ in range(5):
             sess.get(sut.key("*/status"), lambda reply: None, timeout=1.0)
             sent += 1
@@ -118,7 +121,7 @@ def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keep
     while (item := cmds.try_recv()) is not None:
         stamps.append(CmdVel.from_bytes(item[1]).t)
     gaps = [(b - a) * 1e-9 for a, b in zip(stamps, stamps[1:])]
-    assert sent > 1000 and len(stamps) > 100
+    assert len(stamps) > 100
     assert max(gaps) < sut.config.timeouts.cmd_vel, f"device/cmd_vel gap {max(gaps):.3f} s in its own stamps"
     robot0, robot1 = (s["nodes"]["robot"]["status"] for s in (s0, s1))
     assert robot1["cmd_timeouts"] == robot0["cmd_timeouts"], "the robot's commands went stale during the flood"
