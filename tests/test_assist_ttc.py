@@ -109,10 +109,8 @@ def test_bad_points_shape_is_rejected():
 
 def test_compiled_kernel_matches_the_readable_one_on_random_scenes():
     """Tolerance rtol 1e-12: the two evaluate the same operations, in the same order per pair."""
-    pytest.importorskip(
-        "numba",
-        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
-    )
+    import numba  # noqa: F401  (a test dependency: without it this test errors, it does not skip)
+
     rng = np.random.default_rng(2020)
     for _ in range(200):
         pts = rng.uniform(-4, 4, size=(rng.integers(0, 300), 2))

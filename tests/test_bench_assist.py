@@ -80,10 +80,8 @@ def run_pair(reference, other, sequences):
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_the_compiled_step_agrees_with_the_readable_one(variant, drives):
-    pytest.importorskip(
-        "numba",
-        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
-    )
+    import numba  # noqa: F401  (a test dependency: without it this test errors, it does not skip)
+
     results = run_pair(
         ProposedAssist(**law_kwargs(variant, compiled=False)),
         ProposedAssist(**law_kwargs(variant, compiled=True)),
@@ -156,10 +154,8 @@ def test_the_interleaved_run_detects_a_perturbed_implementation(drives):
 
 def test_run_reports_a_disagreement_prominently(monkeypatch):
     """A compiled kernel that is off by 1e-7 (relative) in every TTC is reported first."""
-    pytest.importorskip(
-        "numba",
-        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
-    )
+    import numba  # noqa: F401  (a test dependency: without it this test errors, it does not skip)
+
     real = ttc_numba.arcs_time_to_collision
     monkeypatch.setattr(ttc_numba, "arcs_time_to_collision", lambda *a, **k: real(*a, **k) * (1 + 1e-7))
     section = bench.run(quick=True)
@@ -181,10 +177,8 @@ EXPECTED_FIGURES = [
 
 
 def test_run_quick_has_the_expected_figures_with_finite_values():
-    pytest.importorskip(
-        "numba",
-        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
-    )
+    import numba  # noqa: F401  (a test dependency: without it this test errors, it does not skip)
+
     lines = []
     section = bench.run(quick=True, echo=lines.append)
     assert section.name == "assist step"

@@ -16,7 +16,7 @@ import pytest
 
 from device_sim import DeviceParams, HapticDevice, OperatorParams
 
-pytest.importorskip("numba")  # a test dependency: absent only where the kernel cannot run at all
+import numba  # noqa: E402, F401  (a test dependency: without it this module errors, it does not skip)
 
 
 def _device(compiled: bool, **kw) -> HapticDevice:

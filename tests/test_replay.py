@@ -45,10 +45,8 @@ def test_a_scan_of_only_max_range_readings_gives_no_force(scans):
 
 
 def test_compiled_ttc_equals_the_readable_one_on_every_scan(scans):
-    pytest.importorskip(
-        "numba",
-        reason="numba is in the test extras (pip install -e '.[test]'); the compiled kernel cannot be checked without it",
-    )
+    import numba  # noqa: F401  (a test dependency: without it this test errors, it does not skip)
+
     max_range = replay.log_max_range(scans)
     vel = replay.pose_velocities(scans)
     p = CFG.proposed
