@@ -1,4 +1,4 @@
-"""``ttc-assist moving-experiment``: does predicting moving obstacles help? (issue 16)
+"""``ttc-assist moving-experiment``: does predicting moving obstacles help? (docs/moving.md)
 
 Four arms on a course with movers (default ``crossing``), each the main experiment's run
 (:func:`daemon.experiment.simulate`: the same node code in virtual time, one lap per subject,

@@ -1,4 +1,4 @@
-"""The tracker against the simulator's ground truth (issue 16; tables in docs/moving.md).
+"""The tracker against the simulator's ground truth (tables in docs/moving.md).
 
 A robot drives a constant (v, omega) through a world with movers (:mod:`robot_sim.movers`);
 every scan is cast by the LRF emulation (:func:`robot_sim.lrf.cast`, with its range noise) from

@@ -1,4 +1,4 @@
-"""Issue 17: pluggable executors (in-process, process pool, Dask) give identical results in order."""
+"""Pluggable executors (in-process, process pool, Dask) give identical results in order."""
 
 import csv
 import io

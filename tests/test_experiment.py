@@ -1,4 +1,4 @@
-"""Issue 4: virtual-time runs of simulated subjects, metrics, the experiment command."""
+"""Virtual-time runs of simulated subjects, metrics, the experiment command."""
 
 import math
 import subprocess

@@ -1,4 +1,4 @@
-"""Issue 5: injected latency and loss, cut links, killed and reappearing nodes — over real processes."""
+"""Injected latency and loss, cut links, killed and reappearing nodes — over real processes."""
 
 import math
 import os
@@ -92,7 +92,7 @@ def test_under_up_every_killed_node_is_restarted_at_once_and_healthy_again_ten_t
     """The supervisor restarts a node killed after a healthy spell with its first back-off
     (0.1 s), never an escalated one, and nothing else is restarted.  How long the new process
     then takes to become ready depends on the machine, so it is not asserted (python start-up,
-    imports, the Zenoh session: 3.15 s once on the loaded 2-core VM, issue 12)."""
+    imports, the Zenoh session: 3.15 s once on the loaded 2-core VM)."""
     sut = make_system()
     up = sut.up()
     out = sut.outputs[up.pid]

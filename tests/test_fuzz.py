@@ -1,4 +1,4 @@
-"""Issue 5 bad input: property-based fuzzing of every subscribed key and every queryable.
+"""Bad input: property-based fuzzing of every subscribed key and every queryable.
 
 Each node runs in-process on the in-memory bus (the same Latest/QueryInbox mailboxes and node
 code as over Zenoh) with a manual clock; every generated payload is delivered, the node ticks,

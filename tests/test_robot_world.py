@@ -42,7 +42,7 @@ def test_route_starts_at_start_pose_and_does_not_collide(course):
 
 def test_course_has_a_centreline_not_a_route():
     """The route is the course's centreline (robot_sim.course): it runs past the obstacles'
-    edges, nobody drives it (issue 15: no hand-written route through the obstacles)."""
+    edges, nobody drives it (no hand-written route through the obstacles)."""
     from robot_sim.course import load_course
 
     assert np.array_equal(load_course("course").centreline, course_route())

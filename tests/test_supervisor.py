@@ -23,7 +23,7 @@ def slow_start_env(tmp_path, seconds: float) -> dict:
 
 def test_a_node_slow_to_become_ready_is_not_killed_by_its_watchdog(make_system, tmp_path):
     # 3 s between spawn and READY=1, longer than the 2 s watchdog: a timer started at spawn
-    # kills every node the moment it says READY=1 (the restart storm of issue 12, item 9)
+    # kills every node the moment it says READY=1 (a restart storm: the back-off must hold)
     sut = make_system()
     up = sut.start("up", env=slow_start_env(tmp_path, 3.0))
     out = sut.outputs[up.pid]

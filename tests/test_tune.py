@@ -1,4 +1,4 @@
-"""Issue 17: `ttc-assist tune` — declared bounds, objectives, resumable seeded study, outputs."""
+"""`ttc-assist tune` — declared bounds, objectives, resumable seeded study, outputs."""
 
 import csv
 import io

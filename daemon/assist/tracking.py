@@ -1,4 +1,4 @@
-"""Tracking moving obstacles from the scan alone (issue 16; beyond the paper, docs/moving.md).
+"""Tracking moving obstacles from the scan alone (beyond the paper; docs/moving.md).
 
 Frame: the robot frame Sigma_LC of the *current* scan (x forward, y left).  A track's state is
 (x, y, vx, vy): the obstacle's centre in the current robot frame, m, and its velocity over the

@@ -1,4 +1,4 @@
-"""Time to collision with tracked moving obstacles (issue 16; beyond the paper, docs/moving.md).
+"""Time to collision with tracked moving obstacles (beyond the paper; docs/moving.md).
 
 Frame and motions as :mod:`daemon.assist.ttc`: the robot frame, motions (v, omega_i) along
 circular arcs.  The paper's TTC (eq. 14-21) is, per obstacle point p, the time

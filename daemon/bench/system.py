@@ -42,7 +42,7 @@ READY_TIMEOUT_S = 60.0  # generous: a shared 2-core VM stalls now and then
 WARMUP_TICKS = 2000  # device ticks after start-up before measuring (start-up transient out)
 E2E_SAMPLES = 256  # = the device's SampleWindow size: a full window of forces after a change
 INJECTED_MS = 50.0
-LOOP_P99_GOAL = 1.5  # x the reference loop's p99 (issue 6)
+LOOP_P99_GOAL = 1.5  # x the reference loop's p99 (same machine, same moment)
 LOOP_CPU_GOAL_PCT = 15.0  # % of one core
 E2E_SHIFT_TOLERANCE_MS = 5.0  # the assist polls at 200 Hz and the device ticks at 1 kHz: <= 6 ms of quantisation
 CLK_TCK = os.sysconf("SC_CLK_TCK")

@@ -69,7 +69,7 @@ MESSAGES = (
     "liveliness_query",
 )
 
-# what each node publishes and subscribes to (suffixes under the namespace; DESIGN §2)
+# what each node publishes and subscribes to (suffixes under the namespace; the key table in README "The running system")
 PUTS = {
     "device": ("device/cmd_vel", "device/state"),
     "robot": ("robot/odom", "robot/scan", "robot/event", "robot/movers"),

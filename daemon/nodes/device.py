@@ -26,7 +26,7 @@ from device_sim.subject import SimulatedOperator
 from robot_sim.lrf import caster as lrf_caster
 from robot_sim.world import load_world
 
-PUBLISH_PERIOD_S = 0.01  # cmd_vel and state at 100 Hz (DESIGN §2)
+PUBLISH_PERIOD_S = 0.01  # cmd_vel and state at 100 Hz: 10x the 25 ms scan, so the assist never waits on the device
 OPERATOR_PERIOD_S = 0.01  # the simulated operator looks at the display at 100 Hz
 SCALE_SNAP = 0.999  # a force scale this close to 1 is 1 (the first-order ramp never gets there)
 
