@@ -270,6 +270,24 @@ def _scene(t: int, frame_id: str, entity_id: str, **primitives) -> bytes:
     return fm.SceneUpdate(entities=[ent]).encode()
 
 
+def _velocity_arrow(x, y, z, vx, vy, head: float, color) -> list:
+    """An arrow from (x, y, z) along (vx, vy), as long as 1 s of travel (head ``head`` m long,
+    shaft 0.3 and head 0.9 of it wide), or none below 1 mm/s (no direction to draw)."""
+    speed = math.hypot(vx, vy)
+    if speed <= 1e-3:
+        return []
+    return [
+        fm.ArrowPrimitive(
+            pose=_pose(x, y, z, math.atan2(vy, vx)),
+            shaft_length=max(speed - head, 0.01),
+            shaft_diameter=0.3 * head,
+            head_length=head,
+            head_diameter=0.9 * head,
+            color=color,
+        )
+    ]
+
+
 def tracks_scene(flat, t: int, horizon_s: float = 3.0) -> bytes:
     """The assist's tracks (:attr:`daemon.messages.AssistDebug.tracks`) in base_link: a disc of
     each track's radius (orange if predicted as a mover, grey if not), its velocity arrow (1 s of
@@ -281,18 +299,7 @@ def tracks_scene(flat, t: int, horizon_s: float = 3.0) -> bytes:
         cylinders.append(
             fm.CylinderPrimitive(pose=_pose(x, y, 0.03), size=d, bottom_scale=1.0, top_scale=1.0, color=col)
         )
-        speed = math.hypot(vx, vy)
-        if speed > 1e-3:
-            arrows.append(
-                fm.ArrowPrimitive(
-                    pose=_pose(x, y, 0.08, math.atan2(vy, vx)),
-                    shaft_length=max(speed - 0.08, 0.01),
-                    shaft_diameter=0.025,
-                    head_length=0.08,
-                    head_diameter=0.07,
-                    color=col,
-                )
-            )
+        arrows.extend(_velocity_arrow(x, y, 0.08, vx, vy, 0.08, col))
         if mover:
             end = _pt(x + vx * horizon_s, y + vy * horizon_s, 0.06)
             lines.append(
@@ -671,18 +678,7 @@ class Converter:
                 cylinders.append(
                     fm.CylinderPrimitive(pose=_pose(x, y, 0.85), size=size, bottom_scale=1.0, top_scale=1.0, color=col)
                 )
-            speed = math.hypot(vx, vy)
-            if speed > 1e-6:
-                arrows.append(
-                    fm.ArrowPrimitive(
-                        pose=_pose(x, y, 0.05, math.atan2(vy, vx)),
-                        shaft_length=max(speed - 0.1, 0.01),
-                        shaft_diameter=0.03,
-                        head_length=0.1,
-                        head_diameter=0.09,
-                        color=_color(1.0, 0.85, 0.0, 1.0),
-                    )
-                )
+            arrows.extend(_velocity_arrow(x, y, 0.05, vx, vy, 0.1, _color(1.0, 0.85, 0.0, 1.0)))
             label = mv.name if mv is not None else f"mover {i}"
             texts.append(
                 fm.TextPrimitive(
@@ -691,7 +687,7 @@ class Converter:
                     font_size=12.0,
                     scale_invariant=True,
                     color=col,
-                    text=f"{label} {speed:.1f} m/s",
+                    text=f"{label} {math.hypot(vx, vy):.1f} m/s",
                 )
             )
         return _scene(t, WORLD_FRAME, "movers", cubes=cubes, cylinders=cylinders, arrows=arrows, texts=texts)
