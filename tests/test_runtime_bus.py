@@ -8,16 +8,12 @@ import threading
 
 import pytest
 
+from daemon.config_zenoh import DEFAULT_MESH_PORTS, ZenohSettings, loopback_endpoints, mesh_config, mesh_ports
 from daemon.runtime.bus import (
-    DEFAULT_MESH_PORTS,
     BusError,
     InMemoryBus,
     InMemoryNetwork,
-    ZenohSettings,
-    mesh_ports,
     keyexpr_intersects,
-    loopback_endpoints,
-    mesh_config,
 )
 from daemon.config_zenoh import settings_from as _params_from
 from daemon.runtime.clock import ManualClock

@@ -15,7 +15,8 @@ import pytest
 
 import zenoh  # a required dependency: a missing zenoh must fail, not skip
 
-from daemon.runtime.bus import BusError, ZenohBus, mesh_config, mesh_ports  # noqa: E402
+from daemon.config_zenoh import mesh_config, mesh_ports  # noqa: E402
+from daemon.runtime.bus import BusError, ZenohBus  # noqa: E402
 
 DEADLINE_S = 15.0
 

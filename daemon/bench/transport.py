@@ -108,7 +108,7 @@ def payload_sizes() -> dict[str, int]:
 # ================================================================== transports (child side)
 def _zenoh_settings(listen: int, connect: int):
     """The bus's session settings for one end of a pair (as ``host.zenoh_settings`` builds them)."""
-    from daemon.runtime.bus import ZenohSettings, loopback_endpoints
+    from daemon.config_zenoh import ZenohSettings, loopback_endpoints
 
     return ZenohSettings(mode="peer", listen=loopback_endpoints(listen), connect=loopback_endpoints(connect))
 

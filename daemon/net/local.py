@@ -22,7 +22,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from daemon.runtime.bus import mesh_config, mesh_ports
+from daemon.config_zenoh import mesh_config, mesh_ports
 
 __all__ = ["socket_dir", "local_mesh", "unix_endpoint", "unix_endpoint_held"]
 

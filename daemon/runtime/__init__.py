@@ -1,36 +1,6 @@
-"""Runtime primitives shared by the three nodes: clocks, the fixed-rate loop, sd_notify, the bus
-and the systemd units.  Importing this package does not import zenoh (only constructing a
-:class:`~daemon.runtime.bus.ZenohBus` does)."""
-
-from .bus import (
-    Bus,
-    BusError,
-    InMemoryBus,
-    InMemoryNetwork,
-    ZenohBus,
-    ZenohSettings,
-    loopback_endpoints,
-    mesh_config,
-    mesh_ports,
-)
-from .clock import Clock, ManualClock, RealClock
-from .loop import LoopRunner
-from .sdnotify import Notifier, WatchdogPetter
-
-__all__ = [
-    "Bus",
-    "BusError",
-    "InMemoryBus",
-    "InMemoryNetwork",
-    "ZenohBus",
-    "ZenohSettings",
-    "loopback_endpoints",
-    "mesh_config",
-    "mesh_ports",
-    "Clock",
-    "ManualClock",
-    "RealClock",
-    "LoopRunner",
-    "Notifier",
-    "WatchdogPetter",
-]
+"""Runtime primitives shared by the three nodes, one module each: the bus (:mod:`.bus`), clocks
+(:mod:`.clock`), the fixed-rate loop and its scheduler (:mod:`.loop`, :mod:`.scheduler`),
+sd_notify (:mod:`.sdnotify`), delay lines and link shaping (:mod:`.delayline`, :mod:`.shaping`),
+child processes (:mod:`.proc`), the node host (:mod:`.host`), shared simulation state
+(:mod:`.simstate`) and the systemd units (:mod:`.units`).  Import the module you need; none of
+them imports zenoh on import (only constructing a :class:`~daemon.runtime.bus.ZenohBus` does)."""

@@ -22,15 +22,6 @@ use) and :mod:`.memory` (:class:`InMemoryBus`, one process, for unit tests and v
 The ``[zenoh]`` config section and the endpoint scheme live in :mod:`daemon.config_zenoh`.
 """
 
-from daemon.config_zenoh import (
-    DEFAULT_MESH_PORTS,
-    MESH_NODES,
-    ZenohSettings,
-    loopback_endpoints,
-    mesh_config,
-    mesh_ports,
-)
-
 from .mailbox import Inbox, Latest, QueryInbox
 from .memory import InMemoryBus, InMemoryNetwork, PendingQuery
 from .protocol import Bus, BusError, Publisher, Query, Replies, Token, has_wildcard
@@ -46,16 +37,10 @@ __all__ = [
     "QueryInbox",
     "Token",
     "Replies",
-    "ZenohSettings",
     "ZenohBus",
     "InMemoryBus",
     "InMemoryNetwork",
     "PendingQuery",
-    "loopback_endpoints",
-    "mesh_config",
-    "mesh_ports",
-    "MESH_NODES",
-    "DEFAULT_MESH_PORTS",
     "keyexpr_intersects",
     "has_wildcard",
 ]
