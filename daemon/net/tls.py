@@ -41,6 +41,11 @@ def _openssl(*args: str, cwd: Path) -> None:
         raise PkiError(f"openssl {args[0]} failed: {proc.stderr.strip()[-400:]}")
 
 
+def _new_key(name: str) -> tuple[str, ...]:
+    """``openssl req`` arguments for a new unencrypted EC P-256 key written to ``NAME.key``."""
+    return ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", f"{name}.key")
+
+
 def make_ca(
     out: str | os.PathLike, cn: str = "ttc-assist CA", days: int = DEFAULT_DAYS, name: str = "ca"
 ) -> tuple[Path, Path]:
@@ -50,13 +55,7 @@ def make_ca(
     _openssl(
         "req",
         "-x509",
-        "-newkey",
-        "ec",
-        "-pkeyopt",
-        "ec_paramgen_curve:prime256v1",
-        "-nodes",
-        "-keyout",
-        f"{name}.key",
+        *_new_key(name),
         "-out",
         f"{name}.pem",
         "-days",
@@ -99,13 +98,7 @@ def make_cert(
         _openssl(
             "req",
             "-new",
-            "-newkey",
-            "ec",
-            "-pkeyopt",
-            "ec_paramgen_curve:prime256v1",
-            "-nodes",
-            "-keyout",
-            f"{name}.key",
+            *_new_key(name),
             "-subj",
             f"/CN={cn}",
             "-out",
