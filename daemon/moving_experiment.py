@@ -18,8 +18,8 @@ as in the main experiment (paired tests, confidence intervals), for the pairs in
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -53,14 +53,19 @@ def run_arms(
     workers: int = 2,
     time_limit_s: float = TIME_LIMIT_S,
     progress=sys.stderr,
+    executor: str | None = None,
+    address: str | None = None,
 ) -> list:
-    """Every subject with every arm -> RunTraces labelled with the arm (``trace.method``)."""
+    """Every subject with every arm -> RunTraces labelled with the arm (``trace.method``), run on
+    ``executor`` (:func:`daemon.experiment.run_all`)."""
     traces = []
     for arm in arms:
         method, overrides = ARMS[arm]
         specs = [RunSpec(s, method, seed, time_limit_s=time_limit_s) for s in subjects]
         base = (*base_overrides, f"robot.world={world}", *overrides)
-        for tr in run_all(specs, config_path, base, workers=workers, progress=progress):
+        for tr in run_all(
+            specs, config_path, base, workers=workers, progress=progress, executor=executor, address=address
+        ):
             traces.append(dataclasses.replace(tr, meta={**tr.meta, "method": arm}))
     return traces
 
@@ -115,6 +120,7 @@ def summarise(rows: list[dict]) -> tuple[str, dict]:
 def cmd_moving_experiment(args, cfg) -> int:
     """Arms none / conventional / proposed-static / proposed-moving on a course with movers; write metrics.csv and summary.md."""
     from daemon.cli import UsageError
+    from daemon.executor import check as check_executor
     from daemon.report import tables
     from daemon.report.metrics import run_metrics
     from device_sim.subjects import parse_subjects
@@ -130,8 +136,10 @@ def cmd_moving_experiment(args, cfg) -> int:
         load_course(args.world, cfg.robot.D, cfg.robot.length)
     except (ValueError, CourseError) as err:
         raise UsageError(f"{err}") from None
-    if not 1 <= args.workers <= 64:
-        raise UsageError(f"--workers: must be in [1, 64]; got {args.workers}")
+    try:
+        executor, workers, address = check_executor(args.executor, args.workers, args.address)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     traces = run_arms(
@@ -141,8 +149,10 @@ def cmd_moving_experiment(args, cfg) -> int:
         config_path=args.config,
         base_overrides=tuple(args.overrides),
         seed=args.seed,
-        workers=min(args.workers, os.cpu_count() or 1),
+        workers=workers,
         time_limit_s=args.time_limit,
+        executor=executor,
+        address=address,
     )
     rows = [run_metrics(tr) for tr in traces]
     world = load_world(args.world)
@@ -162,7 +172,7 @@ def register(subparsers, add_common) -> None:
     p.add_argument("--arms", default=",".join(ARMS), help=f"comma list of {', '.join(ARMS)} (default: all)")
     p.add_argument("--subjects", default="A-J", help="A-J, a range or a comma list (default A-J)")
     p.add_argument("--world", default="crossing", help="course with movers (default crossing)")
-    p.add_argument("--workers", type=int, default=2, help="parallel runs (default 2)")
+    importlib.import_module("daemon.executor").add_options(p)
     p.add_argument("--seed", type=int, default=0, help="added to every subject's seeds (default 0)")
     p.add_argument(
         "--time-limit", type=float, default=TIME_LIMIT_S, help="virtual seconds per run at most (default 240)"

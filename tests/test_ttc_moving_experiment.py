@@ -46,7 +46,13 @@ def test_the_arms_differ_only_in_the_switch():
 
 @pytest.mark.parametrize(
     "args, word",
-    [(["--arms", "proposed,fast"], "--arms"), (["--subjects", "Z-A"], "subjects"), (["--world", "nowhere"], "nowhere")],
+    [
+        (["--arms", "proposed,fast"], "--arms"),
+        (["--subjects", "Z-A"], "subjects"),
+        (["--world", "nowhere"], "nowhere"),
+        (["--workers", "0"], "--workers"),
+        (["--executor", "pool", "--address", "tcp://h:8786"], "--address"),
+    ],
 )
 def test_bad_arguments_are_one_line(tmp_path, capsys, args, word):
     assert main(["moving-experiment", *args, "--out", str(tmp_path)]) == 2
@@ -55,7 +61,7 @@ def test_bad_arguments_are_one_line(tmp_path, capsys, args, word):
 
 
 def test_the_command_writes_its_tables(tmp_path):
-    args = ["--arms", "none,proposed-moving", "--subjects", "A", "--workers", "1", "--time-limit", "4"]
+    args = ["--arms", "none,proposed-moving", "--subjects", "A", "--executor", "serial", "--time-limit", "4"]
     assert main(["moving-experiment", *args, "--out", str(tmp_path)]) == 0
     with open(tmp_path / "metrics.csv") as fh:
         rows = list(csv.DictReader(fh))
