@@ -10,6 +10,7 @@ from typing import Any, Protocol
 import numpy as np
 
 _EMPTY = np.zeros(0)
+_NO_TRACKS = np.zeros((0, 6))
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,9 @@ class AssistOutput:
         Index of the chosen arc, -1 when none.
     v_avo : float
         Case 2 avoidance speed of eq. 31, m/s (NaN otherwise).
+    tracks : numpy.ndarray, shape (T, 6)
+        The tracked obstacles the step predicted (rows x, y, vx, vy, radius m, mover 1/0; robot
+        frame; m, m/s), empty unless the proposed law's ``moving_obstacles`` is on.
     """
 
     f_v: float = 0.0
@@ -44,6 +48,7 @@ class AssistOutput:
     arc_ttc: np.ndarray = field(default_factory=lambda: _EMPTY)
     chosen: int = -1
     v_avo: float = math.nan
+    tracks: np.ndarray = field(default_factory=lambda: _NO_TRACKS)
 
 
 class AssistLaw(Protocol):

@@ -308,7 +308,8 @@ class ProposedAssist:
         # Targets are saturated before the filter, so the filtered force never exceeds f_max.
         f_v = self._lpf_v.step(self._saturate(target_v), dt)  # eq. 30: g_LPF(s) of eq. 32
         f_omega = self._lpf_omega.step(self._saturate(target_omega), dt)  # eq. 30: g_LPF(s) of eq. 29, 33
-        return AssistOutput(f_v, f_omega, self.case, ttc_res, arc_omega, arc_ttc, chosen, float(v_avo))
+        tracks = self.moving.rows() if self.moving is not None else np.zeros((0, 6))
+        return AssistOutput(f_v, f_omega, self.case, ttc_res, arc_omega, arc_ttc, chosen, float(v_avo), tracks)
 
     def _saturate(self, f: float) -> float:
         return max(-self.f_max, min(self.f_max, float(f)))

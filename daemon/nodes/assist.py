@@ -116,7 +116,7 @@ class AssistNode(Node):
                     arc_omega=out.arc_omega,
                     arc_ttc=out.arc_ttc,
                     chosen=out.chosen,
-                    tracks=moving.rows() if (moving := getattr(self.law, "moving", None)) else (),
+                    tracks=out.tracks,
                 ).to_bytes()
             )
 
