@@ -79,7 +79,7 @@ class Node:
         injects on the sending side (the real-time ZenohBus), messages pass through the link's
         :class:`LinkShaper`; the virtual-time bus applies the same rule on its event queue."""
         key = self.key(suffix)
-        if suffix in LINKS and getattr(self.bus, "supports_shaping", False):
+        if suffix in LINKS and self.bus.supports_shaping:
             shaper = LinkShaper(self.config.latency.of(suffix), np.random.default_rng(zlib.crc32(key.encode())))
             self.shapers[suffix] = shaper
             return self.bus.publisher(key, shaper=shaper)

@@ -150,6 +150,8 @@ class InMemoryBus(ClosingBus):
     another thread; with no matching queryable it returns at once.
     """
 
+    supports_shaping = False  # no sending-side latency injection (the virtual bus has its own)
+
     def __init__(self, clock=None, *, network: InMemoryNetwork | None = None):
         if network is None:
             network = InMemoryNetwork(clock)

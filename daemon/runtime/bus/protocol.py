@@ -105,7 +105,11 @@ class Token(Protocol):
 
 
 class Bus(Protocol):
-    """What a node may do on the bus.  Keys are full key expressions (namespace included)."""
+    """What a node may do on the bus.  Keys are full key expressions (namespace included).
+    ``supports_shaping``: ``publisher(key, shaper=...)`` injects a link's latency on the sending
+    side (the real-time bus); a bus without it applies the latency table itself or not at all."""
+
+    supports_shaping: bool
 
     def publisher(self, key: str) -> Publisher: ...
 
