@@ -299,8 +299,17 @@ def test_the_compiled_switch_chooses_the_kernel_and_changes_nothing():
     assert np.array_equal(a.ranges, b.ranges) and np.array_equal(a.index, b.index) and len(a) > 1000
 
 
+def dense_hits(origin, directions, segments):
+    """(K, S) bool: which (ray, segment) pairs meet, every pair tested (no culling)."""
+    d = np.column_stack([np.cos(directions), np.sin(directions)])[:, None, :]  # (K, 1, 2)
+    a, e = segments[None, :, :2] - np.asarray(origin), segments[None, :, 2:] - segments[None, :, :2]
+    cross = lambda p, q: p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]  # noqa: E731
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t, u = cross(a, e) / cross(d, e), cross(a, d) / cross(d, e)
+    return (cross(d, e) != 0.0) & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
+
+
 def test_culling_keeps_every_hit_pair_and_drops_most_others():
-    from robot_sim import lrf_numba  # the dense caster: every pair tested
     from robot_sim.lrf import candidate_pairs
 
     world = load_world("course")
@@ -311,10 +320,30 @@ def test_culling_keeps_every_hit_pair_and_drops_most_others():
         d = rng.uniform(-4, 4) + beam_angles(EXACT)
         k, j = candidate_pairs(o, d, segs)
         kept = set(zip(k.tolist(), j.tolist()))
-        for jj, (ax, ay, bx, by) in enumerate(segs):  # every pair that meets is a candidate
-            r = lrf_numba.ray_ranges(o, d, segs[jj : jj + 1], np.zeros((0, 3)))
-            assert all((kk, jj) in kept for kk in np.flatnonzero(np.isfinite(r)).tolist())
+        hits = dense_hits(o, d, segs)
+        assert hits.sum() > 500  # every pair that meets is a candidate
+        assert all((kk, jj) in kept for kk, jj in zip(*np.nonzero(hits)))
         assert len(kept) < d.size * segs.shape[0] / 4  # walls behind one another, not all of them
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_both_casters_equal_a_dense_brute_force_on_seeded_scenes(seed):
+    """Culling drops only pairs that cannot meet: the nearest hit of every ray, over all pairs
+    (this test's own dense loop), is what the readable and the compiled caster return."""
+    from robot_sim import lrf_numba
+
+    rng = np.random.default_rng(100 + seed)
+    for origin, directions, segs, _ in _degenerate_ray_scenes(rng, 40):
+        hits = dense_hits(origin, directions, segs)
+        d = np.column_stack([np.cos(directions), np.sin(directions)])
+        want = np.full(directions.size, np.inf)
+        for k, j in zip(*np.nonzero(hits)):  # t of the hit, as the casters compute it
+            (ax, ay, bx, by), (dx, dy) = segs[j], d[k]
+            wx, wy, ex, ey = ax - origin[0], ay - origin[1], bx - ax, by - ay
+            want[k] = min(want[k], (wx * ey - wy * ex) / (dx * ey - dy * ex))
+        none = np.zeros((0, 3))
+        assert np.array_equal(ray_ranges(origin, directions, segs, none), want)
+        assert np.array_equal(lrf_numba.ray_ranges(origin, directions, segs, none), want)
 
 
 def test_the_switch_names_the_caster_and_compiled_is_the_default():
