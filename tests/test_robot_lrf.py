@@ -326,24 +326,40 @@ def test_culling_keeps_every_hit_pair_and_drops_most_others():
         assert len(kept) < d.size * segs.shape[0] / 4  # walls behind one another, not all of them
 
 
+def dense_circle_ranges(origin, directions, circles):
+    """(K,) nearest circle hit of every ray, every (ray, circle) pair tested (no culling)."""
+    dx, dy = np.cos(directions)[:, None], np.sin(directions)[:, None]
+    wx, wy = origin[0] - circles[:, 0], origin[1] - circles[:, 1]
+    b = dx * wx + dy * wy
+    disc = b * b - (wx * wx + wy * wy - circles[:, 2] ** 2)
+    with np.errstate(invalid="ignore"):
+        t1, t2 = -b - np.sqrt(disc), -b + np.sqrt(disc)
+    t = np.where(disc >= 0.0, np.where(t1 > 0.0, t1, np.where(t2 > 0.0, t2, np.inf)), np.inf)
+    return t.min(axis=1, initial=np.inf)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_both_casters_equal_a_dense_brute_force_on_seeded_scenes(seed):
     """Culling drops only pairs that cannot meet: the nearest hit of every ray, over all pairs
-    (this test's own dense loop), is what the readable and the compiled caster return."""
+    (this test's own dense loops), is what the readable and the compiled caster return, bit for
+    bit, with the sensor on and inside obstacles and beams aimed at end points."""
     from robot_sim import lrf_numba
 
     rng = np.random.default_rng(100 + seed)
-    for origin, directions, segs, _ in _degenerate_ray_scenes(rng, 40):
+    hits_seen = circle_hits = 0
+    for origin, directions, segs, circ in _degenerate_ray_scenes(rng, 40):
         hits = dense_hits(origin, directions, segs)
         d = np.column_stack([np.cos(directions), np.sin(directions)])
-        want = np.full(directions.size, np.inf)
+        want = dense_circle_ranges(origin, directions, circ)
+        circle_hits += int(np.isfinite(want).sum())
         for k, j in zip(*np.nonzero(hits)):  # t of the hit, as the casters compute it
             (ax, ay, bx, by), (dx, dy) = segs[j], d[k]
             wx, wy, ex, ey = ax - origin[0], ay - origin[1], bx - ax, by - ay
             want[k] = min(want[k], (wx * ey - wy * ex) / (dx * ey - dy * ex))
-        none = np.zeros((0, 3))
-        assert np.array_equal(ray_ranges(origin, directions, segs, none), want)
-        assert np.array_equal(lrf_numba.ray_ranges(origin, directions, segs, none), want)
+        hits_seen += int(np.isfinite(want).sum())
+        assert np.array_equal(ray_ranges(origin, directions, segs, circ), want)
+        assert np.array_equal(lrf_numba.ray_ranges(origin, directions, segs, circ), want)
+    assert hits_seen > 5000 and circle_hits > 500  # the scenes do hit walls and circles
 
 
 def test_the_switch_names_the_caster_and_compiled_is_the_default():
