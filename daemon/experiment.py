@@ -26,7 +26,11 @@ from device_sim.subjects import subject, subject_overrides
 RECORD_PERIOD_S = 0.01
 CLEARANCE_PERIOD_S = 0.1  # clearance is a full footprint-vs-world distance: sampled at 10 Hz
 TIME_LIMIT_S = 240.0
-SWEEP_LINKS = ("robot/scan", "assist/force")  # "one-way on the scan and force links"
+# The sweep's delay: one-way on the two links of the assist's loop, scan -> assist and force ->
+# device.  The no-assist arm has neither in its loop (its subject sees the world through its own
+# video latency, device_sim.perception), so it runs once, as the reference of every delay.
+SWEEP_LINKS = ("robot/scan", "assist/force")
+UNDELAYED = ("none",)
 PAIRS = (("proposed", "conventional"), ("proposed", "none"), ("conventional", "none"))
 NOT_TESTED = ("n_samples", "duration_s", "t_start_s", "t_finish_s", "collision_events", "path_xy_m")
 
@@ -52,7 +56,24 @@ class RunSpec:
             out += [f"latency.{link}.delay_ms={self.latency_ms}" for link in SWEEP_LINKS]
         if self.compensation is not None:
             out.append(f"assist.latency_compensation={'true' if self.compensation else 'false'}")
+        if self.compensation:  # the force link's delay is known to whoever sets the sweep
+            out.append(f"assist.force_delay_ms={self.latency_ms}")
         return out
+
+
+def sweep_specs(methods, subjects, delays, comps, seed: int, time_limit_s: float) -> list[RunSpec]:
+    """Every (delay, compensation, method, subject) run but those that would repeat another:
+    an UNDELAYED method runs only at the first delay without compensation (no swept link in its
+    loop), and compensation is not run at 0 ms (in virtual time the scan then arrives with age 0
+    and the force link has no delay: the prediction horizon is 0 s)."""
+    return [
+        RunSpec(s, m, seed, d, c, time_limit_s)
+        for i, d in enumerate(delays)
+        for c in comps
+        for m in methods
+        if (m not in UNDELAYED or (i == 0 and not c)) and not (c and d == 0)
+        for s in subjects
+    ]
 
 
 def finished(system) -> bool:
@@ -200,7 +221,7 @@ def run_experiment(
     out_dir.mkdir(parents=True, exist_ok=True)
     delays = sweep if sweep else [0.0]
     comps = [False, True] if compare_compensation else [None]
-    specs = [RunSpec(s, m, seed, d, c, time_limit_s) for d in delays for c in comps for m in methods for s in subjects]
+    specs = sweep_specs(methods, subjects, delays, comps, seed, time_limit_s)
     workers = workers or min(os.cpu_count() or 1, 2 if len(specs) > 1 else 1)
     traces = run_all(
         specs,
@@ -266,26 +287,88 @@ def arms_markdown(rows: list[dict], all_tests: dict) -> str:
     return "\n".join(lines)
 
 
+def _condition(r: dict) -> tuple[float, str, bool]:
+    return (float(r.get("latency_ms") or 0.0), r["method"], bool(r.get("compensation")))
+
+
 def sweep_markdown(rows: list[dict]) -> str:
-    """Mean over subjects per (delay, method, compensation): collisions, reversals, time, peak force."""
-    keys = sorted({(r["latency_ms"] or 0.0, r["method"], bool(r.get("compensation"))) for r in rows})
+    """One row per condition (method, delay, compensation) over its subjects, then the paired
+    differences of :func:`sweep_tests`.  Time is right-censored: an unfinished run counts from
+    the start line up to its time limit (``time_censored_s``), and how many did is said."""
+    from daemon.report import tables
+
+    order = tables.method_order(r["method"] for r in rows)
+    conds = sorted({_condition(r) for r in rows}, key=lambda k: (order.index(k[1]), k[0], k[2]))
     lines = [
         "## Latency sweep (one-way delay added on robot/scan and assist/force)",
         "",
-        "| delay (ms) | method | compensation | runs | completed | collisions (mean) | runs with a collision |"
-        " reversals (mean) | time (s, mean) | peak abs f_v (N) | peak abs f_omega (N) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "Time: start line to finish line; an unfinished run counts up to its time limit (a lower"
+        " bound), and the cell says how many did. "
+        + ", ".join(UNDELAYED)
+        + ": neither delayed link is in its loop; run once.",
+        "",
+        "| method | delay (ms) | compensation | runs | completed | runs with a collision | contact onsets"
+        " (mean ± sd) | reversals of v_cmd (mean ± sd) | time (s, mean ± sd) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for d, m, c in keys:
-        sel = [
-            r for r in rows if (r["latency_ms"] or 0.0) == d and r["method"] == m and bool(r.get("compensation")) == c
-        ]
-        times = [r["time_s"] for r in sel if r["completed"]]
+    for d, m, c in conds:
+        sel = [r for r in rows if _condition(r) == (d, m, c)]
+        unfinished = sum(not r["completed"] for r in sel)
+        col = lambda k: np.array([float(r[k]) for r in sel])  # noqa: E731
+        time_cell = tables.fmt_pm(np.mean(col("time_censored_s")), _sd(col("time_censored_s")))
         lines.append(
-            f"| {d:g} | {m} | {'on' if c else 'off'} | {len(sel)} | {sum(bool(r['completed']) for r in sel)} | "
-            f"{np.mean([r['collisions'] for r in sel]):.2f} | {sum(r['collisions'] > 0 for r in sel)} | "
-            f"{np.mean([r['reversals_cmd'] for r in sel]):.2f} | "
-            f"{(np.mean(times) if times else math.nan):.1f} | {np.mean([r['peak_abs_f_v'] for r in sel]):.2f} | "
-            f"{np.mean([r['peak_abs_f_omega'] for r in sel]):.2f} |"
+            f"| {m} | {'any' if m in UNDELAYED else f'{d:g}'} | {'–' if m in UNDELAYED else 'on' if c else 'off'} | "
+            f"{len(sel)} | {len(sel) - unfinished} | {sum(r['collisions'] > 0 for r in sel)} | "
+            f"{tables.fmt_pm(np.mean(col('collisions')), _sd(col('collisions')))} | "
+            f"{tables.fmt_pm(np.mean(col('reversals_cmd')), _sd(col('reversals_cmd')))} | "
+            f"{time_cell}{f' ({unfinished} at the limit)' if unfinished else ''} |"
         )
+    tests = sweep_tests(rows)
+    if tests:
+        lines += [
+            "",
+            "Paired by subject: mean difference [bootstrap 95 % interval], Wilcoxon signed-rank p.",
+            "",
+            "| method | comparison | n | contact onsets | p | time (s, unfinished at the limit) | p |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for (m, what), res in tests.items():
+            on, tm = res["collisions"], res["time_censored_s"]
+            lines.append(
+                f"| {m} | {what} | {on['n']} | {_diff_cell(on)} | {tables.fmt_p(on['p'])} | "
+                f"{_diff_cell(tm)} | {tables.fmt_p(tm['p'])} |"
+            )
     return "\n".join(lines)
+
+
+def _sd(x: np.ndarray) -> float:
+    return float(np.std(x, ddof=1)) if x.size > 1 else math.nan
+
+
+def _diff_cell(res: dict) -> str:
+    if not math.isfinite(res["mean_diff"]):
+        return "–"
+    ci = f" [{res['ci_low']:+.2f}, {res['ci_high']:+.2f}]" if math.isfinite(res["ci_low"]) else ""
+    return f"{res['mean_diff']:+.2f}{ci}"
+
+
+def sweep_tests(rows: list[dict], keys=("collisions", "time_censored_s")) -> dict:
+    """``{(method, comparison): {metric: paired_test}}`` for every delayed method: each delay
+    against the first delay (both without compensation), and compensation on against off at
+    the same delay; pairs by subject."""
+    from daemon.report.stats import paired_test, per_subject_values
+
+    conds = {_condition(r) for r in rows}
+    delays = sorted({d for d, _, _ in conds})
+    out = {}
+
+    def values(cond, key):
+        return per_subject_values([r for r in rows if _condition(r) == cond], key, cond[1])
+
+    for m in sorted({m for _, m, _ in conds} - set(UNDELAYED)):
+        pairs = [((d, m, False), (delays[0], m, False), f"{d:g} vs {delays[0]:g} ms") for d in delays[1:]]
+        pairs += [((d, m, True), (d, m, False), f"compensation on vs off at {d:g} ms") for d in delays]
+        for a, b, what in pairs:
+            if a in conds and b in conds:
+                out[(m, what)] = {k: paired_test(values(a, k), values(b, k), metric=k, a=what, b="") for k in keys}
+    return out

@@ -22,4 +22,6 @@ def test_cli(tmp_path, monkeypatch, capsys):
     assert names.count("forces.png") == len(runs)
     md = (tmp_path / "out" / "summary.md").read_text()
     assert "| A | proposed |" in md and "| C | conventional |" in md
+    assert md.startswith("# Experiment summary\n\n6 runs")  # the tests: the runs at 0 ms
+    assert "| proposed | 100 | off | 1 | 0 | 0 |" in md  # the sweep's table: every run
     assert len((tmp_path / "out" / "metrics.csv").read_text().splitlines()) == len(runs) + 1

@@ -142,3 +142,84 @@ def test_the_start_up_transient_and_single_spikes_do_not_set_the_force_axis():
     op[500] = -50.0  # one spike
     lo, hi = force_limits(t, cmd, op)
     assert lo == -hi and 2.0 < hi < 3.0
+
+
+@pytest.fixture
+def made(monkeypatch):
+    """The Figures the plotting functions build (still written to their files)."""
+    figs = []
+    save = F._save
+
+    def keep(fig, path):
+        figs.append(fig)
+        return save(fig, path)
+
+    monkeypatch.setattr(F, "_save", keep)
+    return figs
+
+
+def data_overlaps(fig) -> list[str]:
+    """Legends whose box overlaps the data area of any axes of the rendered figure."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()  # the layout as saved
+    r = canvas.get_renderer()
+    legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend() is not None)]
+    out = []
+    for leg in legends:
+        box = leg.get_window_extent(r).shrunk(0.99, 0.99)
+        out += [f"{leg.texts[0].get_text()!r} over {ax.get_ylabel()!r}" for ax in fig.axes if box.overlaps(ax.bbox)]
+    return out
+
+
+def test_no_legend_over_the_data(tmp_path, made, run, experiment):
+    rows = experiment_rows(experiment)
+    F.plot_run(run, course(), tmp_path)
+    F.plot_forces(run, tmp_path / "hand.png", show_hand=True)
+    F.plot_per_subject(rows + [dict(rows[1], method="none")], "reversals_cmd", tmp_path / "r.png")
+    sweep = [dict(r, latency_ms=lat, compensation=c) for r in rows for lat, c in ((0.0, False), (200.0, True))]
+    F.plot_sweep(sweep + [dict(r, method="none") for r in rows[:3]], tmp_path / "s.png")
+    assert len(made) == 7
+    for fig in made:
+        assert not data_overlaps(fig), data_overlaps(fig)
+
+
+def test_a_legend_over_the_data_is_seen(tmp_path, made, run):
+    """The check above can fail: the same figure with its legend moved inside the axes."""
+    F.plot_ttc(run, tmp_path / "t.png")
+    fig = made[0]
+    fig.axes[0].legend(loc="upper left")
+    assert data_overlaps(fig)
+
+
+def test_infinite_ttc_is_a_row_labelled_infinity_above_the_scale(tmp_path, made, run):
+    ttc = np.array([1.0, np.inf, 20.0, 14.0, np.nan, 5.0, np.inf])
+    finite, inf = F.ttc_rows(ttc, 14.0)
+    assert np.isnan(finite[[1, 2, 4, 6]]).all() and finite[[0, 3, 5]].tolist() == [1.0, 14.0, 5.0]
+    assert np.isnan(inf[[0, 3, 4, 5]]).all() and (inf[[1, 2, 6]] > 14.0).all()  # no gap, no overlap
+    F.plot_ttc(run, tmp_path / "ttc.png")
+    ax = made[0].axes[0]
+    labels = {t.get_text(): y for t, y in zip(ax.get_yticklabels(), ax.get_yticks())}
+    assert labels["∞"] > 14.0 >= labels["14"] and ax.get_ylim()[1] > labels["∞"]
+    assert np.isposinf(run.ttc).any()  # the example run has infinite TTC to draw
+
+
+def test_no_bracket_in_the_figure_where_no_test_ran(tmp_path, made, experiment):
+    rows = experiment_rows(experiment)
+    one = [r for r in rows if r["subject"] == "A"]
+    for i, sel in enumerate((one, rows)):
+        F.plot_per_subject(sel, "reversals_cmd", tmp_path / f"r{i}.png")
+    marks = [{t.get_text().split("\n")[0] for t in fig.axes[1].texts} & {"*", "n.s."} for fig in made]
+    assert marks == [set(), {"*"}]
+
+
+def test_the_no_assist_arm_is_one_reference_line_and_compensation_starts_from_0_ms():
+    rows = [
+        {"subject": s, "method": m, "latency_ms": lat, "compensation": c, "collisions": n}
+        for s in "AB"
+        for m, lat, c, n in (("none", 0.0, False, 3), ("proposed", 0.0, False, 2), ("proposed", 200.0, True, 1))
+    ]
+    assert F.sweep_curve(rows, "none", False, "collisions")[0] == [0.0]
+    lats, mu, _ = F.sweep_curve(rows, "proposed", True, "collisions")
+    assert lats == [0.0, 200.0] and mu.tolist() == [2.0, 1.0]  # 0 ms: the uncompensated runs

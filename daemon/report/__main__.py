@@ -1,9 +1,10 @@
 """Re-plot saved runs: ``python -m daemon.report RUN.npz [RUN.npz ...] --out DIR``.
 
 Writes ``DIR/metrics.csv``, ``DIR/summary.md``, the Fig. 9–13 set
-(:func:`daemon.report.figures.plot_experiment`), ``DIR/sweep.png`` when the runs carry more than
-one ``latency_ms``, and with ``--per-run`` the single-run figures in
-``DIR/runs/<subject>_<method>_<seed>[_<latency>ms]/``.
+(:func:`daemon.report.figures.plot_experiment`, from the runs at the lowest delay without
+compensation), the sweep's table and ``DIR/sweep.png`` when the runs carry more than one
+``latency_ms`` (runs of several sweep commands may be merged), and with ``--per-run`` the
+single-run figures in ``DIR/runs/<subject>_<method>_<seed>[_<latency>ms]/``.
 """
 
 from __future__ import annotations
@@ -33,18 +34,28 @@ def main(argv: list[str] | None = None) -> int:
     traces = [RunTrace.from_npz(p) for p in a.runs]
     world = a.world or traces[0].meta.get("world")
     rows = experiment_rows(traces, reversal_eps=a.reversal_eps)
+    # a sweep (several commands' runs may be merged): the tests and Fig. 9-13 from the runs at
+    # the lowest delay without compensation, the sweep's table and figure from all
+    lat = [float(r.get("latency_ms") or 0.0) for r in rows]
+    is_base = [x == min(lat) and not r.get("compensation") for x, r in zip(lat, rows)]
+    base_rows = [r for r, b in zip(rows, is_base) if b]
+    base_traces = [t for t, b in zip(traces, is_base) if b]
     excl = [s for s in a.exclude.split(",") if s]
-    tests = paired_tests(rows, DEFAULT_TEST_METRICS, exclude_subjects=excl)
+    tests = paired_tests(base_rows, DEFAULT_TEST_METRICS, exclude_subjects=excl)
     a.out.mkdir(parents=True, exist_ok=True)
     written = [metrics_csv(rows, a.out / "metrics.csv")]
     md = a.out / "summary.md"
-    md.write_text(summary_markdown(rows, tests), encoding="utf-8")
-    written.append(md)
-    written += figures.plot_experiment(
-        rows, traces, world, tests, a.out, subject=a.subject, reversal_eps=a.reversal_eps
-    )
-    if len({r.get("latency_ms") or 0.0 for r in rows}) > 1:
+    text = summary_markdown(base_rows, tests)
+    if len(set(lat)) > 1:
+        from daemon.experiment import sweep_markdown
+
+        text += "\n\n" + sweep_markdown(rows)
         written.append(figures.plot_sweep(rows, a.out / "sweep.png"))
+    md.write_text(text, encoding="utf-8")
+    written.insert(1, md)
+    written += figures.plot_experiment(
+        base_rows, base_traces, world, tests, a.out, subject=a.subject, reversal_eps=a.reversal_eps
+    )
     if a.per_run:
         for tr in traces:
             name = f"{tr.subject}_{tr.method}_{tr.meta.get('seed')}"

@@ -173,26 +173,36 @@ def force_limits(t: np.ndarray, cmd: np.ndarray, op: np.ndarray, *, skip_s: floa
     return -top, top
 
 
+def ttc_rows(ttc: np.ndarray, ttc_max: float = TTC_MAX_S) -> tuple[np.ndarray, np.ndarray]:
+    """(finite, infinite) y-values of the TTC plot, NaN where the other one draws: a TTC above
+    ``ttc_max`` or +inf (no collision predicted) goes to the "∞" row above the finite scale,
+    every sample with a value (NaN: no TTC computed) is drawn in exactly one of the two."""
+    ttc = np.asarray(ttc, dtype=float)
+    beyond = ttc > ttc_max  # +inf included
+    return np.where(beyond, np.nan, ttc), np.where(beyond, ttc_max * INF_ROW, np.nan)
+
+
+INF_ROW = 1.06  # the "∞" row of the TTC plot, as a multiple of the finite scale's top
+
+
 def plot_ttc(trace: RunTrace, path: str | Path, *, ttc_max: float = TTC_MAX_S) -> Path:
-    """Fig. 10(b): TTC vs time; values above ``ttc_max`` (14 s), +inf included (no collision
-    predicted), are drawn as a band at the top of the axis labelled "∞", not left out as a gap;
-    dashed line at T_th; Case 1/2 shading."""
+    """Fig. 10(b): TTC vs time on a 0..``ttc_max`` (14 s) scale; values above it, +inf
+    included (no collision predicted), in a row labelled "∞" above the scale (:func:`ttc_rows`),
+    not left out as a gap; dashed line at T_th; Case 1/2 shading."""
     fig, (ax,) = _time_axes(trace, 1, 3.4)
     fig.suptitle(_run_title(trace, "Time to collision"), fontsize=10)  # above the legend
     sh = _shade_cases(ax, trace)
-    ttc = np.array(trace.ttc, dtype=float)
-    beyond = (ttc > ttc_max) | np.isposinf(ttc)
-    finite = np.where(beyond, np.nan, ttc)
+    finite, inf = ttc_rows(trace.ttc, ttc_max)
     ax.plot(trace.t, finite, color="black", lw=1.0, label="$t_{ttc}^{res}$")
-    top = np.where(beyond, ttc_max * 0.97, np.nan)
     ax.plot(
         trace.t,
-        top,
-        color="0.45",
+        inf,
+        color="0.35",
         lw=3.0,
         solid_capstyle="butt",
-        label=f"∞ or > {ttc_max:g} s (no collision predicted)",
+        label=f"∞ (no collision predicted) or > {ttc_max:g} s",
     )
+    ax.axhline(ttc_max, color="0.5", lw=0.6)
     if trace.meta.get("T_th") is not None:
         ax.axhline(
             float(trace.meta["T_th"]),
@@ -201,7 +211,9 @@ def plot_ttc(trace: RunTrace, path: str | Path, *, ttc_max: float = TTC_MAX_S) -
             lw=1.0,
             label=f"$T_{{th}}$ = {float(trace.meta['T_th']):g} s",
         )
-    ax.set_ylim(0.0, ttc_max)
+    ax.set_ylim(0.0, ttc_max * (2 * INF_ROW - 1))
+    ticks = [v for v in range(0, int(ttc_max) + 1, 2)]
+    ax.set_yticks([*ticks, ttc_max * INF_ROW], [*map(str, ticks), "∞"])
     ax.set_ylabel("TTC [s]")
     _legend(ax, sh)
     return _save(fig, path)
@@ -596,10 +608,10 @@ def plot_experiment(
 
 
 SWEEP_PANELS = (
-    ("collisions", "Collisions [-]"),
-    ("reversals_cmd", "Reversals of $v^{cmd}$ [-]"),
-    ("time_s", "Time start→finish [s]"),
-    ("peak", "Peak |force command| [N]"),
+    ("collisions", "Contact onsets per run [-]", True),
+    ("collided_pct", "Runs with a collision [%]", False),
+    ("reversals_cmd", "Reversals of $v^{cmd}$ [-]", True),
+    ("time_censored_s", "Time start→finish [s]\n(unfinished: the limit)", True),
 )
 
 
@@ -610,66 +622,74 @@ def _latency(r: Mapping) -> float:
 
 def sweep_curve(rows: Sequence[Mapping], method: str, compensation: bool, metric: str):
     """(delays, mean, sd) of ``metric`` over subjects for one method and compensation setting
-    (a subject's repeated runs averaged first; sd NaN where no value is finite)."""
-    lats = sorted({_latency(r) for r in rows})
+    (a subject's repeated runs averaged first; sd NaN where no value is finite).  At 0 ms the
+    compensated curve starts from the uncompensated runs when it has none of its own (the
+    experiment does not repeat them: the prediction horizon is 0 s there)."""
+    lats = sorted({_latency(r) for r in rows if r["method"] == method})
     mu, sd = [], []
     for L in lats:
-        sub = [r for r in rows if _latency(r) == L and bool(r.get("compensation")) == compensation]
-        a_, s_, n = _mean_sd(per_subject_values(sub, metric, method).values())
+        sub = [r for r in rows if _latency(r) == L and r["method"] == method]
+        own = [r for r in sub if bool(r.get("compensation")) == compensation]
+        a_, s_, n = _mean_sd(per_subject_values(own or (sub if L == 0 else []), metric, method).values())
         mu.append(a_)
         sd.append(s_ if n else math.nan)
     return lats, np.array(mu), np.array(sd)
 
 
 def plot_sweep(rows: Sequence[Mapping], out_path: str | Path, *, methods: Sequence[str] | None = None) -> Path:
-    """Latency sweep, 2×2: collisions, reversals (v_cmd), time and peak force command
-    (|f_v| solid, |f_ω| dashed) vs the added delay ``latency_ms`` (missing/None = 0 ms); one
-    line per method, and per compensation setting when the rows have both (compensation on:
-    open squares): :func:`sweep_curve` with ± sd error bars; NaN values (unfinished runs' time)
-    are skipped.  One legend below the panels, never over the data."""
-    rows = list(rows)
+    """Latency sweep, 2×2 against the added delay ``latency_ms`` (missing/None = 0 ms): contact
+    onsets per run, runs with a collision (%), reversals of v_cmd and time start→finish (an
+    unfinished run at its limit).  One line per method and compensation setting (on: open
+    squares), :func:`sweep_curve` with ± sd error bars (none for the percentage); a method run
+    at one delay only (the no-assist arm: no delayed link) is a dotted horizontal reference.
+    One legend below the panels, never over the data."""
+    rows = [dict(r, collided_pct=100.0 * (float(r["collisions"]) > 0)) for r in rows]
     methods = list(methods) if methods is not None else method_order(r["method"] for r in rows)
     comps = sorted({bool(r.get("compensation")) for r in rows})
-    arms = [(m, c) for m in methods for c in comps]
+    lats_all = sorted({_latency(r) for r in rows})
+
+    def arms_of(m):
+        return [c for c in comps if any(r["method"] == m and bool(r.get("compensation")) == c for r in rows)]
+
+    arms = [(m, c) for m in methods for c in arms_of(m)]
+    flat = {m for m in methods if len({_latency(r) for r in rows if r["method"] == m}) == 1 < len(lats_all)}
 
     def label(m, c):
+        if m in flat:
+            return f"{m} (no delayed link: its {lats_all[0]:g} ms runs)"
         return m if len(comps) == 1 else f"{m}, compensation {'on' if c else 'off'}"
 
-    def style(m, c, j):
+    def style(m, c):
+        if m in flat:
+            return {"color": _method_color(m, methods.index(m)), "ls": ":", "lw": 1.6}
+        j = methods.index(m)
         return {"color": _method_color(m, j), "marker": "s" if c else "o", "mfc": "white" if c else None, "ms": 4}
 
     fig = Figure(figsize=(9.0, 6.5), layout="constrained")
     axs = fig.subplots(2, 2, sharex=True).ravel()
-
-    for ax, (metric, ylabel) in zip(axs, SWEEP_PANELS):
+    curves = [a for a in arms if a[0] not in flat]
+    dodge = 0.012 * (max(lats_all) - min(lats_all) or 1.0)  # side by side: error bars apart
+    for ax, (metric, ylabel, bars) in zip(axs, SWEEP_PANELS):
         drawn = False
-        for j, (m, c) in enumerate(arms):
-            series = (("peak_abs_f_v", "-"), ("peak_abs_f_omega", "--")) if metric == "peak" else ((metric, "-"),)
-            for met, ls in series:
-                lats, mu, sd = sweep_curve(rows, m, c, met)
-                drawn |= bool(np.isfinite(mu).any())
-                ax.errorbar(lats, mu, yerr=sd, ls=ls, capsize=3, **style(m, c, methods.index(m)))
+        for m, c in arms:
+            lats, mu, sd = sweep_curve(rows, m, c, metric)
+            if (m, c) in curves:
+                lats = np.asarray(lats) + dodge * (curves.index((m, c)) - (len(curves) - 1) / 2)
+            drawn |= bool(np.isfinite(mu).any())
+            if m in flat:
+                if np.isfinite(mu[0]):
+                    ax.axhline(mu[0], **style(m, c))
+            else:
+                ax.errorbar(lats, mu, yerr=sd if bars else None, capsize=3, **style(m, c))
         if not drawn:
-            ax.text(
-                0.5,
-                0.5,
-                "no data (e.g. no finished runs)",
-                transform=ax.transAxes,
-                ha="center",
-                va="center",
-                fontsize=9,
-                color="0.4",
-            )
+            ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", va="center", fontsize=9, color="0.4")
         ax.set_ylabel(ylabel)
         ax.grid(True, lw=0.4, alpha=0.5)
-    handles = [Line2D([], [], label=label(m, c), **style(m, c, methods.index(m))) for m, c in arms]
-    handles += [
-        Line2D([], [], color="black", ls="-", label="$|f_v^{cmd}|$"),
-        Line2D([], [], color="black", ls="--", label="$|f_\\omega^{cmd}|$"),
-    ]
-    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=min(len(handles), 4), frameon=False)
+    handles = [Line2D([], [], label=label(m, c), **style(m, c)) for m, c in arms]
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=min(len(handles), 3), frameon=False)
     for ax in axs[2:]:
-        ax.set_xlabel("Added delay [ms]")
+        ax.set_xlabel("Added one-way delay on scan and force [ms]")
+        ax.set_xticks(lats_all)
     n_subj = len({str(r.get("subject")) for r in rows})
     fig.suptitle(f"Latency sweep (mean ± sd over {n_subj} subjects)", fontsize=10)
     return _save(fig, out_path)
