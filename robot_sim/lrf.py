@@ -203,7 +203,9 @@ def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray, circles: np
     return best
 
 
-def cast(world: World, pose_xytheta, params: LrfParams, rng: np.random.Generator | None) -> Scan:
+def cast(
+    world: World, pose_xytheta, params: LrfParams, rng: np.random.Generator | None, angles: np.ndarray | None = None
+) -> Scan:
     """One scan of ``world`` from a robot pose; see the module doc.
 
     Parameters
@@ -218,13 +220,17 @@ def cast(world: World, pose_xytheta, params: LrfParams, rng: np.random.Generator
     rng : numpy.random.Generator or None
         Draws the range noise, one N(0, noise_sigma²) value per beam; None only when
         ``params.noise_sigma == 0``.
+    angles : numpy.ndarray, optional
+        (beams,) ``beam_angles(params)``, rad, when the caller computed them once for many
+        scans (None: computed here).
 
     Returns
     -------
     Scan
         The valid returns (M <= beams).
     """
-    angles = beam_angles(params)
+    if angles is None:
+        angles = beam_angles(params)
     sx, sy, sth = sensor_pose(pose_xytheta, params)
     ranges = caster(params)((sx, sy), sth + angles, world.segments, world.circles)
     if params.noise_sigma > 0.0:

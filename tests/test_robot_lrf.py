@@ -383,3 +383,14 @@ def test_kernels_compile_where_numba_has_no_writable_cache(monkeypatch):
         numba.njit(cache=True)(lambda x: x + 1.0)
     kernel = njit(lambda x: x + 1.0)
     assert kernel(1.0) == 2.0 and kernel.signatures  # compiled, not the Python fallback
+
+
+def test_precomputed_beam_angles_give_the_same_scan():
+    """The robot node computes the beam angles once and passes them to every cast."""
+    world, p = load_world("course"), LrfParams()
+    pose = tuple(world.start_pose)
+    a = cast(world, pose, p, np.random.default_rng(9))
+    b = cast(world, pose, p, np.random.default_rng(9), beam_angles(p))
+    assert np.array_equal(a.ranges, b.ranges) and np.array_equal(a.angles, b.angles) and len(a) > 1000
+    rotated = cast(world, pose, p, np.random.default_rng(9), beam_angles(p) + 0.5)  # they are used
+    assert not np.array_equal(rotated.ranges[:100], a.ranges[:100])

@@ -75,7 +75,8 @@ class RobotNode(Node):
         self.seq = {"odom": 0, "scan": 0, "event": 0, "movers": 0}
         # load the compiled kernels (when on) before READY=1: numba's first call takes ~1 s
         p, r = self.world.start_pose, config.robot
-        caster(config.lrf)(p[:2], beam_angles(config.lrf), self.world.segments, self.world.circles)
+        self.beam_angles = beam_angles(config.lrf)  # the sensor frame's, the same every scan
+        caster(config.lrf)(p[:2], self.beam_angles, self.world.segments, self.world.circles)
         exact_clearance(r.compiled)(self.world, p, r.D, r.length)
 
     def tasks(self) -> list[Task]:
@@ -164,7 +165,7 @@ class RobotNode(Node):
     def scan(self, t_ns: int, dt: float) -> None:
         lrf = self.config.lrf
         self.refresh_world(t_ns)
-        s = cast(self.world, self.state_xy.pose, lrf, self.rng)
+        s = cast(self.world, self.state_xy.pose, lrf, self.rng, self.beam_angles)
         self.seq["scan"] += 1
         self.scan_out.put(
             Scan(
