@@ -49,7 +49,7 @@ LONGEST_FIRST = (
 def pytest_collection_modifyitems(config, items):
     """Order the modules longest first (a stable sort: each module's tests stay together and in
     order, so a module-scoped fixture is set up once) and group the tests of a shared fixture:
-    the session's ``running_system`` and the modules of SHARED_FIXTURE_MODULES."""
+    ``running_system`` and the modules of SHARED_FIXTURE_MODULES."""
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
     for item in items:
@@ -90,12 +90,14 @@ def make_system():
         sut.close()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def running_system():
-    """One system of the three node processes (``run`` each, healthy), shared by the tests that
-    only read it or send it input it must reject; under pytest-xdist, one per worker that runs
-    such a test.  A test that changes the system (parameters, kills, injection) takes
-    ``make_system`` instead.  It runs the shipped default (the compiled kernels)."""
+    """One system of the three node processes (``run`` each, healthy), shared by the tests of a
+    module that only read it or send it input it must reject (grouped on one xdist worker).  A
+    test that changes the system (parameters, kills, injection) takes ``make_system`` instead.
+    It runs the shipped default (the compiled kernels).  Module-scoped, not session-scoped: idle,
+    the three nodes still cost ~0.4 of a core (measured at load 7), which a session fixture paid
+    from its first test to the end of the run."""
     sut = System(compiled=True)
     sut.run_nodes()
     wait_for(lambda: sut.status()["healthy"], what="the shared system healthy")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import importlib
 import logging
 import signal
 import threading
@@ -44,12 +45,15 @@ log = logging.getLogger("ttc_assist")
 
 
 def node_class(name: str):
-    from daemon.nodes.assist import AssistNode
-    from daemon.nodes.device import DeviceNode
-    from daemon.nodes.robot import RobotNode
-    from daemon.nodes.ros2 import Ros2Node
-
-    return {"device": DeviceNode, "robot": RobotNode, "assist": AssistNode, "ros2": Ros2Node}[name]
+    """The node class of ``name``; only its module is imported (the ros2 bridge's message types
+    cost a process 0.2-0.3 CPU-s at import, which the other nodes never use)."""
+    module, cls = {
+        "device": ("device", "DeviceNode"),
+        "robot": ("robot", "RobotNode"),
+        "assist": ("assist", "AssistNode"),
+        "ros2": ("ros2", "Ros2Node"),
+    }[name]
+    return getattr(importlib.import_module(f"daemon.nodes.{module}"), cls)
 
 
 def zenoh_settings(config, node: str | None) -> dict:
