@@ -73,7 +73,7 @@ def point_segment_distance(px, py, segments: np.ndarray) -> np.ndarray:
     ee = ex * ex + ey * ey
     with np.errstate(divide="ignore", invalid="ignore"):
         u = np.where(ee > 0, ((px - ax) * ex + (py - ay) * ey) / ee, 0.0)
-    u = np.clip(u, 0.0, 1.0)
+    u = np.minimum(np.maximum(u, 0.0), 1.0)  # clipped to the segment
     return np.hypot(px - (ax + u * ex), py - (ay + u * ey))
 
 
@@ -156,7 +156,7 @@ def inside_box(world: World, x: float, y: float) -> bool:
     c, s = np.cos(b[:, 4]), np.sin(b[:, 4])
     dx, dy = x - b[:, 0], y - b[:, 1]
     lx, ly = c * dx + s * dy, -s * dx + c * dy
-    return bool(np.any((np.abs(lx) <= 0.5 * b[:, 2]) & (np.abs(ly) <= 0.5 * b[:, 3])))
+    return bool(((np.abs(lx) <= 0.5 * b[:, 2]) & (np.abs(ly) <= 0.5 * b[:, 3])).any())
 
 
 def clearance(world: World, pose, D: float, length: float) -> float:
