@@ -124,7 +124,7 @@ def candidate_pairs(origin, directions: np.ndarray, segments: np.ndarray) -> tup
     ox, oy = float(origin[0]), float(origin[1])
     ref = float(directions[0])
     rel = np.mod(directions - ref, two_pi)  # bearings in [0, 2 pi)
-    order = np.argsort(rel, kind="stable")
+    order = rel.argsort(kind="stable")
     rel = rel[order]
     phi_a = np.arctan2(segments[:, 1] - oy, segments[:, 0] - ox)
     phi_b = np.arctan2(segments[:, 3] - oy, segments[:, 2] - ox)
@@ -135,11 +135,11 @@ def candidate_pairs(origin, directions: np.ndarray, segments: np.ndarray) -> tup
     lo = np.where(everything, -1.0, start - CULL_MARGIN)
     hi = np.where(everything, two_pi + 1.0, start + width + CULL_MARGIN)
     shift = np.array([-two_pi, 0.0, two_pi])[:, None]  # arcs across the 0 / 2 pi seam
-    first = np.searchsorted(rel, (lo + shift).ravel(), side="left")
-    count = np.searchsorted(rel, (hi + shift).ravel(), side="right") - first
-    segs = np.repeat(np.tile(np.arange(segments.shape[0]), 3), count)
-    within = np.arange(segs.size) - np.repeat(np.cumsum(count) - count, count)
-    return order[np.repeat(first, count) + within], segs
+    first = rel.searchsorted((lo + shift).ravel(), side="left")
+    count = rel.searchsorted((hi + shift).ravel(), side="right") - first
+    segs = (np.arange(3 * segments.shape[0]) % segments.shape[0]).repeat(count)  # segment of each arc copy
+    within = np.arange(segs.size) - (count.cumsum() - count).repeat(count)
+    return order[first.repeat(count) + within], segs
 
 
 def ray_ranges(origin, directions: np.ndarray, segments: np.ndarray, circles: np.ndarray) -> np.ndarray:
@@ -239,7 +239,7 @@ def cast(
         ranges = ranges + rng.normal(0.0, params.noise_sigma, ranges.shape[0])
     valid = ranges >= params.range_min
     valid &= ranges <= params.range_max
-    keep = np.flatnonzero(valid)
+    keep = valid.nonzero()[0]
     return Scan(angles=angles[keep], ranges=ranges[keep], index=keep)
 
 

@@ -174,9 +174,9 @@ def choose_arc(
     change = np.abs(arc_omega - omega_res)
     safe = (arc_ttc >= threshold) & (arc_ttc > ttc_res)  # Step 4
     if safe.any():
-        return 1, int(np.argmin(np.where(safe, change, math.inf)))
+        return 1, int(np.where(safe, change, math.inf).argmin())
     best = arc_ttc == arc_ttc.max()
-    return 2, int(np.argmin(np.where(best, change, math.inf)))
+    return 2, int(np.where(best, change, math.inf).argmin())
 
 
 def _compiled_ttc():
@@ -284,7 +284,7 @@ class ProposedAssist:
         # over the whole scan: the points are checked and the footprint judged once.
         # moving_obstacles: the same TTC over the scan, plus the tracked movers (docs/moving.md)
         ttc_of = self._ttc if self.moving is None else self.moving.scene(points, v_res, omega_res, dt, self._ttc)
-        ttcs = ttc_of.arcs_time_to_collision(points, v_res, np.append(omega_res, arc_omega), **kw)
+        ttcs = ttc_of.arcs_time_to_collision(points, v_res, np.concatenate(([omega_res], arc_omega)), **kw)
         ttc_res = float(ttcs[0])
         band = 1.0 + p.hysteresis
         in_danger = ttc_res <= (p.T_th * band if self.case != 0 else p.T_th)  # Step 2

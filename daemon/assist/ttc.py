@@ -99,7 +99,7 @@ def straight_path_length(points: np.ndarray, half_width: float) -> float:
     """
     x, y = points[:, 0], points[:, 1]
     in_band = (y > -half_width) & (y < half_width) & (x > 0.0)  # eq. 14, eq. 15 (and ahead)
-    return float(np.min(x, where=in_band, initial=math.inf))  # eq. 16: l = x_min
+    return float(x.min(where=in_band, initial=math.inf))  # eq. 16: l = x_min
 
 
 PAIRS_PER_CHUNK = 32768  # (arc, point) pairs evaluated at once: temporaries of <= 256 KiB stay in cache
@@ -171,9 +171,9 @@ def swept_angle_min(points: np.ndarray, radii: np.ndarray, half_width: float) ->
     swept = (dist2 > inner * inner) & (dist2 < outer * outer)  # eq. 18, eq. 19
     # the angle only for the swept (arc, point) pairs (~10x fewer than all pairs); the flat index
     # and divmod give what np.nonzero(swept) gives, several times faster
-    pair = np.flatnonzero(swept)
+    pair = swept.ravel().nonzero()[0]
     arc, point = np.divmod(pair, swept.shape[1])
-    theta = np.sign(radii)[arc] * np.arctan2(np.take(dy, pair), x[point]) + 0.5 * math.pi
+    theta = np.sign(radii)[arc] * np.arctan2(dy.take(pair), x[point]) + 0.5 * math.pi
     theta[theta < 0.0] += 2.0 * math.pi  # mod 2 pi: the sum lies in [-pi/2, 3 pi/2]
     theta_min = np.full(radii.shape, math.inf)
     np.minimum.at(theta_min, arc, theta)  # theta_min of every arc
