@@ -29,6 +29,9 @@ from daemon.runtime.proc import stop_process_groups
 ROOT = Path(__file__).resolve().parent.parent
 DEADLINE_S = 30.0  # generous: a shared 2-core VM stalls now and then
 PORTS_PER_SYSTEM = 3  # zenoh.port_base + 0/1/2: the device, robot and assist listeners
+# a box ahead of the start: the assist engages after ~1 s of driving at 0.25 m/s (on the course,
+# after ~17 s), with the course's ~10 s left before the collision (tests/data/obstacle_ahead.toml)
+OBSTACLE_AHEAD = f"robot.world={ROOT / 'tests' / 'data' / 'obstacle_ahead.toml'}"
 _handed_out: set[int] = set()
 
 

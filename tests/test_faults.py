@@ -9,7 +9,7 @@ import pytest
 
 from daemon.messages import AssistForce, CmdVel
 from daemon.supervisor import HEALTHY_RESET_S
-from system import ReferenceLoop, node_pids, ticks_kept, wait_for
+from system import OBSTACLE_AHEAD, ReferenceLoop, node_pids, ticks_kept, wait_for
 
 
 def test_injected_delay_shows_in_status_at_start_and_at_run_time(make_system):
@@ -47,7 +47,7 @@ def test_a_cut_command_link_stops_the_robot_until_commands_return(make_system):
 
 
 def test_a_cut_force_link_zeroes_the_force_and_it_returns_smoothly(make_system):
-    sut = make_system("operator.intent=hold", "operator.hold_v=0.25")
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", OBSTACLE_AHEAD)
     sut.run_nodes()
     wait_for(lambda: abs(sut.node("device").get("force_target_N", [0, 0])[1]) > 0.05, what="assist force")
     assert sut.cli("set", "latency.assist/force.loss", "1.0").returncode == 0

@@ -8,7 +8,17 @@ import signal
 import pytest
 
 from daemon.messages import AssistForce, CmdVel, Odom
-from system import DEADLINE_S, ReferenceLoop, dumps, node_pids, fake_notify_socket, pid_alive, ticks_kept, wait_for
+from system import (
+    DEADLINE_S,
+    OBSTACLE_AHEAD,
+    ReferenceLoop,
+    dumps,
+    node_pids,
+    fake_notify_socket,
+    pid_alive,
+    ticks_kept,
+    wait_for,
+)
 
 
 def test_up_brings_three_nodes_alive_and_the_operator_drives(make_system):
@@ -46,8 +56,10 @@ def test_up_brings_three_nodes_alive_and_the_operator_drives(make_system):
 
 
 def test_obstacle_ahead_gives_a_force_and_switching_method_changes_it(make_system):
-    # the operator holds the handle straight ahead; the cabinet in the top corridor is ahead
-    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0", compiled=True)
+    # the operator holds the handle straight ahead, at a box ahead and a little to the left
+    sut = make_system(
+        "operator.intent=hold", "operator.hold_v=0.25", "operator.hold_omega=0.0", OBSTACLE_AHEAD, compiled=True
+    )
     sut.run_nodes()
     a = wait_for(
         lambda: (d := sut.node("assist")).get("case") in (1, 2) and d, what="proposed assist engaged (case 1 or 2)"
@@ -130,7 +142,7 @@ def test_sigkill_of_the_device_stops_the_robot_within_the_timeout(make_system):
 
 
 def test_sigkill_of_the_assist_ramps_the_device_force_to_zero(make_system):
-    sut = make_system("operator.intent=hold", "operator.hold_v=0.25")
+    sut = make_system("operator.intent=hold", "operator.hold_v=0.25", OBSTACLE_AHEAD)
     procs = sut.run_nodes()
     wait_for(lambda: abs(sut.node("device").get("force_cmd_N", [0, 0])[1]) > 0.05, what="assist force at device")
     procs["assist"].send_signal(signal.SIGKILL)

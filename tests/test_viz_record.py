@@ -282,7 +282,10 @@ def test_a_sigkilled_recorder_leaves_a_file_that_plot_reads(make_system, tmp_pat
         t = [r[2] for r in read_messages(path, ["/robot/odom"])[1]]
         return t[-1] - t[0]
 
-    seen = wait_for(lambda: path.exists() and (s := odom_span_ns()) > 3e9 and s, what="3 s of odometry on disk")
+    # each poll parses the whole file so far: every 0.5 s, not wait_for's 0.05 s
+    seen = wait_for(
+        lambda: path.exists() and (s := odom_span_ns()) > 3e9 and s, interval_s=0.5, what="3 s of odometry on disk"
+    )
     os.kill(rec.pid, signal.SIGKILL)
     rec.wait(10)
     with pytest.raises(Exception), open(path, "rb") as fh:
