@@ -347,6 +347,78 @@ def _rss_kb(pid: int) -> int:
     raise AssertionError("no VmRSS")
 
 
+@pytest.mark.skipif(
+    os.system("unshare -U -T --monotonic=1 true 2>/dev/null") != 0, reason="time namespaces unavailable"
+)
+def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensation():
+    """Issue: with the assist's clock 1000 s off and compensation on, compensation_s became 1000 s
+    and latencies +-10**6 ms.  The assist runs in a time namespace 1000 s ahead: stamps of the
+    robot and the device are on another clock, never compared with its own.
+
+    lrf.beams=181 keeps a scan at 1.5 kB: Zenoh 1.10.2 delivers no 10 kB sample (3 kB ones pass)
+    to a session whose monotonic clock runs 1000 s ahead of the sender's on the same host; with
+    transport/shared_memory/enabled = false every size arrives, so it is Zenoh's shared-memory
+    transport (used on one host above a size threshold) that does not survive the clock offset
+    (found here; a sender ahead, or behind, is not affected)."""
+    # zenoh.local=tcp: under `unshare -U` the node has another uid, hence another private runtime
+    # dir, and would not find the others' Unix sockets (daemon/net/local.py)
+    sut = System("assist.latency_compensation=true", "assist.force_delay_ms=20", "lrf.beams=181", "zenoh.local=tcp")
+    try:
+        for name in ("device", "robot"):
+            sut.start("run", name)
+        sut.start("run", "assist", prefix=("unshare", "-U", "-T", "--monotonic=1000"))
+        links = ("robot/scan", "robot/odom", "device/cmd_vel")
+        wait_until(
+            lambda: all(_link(sut, "assist", link).get("received", 0) > 20 for link in links),
+            what="scans, odometry and commands reach the assist",
+        )
+        lk = _link(sut, "assist", "robot/scan")
+        st = sut.node("assist")
+        assert st["latency_compensation"] is True
+        assert st["compensation_s"] == pytest.approx(0.020)  # force_delay only: the scan age is unknown
+        for link in links:
+            x = _link(sut, "assist", link)
+            assert x["latency_ms_p50"] is None and x["latency_ms_p99"] is None and x["foreign_clock"] > 0, link
+        # the device shares the robot's clock: its latency on robot/odom is measured and small
+        dev = _link(sut, "device", "robot/odom")
+        assert dev["foreign_clock"] == 0 and dev["latency_ms_p50"] is not None and abs(dev["latency_ms_p50"]) < 1e3
+        assert lk["errors"] == 0
+    finally:
+        sut.close()
+
+
+@pytest.mark.skipif(
+    os.system("unshare -U -T --monotonic=-1 true 2>/dev/null") != 0, reason="time namespaces unavailable"
+)
+def test_a_restarted_sender_with_a_lower_clock_and_seq_is_accepted_at_once():
+    """Issue: a device restarted with a lower monotonic clock (a rebooted host) was rejected for as
+    long as its predecessor had run.  Its new incarnation is accepted from its first message."""
+    sut = System("zenoh.local=tcp")  # `unshare -U`: another uid, another runtime dir (see above)
+    try:
+        procs = sut.run_nodes(("device", "robot"))
+        wait_until(lambda: _link(sut, "robot", "device/cmd_vel").get("received", 0) > 50, what="commands flow")
+        procs["device"].terminate()
+        procs["device"].wait(timeout=30)
+        before = _link(sut, "robot", "device/cmd_vel")
+        behind = int(min(600.0, time.monotonic() - 5.0))
+        sut.start("run", "device", prefix=("unshare", "-U", "-T", f"--monotonic=-{behind}"))
+        lk = wait_until(
+            lambda: (
+                (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2
+                and x["received"] > before["received"] + 20
+                and x
+            ),
+            what="the restarted device's commands accepted",
+        )
+        ooo = before["out_of_order"]
+        assert lk["out_of_order"] == ooo  # not one of its messages was taken for a replay
+        assert sut.node("robot")["cmd_fresh"] is True
+    finally:
+        sut.close()
+
+
+# The tests below share one module system (``running``); the module's last tests, so that it
+# does not idle (~0.4 of a core) through tests that start systems of their own.
 @pytest.fixture(scope="module")
 def running():
     """The three nodes as OS processes, driving (the simulated operator pushes the robot)."""
@@ -495,73 +567,3 @@ def test_an_invalid_flood_does_not_starve_valid_data(running, link, receiver, ms
     assert accepted >= 0.9 * published, f"{receiver} accepted {accepted} of {published} valid {link} messages"
     assert taken >= 0.5 * published, f"{receiver} took {taken} of {published} valid {link} messages"
     assert procs[receiver].poll() is None
-
-
-@pytest.mark.skipif(
-    os.system("unshare -U -T --monotonic=1 true 2>/dev/null") != 0, reason="time namespaces unavailable"
-)
-def test_a_receiver_clock_1000_s_off_gives_no_cross_clock_latency_or_compensation():
-    """Issue: with the assist's clock 1000 s off and compensation on, compensation_s became 1000 s
-    and latencies +-10**6 ms.  The assist runs in a time namespace 1000 s ahead: stamps of the
-    robot and the device are on another clock, never compared with its own.
-
-    lrf.beams=181 keeps a scan at 1.5 kB: Zenoh 1.10.2 delivers no 10 kB sample (3 kB ones pass)
-    to a session whose monotonic clock runs 1000 s ahead of the sender's on the same host; with
-    transport/shared_memory/enabled = false every size arrives, so it is Zenoh's shared-memory
-    transport (used on one host above a size threshold) that does not survive the clock offset
-    (found here; a sender ahead, or behind, is not affected)."""
-    # zenoh.local=tcp: under `unshare -U` the node has another uid, hence another private runtime
-    # dir, and would not find the others' Unix sockets (daemon/net/local.py)
-    sut = System("assist.latency_compensation=true", "assist.force_delay_ms=20", "lrf.beams=181", "zenoh.local=tcp")
-    try:
-        for name in ("device", "robot"):
-            sut.start("run", name)
-        sut.start("run", "assist", prefix=("unshare", "-U", "-T", "--monotonic=1000"))
-        links = ("robot/scan", "robot/odom", "device/cmd_vel")
-        wait_until(
-            lambda: all(_link(sut, "assist", link).get("received", 0) > 20 for link in links),
-            what="scans, odometry and commands reach the assist",
-        )
-        lk = _link(sut, "assist", "robot/scan")
-        st = sut.node("assist")
-        assert st["latency_compensation"] is True
-        assert st["compensation_s"] == pytest.approx(0.020)  # force_delay only: the scan age is unknown
-        for link in links:
-            x = _link(sut, "assist", link)
-            assert x["latency_ms_p50"] is None and x["latency_ms_p99"] is None and x["foreign_clock"] > 0, link
-        # the device shares the robot's clock: its latency on robot/odom is measured and small
-        dev = _link(sut, "device", "robot/odom")
-        assert dev["foreign_clock"] == 0 and dev["latency_ms_p50"] is not None and abs(dev["latency_ms_p50"]) < 1e3
-        assert lk["errors"] == 0
-    finally:
-        sut.close()
-
-
-@pytest.mark.skipif(
-    os.system("unshare -U -T --monotonic=-1 true 2>/dev/null") != 0, reason="time namespaces unavailable"
-)
-def test_a_restarted_sender_with_a_lower_clock_and_seq_is_accepted_at_once():
-    """Issue: a device restarted with a lower monotonic clock (a rebooted host) was rejected for as
-    long as its predecessor had run.  Its new incarnation is accepted from its first message."""
-    sut = System("zenoh.local=tcp")  # `unshare -U`: another uid, another runtime dir (see above)
-    try:
-        procs = sut.run_nodes(("device", "robot"))
-        wait_until(lambda: _link(sut, "robot", "device/cmd_vel").get("received", 0) > 50, what="commands flow")
-        procs["device"].terminate()
-        procs["device"].wait(timeout=30)
-        before = _link(sut, "robot", "device/cmd_vel")
-        behind = int(min(600.0, time.monotonic() - 5.0))
-        sut.start("run", "device", prefix=("unshare", "-U", "-T", f"--monotonic=-{behind}"))
-        lk = wait_until(
-            lambda: (
-                (x := _link(sut, "robot", "device/cmd_vel")).get("incarnations", 0) >= 2
-                and x["received"] > before["received"] + 20
-                and x
-            ),
-            what="the restarted device's commands accepted",
-        )
-        ooo = before["out_of_order"]
-        assert lk["out_of_order"] == ooo  # not one of its messages was taken for a replay
-        assert sut.node("robot")["cmd_fresh"] is True
-    finally:
-        sut.close()
