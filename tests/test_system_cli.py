@@ -22,6 +22,19 @@ from system import ROOT, System, dumps, wait_for
 NODES = ("device", "robot", "assist")
 
 
+def test_status_of_a_system_with_a_node_missing_says_so(make_system):
+    other = make_system()
+    other.run_nodes(("robot", "assist"))
+    proc = other.cli("status")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "None" not in proc.stdout, proc.stdout
+    device_row = next(line for line in proc.stdout.splitlines() if line.startswith("device"))
+    assert "NO" in device_row and "no status" in device_row, device_row
+    assert "device/cmd_vel   nothing received yet" in proc.stdout, proc.stdout
+
+
+# The tests after this fixture share its system; a test with a system of its own runs before
+# them, so that the module system does not idle (~0.4 of a core) through it.
 @pytest.fixture(scope="module")
 def sut():
     s = System(compiled=True)  # built once per run: the shipped default (compiled kernels)
@@ -154,14 +167,3 @@ def test_the_assist_is_woken_by_each_scan(sut):
     wakes = a1["loop"]["wakes_total"] - a0["loop"]["wakes_total"]
     assert wakes >= 0.9 * scans, (wakes, scans)
     assert sut.node("device")["loop"]["wakes_total"] == 0  # the device's loop is purely periodic
-
-
-def test_status_of_a_system_with_a_node_missing_says_so(make_system):
-    other = make_system()
-    other.run_nodes(("robot", "assist"))
-    proc = other.cli("status")
-    assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert "None" not in proc.stdout, proc.stdout
-    device_row = next(line for line in proc.stdout.splitlines() if line.startswith("device"))
-    assert "NO" in device_row and "no status" in device_row, device_row
-    assert "device/cmd_vel   nothing received yet" in proc.stdout, proc.stdout
