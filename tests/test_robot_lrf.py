@@ -348,18 +348,37 @@ def test_both_casters_equal_a_dense_brute_force_on_seeded_scenes(seed):
     rng = np.random.default_rng(100 + seed)
     hits_seen = circle_hits = 0
     for origin, directions, segs, circ in _degenerate_ray_scenes(rng, 40):
-        hits = dense_hits(origin, directions, segs)
-        d = np.column_stack([np.cos(directions), np.sin(directions)])
-        want = dense_circle_ranges(origin, directions, circ)
-        circle_hits += int(np.isfinite(want).sum())
-        for k, j in zip(*np.nonzero(hits)):  # t of the hit, as the casters compute it
-            (ax, ay, bx, by), (dx, dy) = segs[j], d[k]
-            wx, wy, ex, ey = ax - origin[0], ay - origin[1], bx - ax, by - ay
-            want[k] = min(want[k], (wx * ey - wy * ex) / (dx * ey - dy * ex))
+        want = brute_force_ranges(origin, directions, segs, circ)
+        circle_hits += int(np.isfinite(dense_circle_ranges(origin, directions, circ)).sum())
         hits_seen += int(np.isfinite(want).sum())
         assert np.array_equal(ray_ranges(origin, directions, segs, circ), want)
         assert np.array_equal(lrf_numba.ray_ranges(origin, directions, segs, circ), want)
     assert hits_seen > 5000 and circle_hits > 500  # the scenes do hit walls and circles
+
+
+def brute_force_ranges(origin, directions, segs, circ):
+    """(K,) nearest hit of every ray over every (ray, obstacle) pair, t as the casters compute it."""
+    hits = dense_hits(origin, directions, segs)
+    d = np.column_stack([np.cos(directions), np.sin(directions)])
+    want = dense_circle_ranges(origin, directions, circ)
+    for k, j in zip(*np.nonzero(hits)):
+        (ax, ay, bx, by), (dx, dy) = segs[j], d[k]
+        wx, wy, ex, ey = ax - origin[0], ay - origin[1], bx - ax, by - ay
+        want[k] = min(want[k], (wx * ey - wy * ex) / (dx * ey - dy * ex))
+    return want
+
+
+def test_rays_in_any_order_and_over_more_than_a_turn():
+    """The casters sort the rays by bearing (the compiled one only when they do not already
+    ascend): shuffled rays and rays spanning 1.5 turns give the brute force's ranges too."""
+    from robot_sim import lrf_numba
+
+    rng = np.random.default_rng(31)
+    for origin, directions, segs, circ in _degenerate_ray_scenes(rng, 30):
+        for d in (rng.permutation(directions), directions[0] + 2.0 * (directions - directions[0]) + 0.5):
+            want = brute_force_ranges(origin, d, segs, circ)
+            assert np.array_equal(ray_ranges(origin, d, segs, circ), want)
+            assert np.array_equal(lrf_numba.ray_ranges(origin, d, segs, circ), want)
 
 
 def test_the_switch_names_the_caster_and_compiled_is_the_default():
