@@ -7,8 +7,8 @@ the surviving (ray, segment) pairs and on every (ray, circle) pair.  The beam di
 cosines and sines are taken with numpy, as in the readable caster, so the kernel sees the same
 operands; each pair performs the same IEEE operations in the same order (no fast-math), and the
 culling only drops pairs that cannot meet, so the ranges are bit-identical to the readable
-caster's (tests/test_robot_lrf.py checks it on random scenes).  Chosen by the config's
-``compiled`` switch.
+caster's (tests/test_robot_lrf.py checks both against a brute force on random and degenerate
+scenes).  Chosen by the config's ``compiled`` switch.
 """
 
 from __future__ import annotations
