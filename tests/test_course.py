@@ -97,27 +97,43 @@ def test_the_validator_command(tmp_path):
     assert "start_pose: the robot's footprint" in proc.stderr
 
 
+def across(w, xy, heading):
+    """Free width across the way at ``xy`` (m): the ray casts to the left and to the right."""
+    dirs = np.array([heading + math.pi / 2, heading - math.pi / 2])
+    return float(ray_ranges(xy, dirs, w.segments, w.circles).sum())
+
+
+def seen(w, eye, circles):
+    """Whether any of 1440 lines of sight all round ``eye`` stops at one of ``circles``."""
+    dirs = np.linspace(-math.pi, math.pi, 1440, endpoint=False)
+    walls_only = ray_ranges(eye, dirs, w.segments, np.zeros((0, 3)))
+    return bool(np.any(ray_ranges(eye, dirs, w.segments, circles) < walls_only - 1e-9))
+
+
 def test_narrow_course_has_the_features_it_promises():
-    """0.6 m passages for the 0.38 m robot, a pillar hidden behind the top-right corner, an alcove."""
-    w = load_course("narrow").world
-    # a 0.6 m probe fits through each passage, a 0.7 m one does not
-    passages = [
-        ((3.5, 5.1), 0.0),
-        ((8.1, 4.0), -math.pi / 2),
-        ((4.6, 0.3), math.pi),
-        ((0.9, 2.0), math.pi / 2),
-        ((0.3, 3.2), math.pi / 2),
-    ]
-    for (x, y), h in passages:
-        assert not collides(w, (x, y, h), 0.295, 0.2), (x, y)
-        assert collides(w, (x, y, h), 0.35, 0.2), (x, y)
-    # from the top corridor the pillar is behind the island's corner: a ray aimed at its
-    # centre stops short of it
-    for x in (6.0, 6.5, 7.0):
-        eye = (x, 5.4)
-        d_pillar = math.hypot(8.6 - x, 4.0 - 5.4) - 0.2
-        r = ray_ranges(eye, np.array([math.atan2(4.0 - 5.4, 8.6 - x)]), w.segments, np.zeros((0, 3)))[0]
-        assert r < d_pillar, x
-    # the alcove: open to the north, closed 1 m deep
-    down = ray_ranges((5.4, 0.6), np.array([-math.pi / 2]), w.segments, w.circles)[0]
+    """0.6 m passages for the 0.38 m robot, a pillar gate hidden behind the top-right corner,
+    a dead-end alcove beside the way (robot_sim/worlds/narrow.toml)."""
+    c = load_course("narrow")
+    w = c.world
+    east, south, west = 0.0, -math.pi / 2, math.pi
+    passages = [((4.5, 6.4), east), ((8.4, 3.5), south), ((3.6, 0.6), west)]  # doorway, gate, doorway
+    for xy, heading in passages:
+        # measured across the way: ~0.6 m, and the 0.45 m x 0.38 m robot fits through ...
+        assert 0.55 <= across(w, xy, heading) <= 0.65, xy
+        assert not collides(w, (*xy, heading), 0.19, 0.45), xy
+        # ... in a 1.2 m corridor: 0.5 m before and after, the way is twice as wide
+        for ahead in (-0.5, 0.5):
+            at = (xy[0] + ahead * math.cos(heading), xy[1] + ahead * math.sin(heading))
+            assert across(w, at, heading) == pytest.approx(1.2), (xy, ahead)
+    # the pillar gate is out of sight all round from the whole approach along the top corridor
+    # (the island's corner is in the way) and in sight once the robot has turned the corner
+    gate = w.circles
+    assert len(gate) == 2
+    assert not any(seen(w, (x, 6.4), gate) for x in np.arange(0.8, 5.8, 0.1))
+    assert seen(w, (8.4, 5.5), gate)
+    # the alcove: off the way (the centreline keeps to the corridor), open to the north, a dead
+    # end 1 m deep and 0.8 m wide
+    assert c.centreline[:, 1].min() == pytest.approx(0.6)
+    down = ray_ranges((6.0, 0.6), np.array([south]), w.segments, w.circles)[0]
     assert down == pytest.approx(1.6)
+    assert across(w, (6.0, -0.5), south) == pytest.approx(0.8)
