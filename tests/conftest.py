@@ -99,7 +99,9 @@ def running_system():
     the three nodes still cost ~0.4 of a core (measured at load 7), which a session fixture paid
     from its first test to the end of the run."""
     sut = System(compiled=True)
-    sut.run_nodes()
-    wait_for(lambda: sut.status()["healthy"], what="the shared system healthy")
-    yield sut
-    sut.close()
+    try:  # stopped also when it never comes up: a failed set-up runs no teardown after its yield
+        sut.run_nodes()
+        wait_for(lambda: sut.status()["healthy"], what="the shared system healthy")
+        yield sut
+    finally:
+        sut.close()

@@ -465,10 +465,12 @@ def test_a_decode_bomb_is_refused_before_parsing_and_memory_stays_flat(running):
     bomb = b"\x81\xa1a" * 3_500_000 + b"\x80"  # ~10 MB, 3.5 M nested maps
     for _ in range(5):
         pub.put(bomb)
-    got = wait_until(
-        lambda: "exceeds the bound" in (lk := _link(sut, "device", "assist/force")).get("last_error", "") and lk,
-        what="the device refuses the bomb",
-    )
+
+    def refused():  # one more bomb a second: a loaded machine may drop a 10 MB sample on the way
+        pub.put(bomb)
+        return "exceeds the bound" in (lk := _link(sut, "device", "assist/force")).get("last_error", "") and lk
+
+    got = wait_until(refused, interval_s=1.0, what="the device refuses the bomb")
     assert got["errors"] == 0 and procs["device"].poll() is None
     assert _rss_kb(pid) - rss0 < 100_000, "device RSS grew by more than 100 MB"
 

@@ -38,11 +38,13 @@ def test_status_of_a_system_with_a_node_missing_says_so(make_system):
 @pytest.fixture(scope="module")
 def sut():
     s = System(compiled=True)  # built once per run: the shipped default (compiled kernels)
-    s.run_nodes()
-    wait_for(lambda: s.status()["healthy"], what="healthy")
-    s.pids = {n: s.node(n)["pid"] for n in NODES}
-    yield s
-    s.close()
+    try:  # stopped also when it never comes up (a failed set-up runs no teardown after a yield)
+        s.run_nodes()
+        wait_for(lambda: s.status()["healthy"], what="healthy")
+        s.pids = {n: s.node(n)["pid"] for n in NODES}
+        yield s
+    finally:
+        s.close()
 
 
 def one_line_error(proc) -> str:
