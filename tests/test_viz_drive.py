@@ -121,10 +121,9 @@ def test_drive_attach_gives_the_operator_back_when_it_quits(make_system):
     sut.run_nodes()
     wait_for(lambda: sut.status()["healthy"], what="healthy")
 
-    def operator(key):
-        got = sut.cli("get", f"operator.{key}")
-        assert got.returncode == 0, got.stderr
-        return json.loads(got.stdout.split(": ", 1)[1])[f"operator.{key}"]  # device: {"operator.x": v}
+    def operator(key):  # read over the bus, as `ttc-assist get` does (a CLI process per poll cost ~0.4 CPU-s)
+        ((_, payload),) = sut.set_param(f"operator.{key}", "")  # only the device owns [operator]
+        return json.loads(payload)[f"operator.{key}"]
 
     assert operator("intent") == "course"
     term = Pty([sys.executable, "-m", "daemon", "drive", "--attach", *sut.args()])
