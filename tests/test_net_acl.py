@@ -13,6 +13,7 @@ import pytest
 
 from daemon.messages import AssistForce, CmdVel
 from daemon.net import acl, deploy
+from daemon.remote import collect_status
 from daemon.runtime.bus import BusError, ZenohBus
 from system import wait_for
 
@@ -199,15 +200,28 @@ def test_plain_router_topology_drives(make_system, tmp_path):
     # the router exists" (connect.timeout_ms -1 makes them wait); any delay here is that scenario.
     time.sleep(1.0)
     sut.start("router", "--config", str(tmp_path / "router.toml"))
-    args = ("--connect", f"tcp/127.0.0.1:{sut.port_base}")
+    router = f"tcp/127.0.0.1:{sut.port_base}"
 
-    def driving():
-        proc = sut.cli("status", "--json", *args)
-        st = json.loads(proc.stdout) if proc.stdout.strip() else {}
-        return proc.returncode == 0 and st["nodes"]["robot"]["status"]["distance_m"] > 0.3 and st
+    def through_the_router(st):
+        nodes = ("device", "robot", "assist")
+        return (
+            st["nodes"]["robot"]["status"]["distance_m"] > 0.3
+            and all(st["net"][n]["mode"] == "client" and len(st["net"][n]["links"]) == 1 for n in nodes)
+            and st["net"]["router"]["mode"] == "router"
+        )
 
-    st = wait_for(driving, timeout_s=40, interval_s=0.5, what="driving through the plain router")
-    assert all(
-        st["net"][n]["mode"] == "client" and len(st["net"][n]["links"]) == 1 for n in ("device", "robot", "assist")
-    )
-    assert st["net"]["router"]["mode"] == "router"
+    # awaited from a session of the test's own (the queries `status --connect` sends), not by a
+    # CLI process per poll (~0.4 CPU-s each); then the command itself, once
+    monitor = wait_for(lambda: ZenohBus({"mode": "client", "connect": [router]}), what="a client of the router")
+    try:
+        wait_for(
+            lambda: through_the_router(collect_status(monitor, sut.config, timeout_s=1.0, net=True)),
+            timeout_s=40,
+            interval_s=0.5,
+            what="driving through the plain router",
+        )
+    finally:
+        monitor.close()
+    proc = sut.cli("status", "--json", "--connect", router)
+    assert proc.returncode == 0, proc.stderr
+    assert through_the_router(json.loads(proc.stdout)), proc.stdout
