@@ -12,6 +12,7 @@ import pytest
 
 from daemon.net import deploy
 from daemon.net.tls import make_ca, make_cert, make_pki
+from daemon.remote import collect_status
 from daemon.runtime.bus import BusError, ZenohBus
 from system import wait_for
 
@@ -120,25 +121,43 @@ def test_router_tls_topology_end_to_end(make_system, tmp_path):
     sut.start("router", "--config", str(tmp_path / "router.toml"))
     for node in ("robot", "assist", "device"):
         sut.start("run", node, "--config", str(tmp_path / f"{node}.toml"))
-    args = ("--connect", f"tls/127.0.0.1:{port}", "--zenoh-config", str(tmp_path / "monitor.json5"))
+    endpoint, monitor_json5 = f"tls/127.0.0.1:{port}", str(tmp_path / "monitor.json5")
+    args = ("--connect", endpoint, "--zenoh-config", monitor_json5)
 
-    def healthy():
+    def healthy(st):
+        # (the router's net document comes from a second query, which can miss a loaded second)
+        return st.get("healthy") and "router" in st.get("net", {})
+
+    def rtt_device_robot(st):  # the nodes measure their round trips to each other through the router
+        return st["net"]["device"]["rtt_ms"].get("robot", {}).get("ok", 0) > 0
+
+    # awaited from a session of the test's own with the monitor's certificate (the queries
+    # `status --connect` sends), not by a CLI process per poll (~0.4 CPU-s each); then the command
+    monitor = wait_for(
+        lambda: ZenohBus({"mode": "client", "connect": [endpoint], "config_file": monitor_json5}),
+        what="the monitor's TLS session to the router",
+    )
+    try:
+        wait_for(
+            lambda: (
+                healthy(st := collect_status(monitor, sut.config, timeout_s=2.0, net=True)) and rtt_device_robot(st)
+            ),
+            timeout_s=40,
+            interval_s=0.5,
+            what="healthy over TLS through the router, with device -> robot round trips",
+        )
+    finally:
+        monitor.close()
+
+    def command():  # once, as a rule: again only when its router query missed a loaded second
         proc = sut.cli("status", "--json", *args, timeout=30)
         st = json.loads(proc.stdout) if proc.stdout.strip() else {}
-        # (the router's net document comes from a second query, which can miss a loaded second)
-        return proc.returncode == 0 and st.get("healthy") and "router" in st.get("net", {}) and st
+        return proc.returncode == 0 and healthy(st) and rtt_device_robot(st) and st
 
-    st = wait_for(healthy, timeout_s=40, interval_s=0.5, what="healthy over TLS through the router")
+    st = wait_for(command, timeout_s=40, interval_s=0.5, what="`status --json --connect` over TLS agreeing")
     router_links = st["net"]["router"]["links"]
     assert {lk["auth"] for lk in router_links} >= {"device", "robot", "assist", "monitor"}, router_links
     assert all(lk["src"].startswith("tls/") for lk in router_links)
-
-    # the nodes measure their round trips to each other through the router
-    def rtt_device_robot():
-        st = json.loads(sut.cli("status", "--json", *args).stdout)
-        return st["net"]["device"]["rtt_ms"].get("robot", {}).get("ok", 0) > 0 and st
-
-    st = wait_for(rtt_device_robot, timeout_s=10, interval_s=0.5, what="device -> robot round trips")
     row = st["net"]["device"]["rtt_ms"]["robot"]
     assert 0.0 < row["p50_ms"] < 100.0, row
     text = sut.cli("status", *args).stdout
