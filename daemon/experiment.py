@@ -329,15 +329,13 @@ def sweep_markdown(rows: list[dict]) -> str:
             "",
             "Paired by subject: mean difference [bootstrap 95 % interval], Wilcoxon signed-rank p.",
             "",
-            "| method | comparison | n | contact onsets | p | time (s, unfinished at the limit) | p |",
-            "| --- | --- | --- | --- | --- | --- | --- |",
+            "| method | comparison | n | contact onsets | p | reversals of v_cmd | p |"
+            " time (s, unfinished at the limit) | p |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for (m, what), res in tests.items():
-            on, tm = res["collisions"], res["time_censored_s"]
-            lines.append(
-                f"| {m} | {what} | {on['n']} | {_diff_cell(on)} | {tables.fmt_p(on['p'])} | "
-                f"{_diff_cell(tm)} | {tables.fmt_p(tm['p'])} |"
-            )
+            cells = [f"{_diff_cell(res[k])} | {tables.fmt_p(res[k]['p'])}" for k in SWEEP_TESTED]
+            lines.append(f"| {m} | {what} | {res['collisions']['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -352,7 +350,10 @@ def _diff_cell(res: dict) -> str:
     return f"{res['mean_diff']:+.2f}{ci}"
 
 
-def sweep_tests(rows: list[dict], keys=("collisions", "time_censored_s")) -> dict:
+SWEEP_TESTED = ("collisions", "reversals_cmd", "time_censored_s")
+
+
+def sweep_tests(rows: list[dict], keys=SWEEP_TESTED) -> dict:
     """``{(method, comparison): {metric: paired_test}}`` for every delayed method: each delay
     against the first delay (both without compensation), and compensation on against off at
     the same delay; pairs by subject."""

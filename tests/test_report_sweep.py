@@ -89,7 +89,7 @@ def test_the_sweep_table_counts_unfinished_runs_at_their_limit_and_says_so():
         f"| {np.mean([180.0, 71.0, 72.0, 73.0]):.2f} ± "
         f"{np.std([180.0, 71.0, 72.0, 73.0], ddof=1):.2f} (1 at the limit) |"
     )
-    assert "| proposed | 200 vs 0 ms | 4 | +2.00 [+2.00, +2.00] |" in md
+    assert "| proposed | 200 vs 0 ms | 4 | +2.00 [+2.00, +2.00] | 0.125 | +0.00 [+0.00, +0.00] | 1.000 |" in md
     assert "| proposed | compensation on vs off at 200 ms | 4 | -1.00 [-1.00, -1.00] |" in md
 
 
