@@ -9,7 +9,7 @@ import pytest
 
 from daemon.messages import AssistForce, CmdVel
 from daemon.supervisor import HEALTHY_RESET_S
-from system import OBSTACLE_AHEAD, ReferenceLoop, node_pids, ticks_kept, wait_for
+from system import DEADLINE_S, OBSTACLE_AHEAD, ReferenceLoop, node_pids, ticks_kept, wait_for
 
 
 def test_injected_delay_shows_in_status_at_start_and_at_run_time(make_system):
@@ -56,9 +56,11 @@ def test_a_cut_force_link_zeroes_the_force_and_it_returns_smoothly(make_system):
     assert sut.cli("set", "latency.assist/force.loss", "0.0").returncode == 0
     # the force comes back through the assist's low-pass (G_LPF = 1 rad/s), never faster:
     # between two status samples the scale s may rise at most by (1 - exp(-G dt)) (1 - s)
+    # sampled until s > 0.95 (3 s of the filter from the first fresh force; a fixed 3 s window
+    # from here missed 0.8 at load 13): the deadline is a hang guard
     samples = []
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline:
+    deadline = time.monotonic() + DEADLINE_S
+    while time.monotonic() < deadline and not (samples and samples[-1][1] > 0.95):
         d = sut.node("device")
         samples.append((d["uptime_s"], d["force_scale"]))
     rising = [(t, x) for t, x in samples if x > 0.0]
