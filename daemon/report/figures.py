@@ -1,8 +1,9 @@
 """Paper-style figures (Masaki & Motoi 2020, Fig. 9–13) as PNG files.
 
 Uses :class:`matplotlib.figure.Figure` directly (Agg rendering, no pyplot, no global state), so
-it is safe in threads, tests and headless daemons.  Every function writes one PNG (dpi 100,
-well under 200 KB) and returns its :class:`~pathlib.Path`, or a list of them.
+it is safe in threads, tests and headless daemons.  Every function writes one PNG (dpi 100;
+the largest seen, 224 KB, a 3-minute run's noisy force traces) and returns its
+:class:`~pathlib.Path`, or a list of them.
 
 Single run: :func:`plot_forces` (Fig. 9(a)/10(a)), :func:`plot_ttc` (Fig. 10(b)),
 :func:`plot_velocities` (Fig. 9(b)/10(c)), :func:`plot_trajectories` (Fig. 11),
