@@ -174,7 +174,7 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
     Ticks kept = ticks / (ticks + missed deadlines).  This shared VM sometimes stalls a process for
     up to ~100 ms and, loaded, costs any 1 kHz loop ticks whatever it does, so no absolute share is
     asserted.  The control is the device itself: fuzz windows and quiet windows alternate (1 s
-    each, three of each), and the device must keep, under fuzz, at most two points fewer of its
+    each, in pairs until each kind holds more than 2000 ticks: three pairs at 1 kHz), and the device must keep, under fuzz, at most two points fewer of its
     ticks than in the quiet windows around them (measured on this VM: the flood costs ~0.8 points
     mean, up to ~2 under load; before admission was made cheap it cost 4-10).  A reference loop
     (the same LoopRunner and clock with an empty step, daemon.bench.refloop) runs in its own
@@ -214,10 +214,14 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
 
     ref = ReferenceLoop(8, sut.config.system.loop_spin_us)
     totals = {True: [0, 0], False: [0, 0]}
-    for fuzz in (False, True, False, True, False, True):
-        ticks, missed = window(fuzz)
-        totals[fuzz][0] += ticks
-        totals[fuzz][1] += missed
+    guard = time.monotonic() + 90.0  # a hang guard, not a bound on anything
+    # Quiet and fuzz windows alternate until each kind holds 2000 device ticks (three pairs at
+    # 1 kHz hold 3000; a starved device ran 1900 fuzzed ticks in three windows at load ~5).
+    while (totals[True][0] <= 2000 or totals[False][0] <= 2000) and time.monotonic() < guard:
+        for fuzz in (False, True):
+            ticks, missed = window(fuzz)
+            totals[fuzz][0] += ticks
+            totals[fuzz][1] += missed
     r = ref.result()
     (ft, fm), (qt, qm) = totals[True], totals[False]
     kept_fuzz, kept_quiet = ft / (ft + fm), qt / (qt + qm)

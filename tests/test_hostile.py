@@ -372,8 +372,11 @@ def test_a_status_query_flood_does_not_slow_the_device_loop(attack):
     sess, ns = attack.attacker.session, attack.sut.namespace
     ref = ReferenceLoop(4, attack.cfg.system.loop_spin_us)
     d0 = device_loop(attack)
-    sent = 0
-    while ref.running():
+    sent, guard = 0, time.monotonic() + 60.0  # a hang guard, not a bound on anything
+    # The flood goes on past the reference loop until 800 queries were sent (a starved test
+    # process sent 725 in the reference's 4 s at load ~5): the device is measured over the whole
+    # flood, the reference over its own 4 s of it.
+    while (ref.running() or sent <= 800) and time.monotonic() < guard:
         for _ in range(5):
             sess.get(f"{ns}/*/status", lambda reply: None, timeout=1.0)
             sent += 1
