@@ -34,19 +34,21 @@ def test_same_seed_gives_identical_metrics_and_another_seed_does_not():
     assert not same({k: v for k, v in m1.items() if k != "seed"}, {k: v for k, v in m3.items() if k != "seed"})
 
 
+def dead_end_overrides(method: str = "proposed", yield_gain: float = 2.0) -> list[str]:
+    """A subject holding 0.3 m/s into the dead-end corridor, yielding to the force (no LRF noise)."""
+    return [
+        f"robot.world={DEADEND}",
+        "operator.intent=hold",
+        "operator.hold_v=0.3",
+        f"operator.yield_gain={yield_gain}",
+        "operator.force_threshold=0.2",
+        f"assist.method={method}",
+        "lrf.noise_sigma=0.0",
+    ]
+
+
 def drive_at_the_dead_end(method: str, yield_gain: float, seconds: float = 25.0):
-    cfg = config.load(
-        None,
-        [
-            f"robot.world={DEADEND}",
-            "operator.intent=hold",
-            "operator.hold_v=0.3",
-            f"operator.yield_gain={yield_gain}",
-            "operator.force_threshold=0.2",
-            f"assist.method={method}",
-            "lrf.noise_sigma=0.0",
-        ],
-    )
+    cfg = config.load(None, dead_end_overrides(method, yield_gain))
     system = VirtualSystem(cfg, seed=0)
     rec = system.recorder(0.01)
     system.run(seconds)
@@ -159,15 +161,7 @@ def test_bad_experiment_arguments_are_one_line():
 def test_virtual_and_real_time_agree_on_the_dead_end(make_system):
     from system import wait_for
 
-    overrides = [
-        f"robot.world={DEADEND}",
-        "operator.intent=hold",
-        "operator.hold_v=0.3",
-        "operator.yield_gain=2.0",
-        "operator.force_threshold=0.2",
-        "assist.method=proposed",
-        "lrf.noise_sigma=0.0",
-    ]
+    overrides = dead_end_overrides()
     virtual, data = drive_at_the_dead_end("proposed", 2.0)
     virtual_cases = {int(c) for c in np.unique(data["case"])}
     sut = make_system(*overrides)
@@ -194,13 +188,7 @@ def test_latency_compensation_at_400_ms_makes_the_dead_end_contact_later_and_slo
         cfg = config.load(
             None,
             [
-                f"robot.world={DEADEND}",
-                "operator.intent=hold",
-                "operator.hold_v=0.3",
-                "operator.yield_gain=2.0",
-                "operator.force_threshold=0.2",
-                "assist.method=proposed",
-                "lrf.noise_sigma=0.0",
+                *dead_end_overrides(),
                 "latency.robot/scan.delay_ms=400",
                 "latency.assist/force.delay_ms=400",
                 f"assist.latency_compensation={'true' if comp else 'false'}",
