@@ -16,20 +16,6 @@ SHARED_FIXTURE_MODULES = (
     "test_bench_assist.py",  # seeded scans
     "test_report_figures.py",  # a synthetic experiment
 )
-# Modules that measure a real-time loop against a reference loop (ReferenceLoop) and modules that
-# load the machine on purpose (CPU hogs, a Dask cluster, the system benchmark) run on one worker,
-# one after the other: a 1 kHz device judged beside four deliberate CPU hogs on this 2-core VM lost
-# 14 points of its ticks under fuzz against its quiet windows, in a CI run where both started
-# together.  The other worker runs everything else meanwhile (the group is ~30 % of the suite).
-REALTIME_GROUP = (
-    "test_hostile.py",
-    "test_system_cli.py",
-    "test_faults.py",
-    "test_system_processes.py",
-    "test_underload.py",
-    "test_executor.py",
-    "test_bench_system.py",
-)
 # Modules started first, the longest first (per-module sums of --durations, -n 2), so that no
 # long test starts last while the other worker has nothing left; the rest follow as collected.
 LONGEST_FIRST = (
@@ -63,13 +49,11 @@ LONGEST_FIRST = (
 def pytest_collection_modifyitems(config, items):
     """Order the modules longest first (a stable sort: each module's tests stay together and in
     order, so a module-scoped fixture is set up once) and group the tests of a shared fixture:
-    ``running_system``, the modules of SHARED_FIXTURE_MODULES and those of REALTIME_GROUP."""
+    ``running_system`` and the modules of SHARED_FIXTURE_MODULES."""
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
     for item in items:
-        if item.path.name in REALTIME_GROUP:
-            item.add_marker(pytest.mark.xdist_group("realtime"))
-        elif item.path.name in SHARED_FIXTURE_MODULES:
+        if item.path.name in SHARED_FIXTURE_MODULES:
             item.add_marker(pytest.mark.xdist_group(item.path.name))
         elif "running_system" in item.fixturenames:
             item.add_marker(pytest.mark.xdist_group("running_system"))
