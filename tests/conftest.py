@@ -1,3 +1,9 @@
+import fcntl
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
 import pytest
 
 from system import System, wait_for
@@ -57,6 +63,47 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(item.path.name))
         elif "running_system" in item.fixturenames:
             item.add_marker(pytest.mark.xdist_group("running_system"))
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "realtime: judges a 1 kHz loop in real time (against a reference loop or a rate); under "
+        "xdist it runs alone: no other test of the suite runs on another worker meanwhile",
+    )
+
+
+@contextmanager
+def machine_share(alone: bool):
+    """Hold the suite's share of the machine for one test: shared by every test, exclusive for a
+    ``realtime`` one, across the xdist workers of one run (two ``flock`` files in the temporary
+    directory, named by xdist's run id).  A realtime test waits for the tests running on the
+    other workers to end and none starts until it has ended; a turnstile taken first by every
+    test lets a waiting realtime test in before later shared ones (a writer-preferring lock).
+    Without xdist there is one process: nothing to take."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if run is None:
+        yield
+        return
+    base = Path(tempfile.gettempdir()) / f"ttc-assist-tests-{run}"
+    base.mkdir(exist_ok=True)
+    with open(base / "turnstile", "a") as turnstile, open(base / "room", "a") as room:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        if not alone:
+            fcntl.flock(turnstile, fcntl.LOCK_UN)
+        fcntl.flock(room, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        if alone:
+            fcntl.flock(turnstile, fcntl.LOCK_UN)
+        yield  # both released when the files close
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Each test (with the set-up and teardown of the fixtures it opens or closes) inside its
+    share of the machine: the load a realtime test's reference loop shares with it is then the
+    VM's and the test's own, not that of another test of the suite."""
+    with machine_share(item.get_closest_marker("realtime") is not None):
+        return (yield)
 
 
 @pytest.hookimpl(wrapper=True, tryfirst=True)

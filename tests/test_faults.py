@@ -70,6 +70,7 @@ def test_a_cut_force_link_zeroes_the_force_and_it_returns_smoothly(make_system):
         assert s2 - s1 <= (1.0 - math.exp(-1.0 * (t2 - t1))) * (1.0 - s1) + 1e-6, (t1, s1, t2, s2)
 
 
+@pytest.mark.realtime
 def test_killed_robot_makes_the_assist_stale_and_the_device_keeps_its_loop(make_system):
     sut = make_system()
     procs = sut.run_nodes()
@@ -167,6 +168,7 @@ def test_bad_config_exits_2_before_any_process_starts(tmp_path):
         assert "started" not in proc.stderr
 
 
+@pytest.mark.realtime
 def test_fuzzing_a_running_device_keeps_its_loop(make_system):
     """Hostile payloads over real Zenoh at ~1 kHz: the fuzz costs the device's 1 kHz loop at most
     two points of its ticks, it counts the rejections and never applies a bad force.

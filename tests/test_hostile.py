@@ -363,6 +363,7 @@ def peak_rss_mb(pid: int) -> float:
 
 
 # ---------------------------------------------------------------- 6: status query flood
+@pytest.mark.realtime
 def test_a_status_query_flood_does_not_slow_the_device_loop(attack):
     """~500 status queries a second for 4 s (what a monitor identity may send): the device keeps
     at least 80 % of the share of its 1 kHz ticks that a reference loop, running at the same time
@@ -395,6 +396,7 @@ def device_loop(h: Hostile) -> dict:
 
 
 # ---------------------------------------------------------------- 7: junk starving valid data
+@pytest.mark.realtime
 def test_a_junk_flood_does_not_starve_valid_scans_and_forces(attack):
     """Invalid payloads at ~2 kHz on robot/scan and assist/force for 4 s: the assist accepts
     (nearly) every scan the robot sent meanwhile, the device every force the assist sent."""

@@ -21,6 +21,7 @@ from system import (
 )
 
 
+@pytest.mark.realtime
 def test_up_brings_three_nodes_alive_and_the_operator_drives(make_system):
     sut = make_system(compiled=True)  # the shipped default: the compiled kernels in the node processes
     up = sut.up()
