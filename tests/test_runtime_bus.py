@@ -17,22 +17,7 @@ from daemon.runtime.bus import (
 )
 from daemon.config_zenoh import settings_from as _params_from
 from daemon.runtime.clock import ManualClock
-
-
-def serve(box, answer, stop):
-    """Poll ``box`` like a node loop would, answering with ``answer(query)``."""
-
-    def run():
-        while not stop.is_set():
-            q = box.try_recv()
-            if q is None:
-                stop.wait(0.001)
-                continue
-            answer(q)
-
-    th = threading.Thread(target=run, daemon=True)
-    th.start()
-    return th
+from system import serve
 
 
 @pytest.fixture

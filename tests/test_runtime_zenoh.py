@@ -17,6 +17,7 @@ import zenoh  # a required dependency: a missing zenoh must fail, not skip
 
 from daemon.config_zenoh import mesh_config, mesh_ports  # noqa: E402
 from daemon.runtime.bus import BusError, ZenohBus  # noqa: E402
+from system import serve  # noqa: E402
 
 DEADLINE_S = 15.0
 
@@ -136,18 +137,11 @@ def test_query_answered_from_a_polling_thread(pair, ns):
     seen = []
 
     def poll(box, answer):
-        def run():
-            while not stop.is_set():
-                q = box.try_recv()
-                if q is None:
-                    stop.wait(0.001)
-                    continue
-                seen.append((threading.current_thread().name, q.key, q.payload))
-                answer(q)
+        def record(q):
+            seen.append((threading.current_thread().name, q.key, q.payload))
+            answer(q)
 
-        th = threading.Thread(target=run, name=f"loop-{len(threads)}", daemon=True)
-        th.start()
-        threads.append(th)
+        threads.append(serve(box, record, stop, name=f"loop-{len(threads)}"))
 
     poll(status, lambda q: q.reply(b"status-doc"))
     poll(config, lambda q: q.reply(b"ok:" + q.payload) if q.payload else q.reply_err("need a value"))
