@@ -224,23 +224,45 @@ class System:
             self._bus.close()
 
 
+# A node's 1 kHz loop keeps at least this fraction of the share of ticks that the reference loop
+# (an empty step, its own process) keeps over the same window.  Not 1: the device does work each
+# tick that the empty loop does not (its step, its Zenoh threads), and a loaded VM makes that work
+# dearer.  Measured device/reference ratios: 0.95-1.05 at load 2-4 beside `yes` hogs, 0.88-1.0
+# beside two simulation processes, 0.89 (0.657 / 0.736) in a CI run at load ~5.
+LOOP_SHARE_OF_REFERENCE = 0.85
+
+
 class ReferenceLoop:
     """A reference 1 kHz loop (``daemon.bench.refloop``: the project's LoopRunner and clock with
     an empty step) in its own process for ``duration_s``.  The share of its ticks it keeps is what
     the machine alone lets a loop keep over that window: the bound for a node's loop measured
-    meanwhile (a loaded VM costs every loop ticks, whatever it does)."""
+    meanwhile (a loaded VM costs every loop ticks, whatever it does).  With ``samples`` its
+    running totals can be read at any moment (:meth:`sample`), to judge it over the same windows
+    as the loop it is compared with."""
 
-    def __init__(self, duration_s: float, spin_us: int):
+    def __init__(self, duration_s: float, spin_us: int, samples: bool = False):
         command = ["-m", "daemon.bench.refloop", "--duration", str(duration_s), "--spin-us", str(spin_us)]
-        self.proc = subprocess.Popen([sys.executable, *command], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, *command, *(["--samples"] if samples else [])],
+            cwd=ROOT,
+            stdin=subprocess.PIPE if samples else None,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
 
     def running(self) -> bool:
         return self.proc.poll() is None
 
+    def sample(self) -> dict:
+        """Its running totals now: ``ticks_total``, ``missed_total`` (a loop status's names)."""
+        self.proc.stdin.write("\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())
+
     def result(self) -> dict:
         """Its statistics once it has ended, with ``kept`` = ticks / (ticks + missed deadlines)."""
         try:
-            r = json.loads(self.proc.communicate(timeout=30)[0])
+            r = json.loads(self.proc.communicate(timeout=30)[0].splitlines()[-1])
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()
@@ -248,21 +270,10 @@ class ReferenceLoop:
         return {**r, "kept": r["window_ticks"] / (r["window_ticks"] + r["missed"])}
 
 
-def serve(box, answer, stop: threading.Event, name: str | None = None) -> threading.Thread:
-    """A thread that polls the query ``box`` as a node loop would (every 1 ms, never blocking
-    in a callback) and answers each query with ``answer(query)`` until ``stop`` is set."""
-
-    def run():
-        while not stop.is_set():
-            q = box.try_recv()
-            if q is None:
-                stop.wait(0.001)
-                continue
-            answer(q)
-
-    th = threading.Thread(target=run, name=name, daemon=True)
-    th.start()
-    return th
+def load() -> str:
+    """The machine's load now, for the message of a failed real-time assertion: such a test
+    states the load it was judged under (1-minute load average over the cores)."""
+    return f"load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
 
 
 def ticks_kept(before: dict, after: dict) -> tuple[float, int, int]:

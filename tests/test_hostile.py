@@ -32,7 +32,7 @@ from daemon.messages import AssistForce, CmdVel, DecodeError, DeviceState, Odom,
 from daemon.runtime.bus import ZenohBus
 from daemon.runtime.host import zenoh_settings
 from daemon.runtime.proc import stop_process_groups
-from system import ReferenceLoop, System, dumps, ticks_kept, wait_for
+from system import ReferenceLoop, System, dumps, load, ticks_kept, wait_for
 
 NODES = ("device", "robot", "assist")
 # who subscribes to what (the links the nodes report in their status)
@@ -386,7 +386,7 @@ def test_a_status_query_flood_does_not_slow_the_device_loop(attack):
     kept, ticks, missed = ticks_kept(d0, d1)
     ref_kept = ref.result()["kept"]
     assert sent > 800  # the flood did happen (~500 a second for 4 s)
-    assert kept >= 0.8 * ref_kept, (kept, ref_kept, ticks, missed)
+    assert kept >= 0.8 * ref_kept, (kept, ref_kept, ticks, missed, load())
     attack.held()
 
 
@@ -423,7 +423,7 @@ def test_a_junk_flood_does_not_starve_valid_scans_and_forces(attack):
             s1["nodes"][node]["status"]["links"][suffix]["received"]
             - s0["nodes"][node]["status"]["links"][suffix]["received"]
         )
-        assert sent[suffix] > 50 and got >= 0.9 * sent[suffix], (node, suffix, got, sent[suffix])
+        assert sent[suffix] > 50 and got >= 0.9 * sent[suffix], (node, suffix, got, sent[suffix], load())
         assert s1["nodes"][node]["status"]["rejected"][suffix] > s0["nodes"][node]["status"]["rejected"][suffix]
     attack.held()
 

@@ -165,6 +165,20 @@ def test_measured_dt_and_stats_on_known_latency_sequence():
     assert s["rate_hz"] == pytest.approx(99 / ((t[-1] - t[0]) * 1e-9))
 
 
+def test_the_reference_loop_answers_each_sample_line_with_its_running_totals():
+    """daemon.bench.refloop --samples: one JSON line of the loop's totals per line read, at the
+    moment it is read (the late wake above: 4 missed deadlines after 100 ticks)."""
+    import io
+    import json
+
+    from daemon.bench.refloop import answer_samples
+
+    loop, _ = run_loop(LateClock([0] * 49 + [5 * MS]), 0.001, 100)
+    out = io.StringIO()
+    answer_samples(loop, ["\n", "\n"], out)
+    assert [json.loads(line) for line in out.getvalue().splitlines()] == [{"ticks_total": 100, "missed_total": 4}] * 2
+
+
 def test_stats_window_slides():
     # window of 50 ticks; tick i wakes i µs late; a 3-period stall in tick 10 misses 3 deadlines
     lateness_us = np.arange(150)

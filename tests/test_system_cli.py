@@ -9,15 +9,13 @@ the flood test checks the device's own stamps (what it sent), not when the test 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
 
 import pytest
 
 from daemon.messages import CmdVel
 from daemon.nodes.base import QUERIES_PER_SERVICE, SERVICE_PERIOD_S
-from system import ROOT, System, dumps, wait_for
+from system import ReferenceLoop, System, dumps, load, wait_for
 
 NODES = ("device", "robot", "assist")
 
@@ -116,21 +114,15 @@ def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keep
     cmds = sut.bus.inbox(sut.key("device/cmd_vel"), size=100_000)
     wait_for(lambda: len(cmds) > 10, what="cmd_vel seen by the monitor")
     s0 = sut.status()
-    spin = str(sut.config.system.loop_spin_us)
-    ref = subprocess.Popen(
-        [sys.executable, "-m", "daemon.bench.refloop", "--duration", "3", "--spin-us", spin],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    ref = ReferenceLoop(3, sut.config.system.loop_spin_us)
     sess = sut.bus.session
     sent = 0
-    while ref.poll() is None or sent < FLOOD_MIN_QUERIES:  # a starved test process floods longer, not less
+    while ref.running() or sent < FLOOD_MIN_QUERIES:  # a starved test process floods longer, not less
         for _ in range(5):
             sess.get(sut.key("*/status"), lambda reply: None, timeout=1.0)
             sent += 1
         time.sleep(0.01)  # pacing: 5 queries per 10 ms (not a wait)
-    r = json.loads(ref.communicate(timeout=30)[0])
+    ref_kept = ref.result()["kept"]
     s1 = wait_for(lambda: (st := sut.status())["healthy"] and st, what="healthy after the flood")
     stamps = []
     while (item := cmds.try_recv()) is not None:
@@ -142,8 +134,8 @@ def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keep
     assert robot1["cmd_timeouts"] == robot0["cmd_timeouts"], "the robot's commands went stale during the flood"
     d0, d1 = s0["nodes"]["device"]["status"]["loop"], s1["nodes"]["device"]["status"]["loop"]
     ticks, missed = d1["ticks_total"] - d0["ticks_total"], d1["missed_total"] - d0["missed_total"]
-    kept, ref_kept = ticks / (ticks + missed), r["window_ticks"] / (r["window_ticks"] + r["missed"])
-    assert kept >= 0.5 * ref_kept, (kept, ref_kept, ticks, missed)
+    kept = ticks / (ticks + missed)
+    assert kept >= 0.5 * ref_kept, (kept, ref_kept, ticks, missed, load())
     for name in NODES:
         q0, q1 = (s["nodes"][name]["status"] for s in (s0, s1))
         answered = q1["queries"]["answered"] - q0["queries"]["answered"]

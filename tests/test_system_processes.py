@@ -10,11 +10,13 @@ import pytest
 from daemon.messages import AssistForce, CmdVel, Odom
 from system import (
     DEADLINE_S,
+    LOOP_SHARE_OF_REFERENCE,
     OBSTACLE_AHEAD,
     ReferenceLoop,
     dumps,
     node_pids,
     fake_notify_socket,
+    load,
     pid_alive,
     ticks_kept,
     wait_for,
@@ -26,16 +28,16 @@ def test_up_brings_three_nodes_alive_and_the_operator_drives(make_system):
     sut = make_system(compiled=True)  # the shipped default: the compiled kernels in the node processes
     up = sut.up()
     s = wait_for(lambda: (st := sut.status())["healthy"] and st, what="healthy status")
-    # the device's 1 kHz loop keeps 90 % of the share of ticks a reference loop (an empty step, its
-    # own process) keeps meanwhile: a ratio, on the assumption that the load of this shared VM
-    # costs both alike (the nodes have just started beside it); no wall-clock rate is asserted
+    # the device's 1 kHz loop keeps LOOP_SHARE_OF_REFERENCE of the share of ticks a reference loop
+    # (an empty step, its own process) keeps meanwhile (the nodes have just started beside it;
+    # tests/system.py gives the measured ratios): a ratio, no wall-clock rate is asserted
     ref = ReferenceLoop(2, sut.config.system.loop_spin_us)
     d0 = sut.node("device")["loop"]
     r = ref.result()
     d1 = sut.node("device")["loop"]
     kept, ticks, missed = ticks_kept(d0, d1)
     assert d1["target_hz"] == 1000.0 and ticks > 1000, dumps(d1)
-    assert kept >= 0.9 * r["kept"], (kept, r["kept"], missed, r["missed"])
+    assert kept >= LOOP_SHARE_OF_REFERENCE * r["kept"], (kept, r["kept"], missed, r["missed"], load())
     for name in ("device", "robot", "assist"):
         assert s["nodes"][name]["alive"] and s["nodes"][name]["fresh"], dumps(s["nodes"][name])
     # the simulated operator pushes the handle forward and the robot moves

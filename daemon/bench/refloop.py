@@ -6,7 +6,10 @@
 object: the runner's statistics over the whole run plus the process's CPU share.  Run next to
 the real device process, its wake-up latency is what the machine alone costs a 1 kHz loop at
 that moment; the device loop's excess over it is what the node (its step, its Zenoh threads,
-its GIL) costs.
+its GIL) costs.  With ``--samples`` each line read on standard input is answered at once with one
+JSON line of the loop's running totals (``ticks_total``, ``missed_total``): a test reads them at
+the edges of its own windows, so the reference is judged over exactly those windows; the end of
+standard input then ends the run before ``--duration``.
 """
 
 from __future__ import annotations
@@ -21,8 +24,20 @@ from daemon.runtime.clock import RealClock
 from daemon.runtime.loop import LoopRunner
 
 
-def run_reference_loop(period_s: float, duration_s: float, spin_us: int, rt_priority: int = 0) -> dict:
-    """Run the empty loop for ``duration_s`` and return its stats (window = the whole run)."""
+def answer_samples(loop: LoopRunner, lines, out) -> None:
+    """For each line of ``lines``, write the loop's running totals to ``out`` as one JSON line."""
+    for _ in lines:
+        json.dump({"ticks_total": loop.ticks_total, "missed_total": loop.missed_total}, out)
+        out.write("\n")
+        out.flush()
+
+
+def run_reference_loop(
+    period_s: float, duration_s: float, spin_us: int, rt_priority: int = 0, samples: bool = False
+) -> dict:
+    """Run the empty loop for ``duration_s`` and return its stats (window = the whole run);
+    with ``samples``, answer standard input's lines meanwhile (:func:`answer_samples`) and end
+    at its end if that comes first."""
     loop = LoopRunner(
         RealClock(spin_ns=spin_us * 1000),
         period_s,
@@ -34,6 +49,13 @@ def run_reference_loop(period_s: float, duration_s: float, spin_us: int, rt_prio
     stop = threading.Event()
     cpu0, wall0 = time.process_time(), time.monotonic()
     thread = loop.start_thread(stop)
+    if samples:  # the end of standard input ends the run early
+
+        def answer_then_stop():
+            answer_samples(loop, sys.stdin, sys.stdout)
+            stop.set()
+
+        threading.Thread(target=answer_then_stop, daemon=True).start()
     stop.wait(duration_s)
     stop.set()
     thread.join()
@@ -48,6 +70,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="seconds")
     ap.add_argument("--spin-us", type=int, default=0)
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the loop thread (0: normal)")
+    ap.add_argument("--samples", action="store_true", help="answer each line on stdin with the running totals")
     args = ap.parse_args(argv)
     if not (
         args.period_us > 0 and args.duration > 0 and 0 <= args.spin_us < args.period_us and 0 <= args.rt_priority <= 99
@@ -57,7 +80,10 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
-    json.dump(run_reference_loop(args.period_us * 1e-6, args.duration, args.spin_us, args.rt_priority), sys.stdout)
+    json.dump(
+        run_reference_loop(args.period_us * 1e-6, args.duration, args.spin_us, args.rt_priority, args.samples),
+        sys.stdout,
+    )
     print()
     return 0
 
