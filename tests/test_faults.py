@@ -191,9 +191,9 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
     the reference too: the device may lose in the fuzz windows, against the quiet ones, at most
     two points more than the reference loses (measured on this VM: the flood costs ~0.8 points
     mean, up to ~2 under load; before admission was made cheap it cost 4-10), and it keeps in the
-    fuzz windows >= LOOP_SHARE_OF_REFERENCE (0.85) of the reference's share there.  Judged alone (realtime marker): at load
-    ~2 from two other processes, the device-only bound (fuzz >= quiet - 0.02) failed once at
-    0.943 against 0.967."""
+    fuzz windows at least LOOP_SHARE_OF_REFERENCE of the reference's share there.  The test runs
+    alone in the suite (realtime marker).  The former bound on the device alone (fuzz >= quiet -
+    0.02) failed at 0.943 against 0.967 beside two other busy processes (load ~2)."""
     import msgpack
     import numpy as np
 
@@ -228,16 +228,18 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
 
     # the reference runs through every window (ended by result(); 120 s only bounds it)
     ref = ReferenceLoop(120, sut.config.system.loop_spin_us, samples=True)
-    wait_for(lambda: ref.sample()["ticks_total"] > 0, what="the reference loop running")
     # ticks and missed deadlines of the device, then of the reference, per kind of window
     totals = {True: [0, 0, 0, 0], False: [0, 0, 0, 0]}
-    guard = time.monotonic() + 90.0  # a hang guard, not a bound on anything
-    # Quiet and fuzz windows alternate until each kind holds 4000 device ticks (five pairs at
-    # 1 kHz hold 5000; one stall of ~100 ms is then at most 2.5 points of a kind's share).
-    while (totals[True][0] <= 4000 or totals[False][0] <= 4000) and time.monotonic() < guard:
-        for fuzz in (False, True):
-            totals[fuzz] = [a + b for a, b in zip(totals[fuzz], window(fuzz))]
-    ref.result()
+    try:
+        wait_for(lambda: ref.sample()["ticks_total"] > 0, what="the reference loop running")
+        guard = time.monotonic() + 90.0  # a hang guard, not a bound on anything
+        # Quiet and fuzz windows alternate until each kind holds 4000 device ticks (five pairs at
+        # 1 kHz hold 5000; one stall of ~100 ms is then at most 2.5 points of a kind's share).
+        while (totals[True][0] <= 4000 or totals[False][0] <= 4000) and time.monotonic() < guard:
+            for fuzz in (False, True):
+                totals[fuzz] = [a + b for a, b in zip(totals[fuzz], window(fuzz))]
+    finally:
+        ref.result()  # ends it, also when a window failed
 
     def kept(ticks, missed):
         return ticks / (ticks + missed)
