@@ -270,6 +270,23 @@ class ReferenceLoop:
         return {**r, "kept": r["window_ticks"] / (r["window_ticks"] + r["missed"])}
 
 
+def serve(box, answer, stop: threading.Event, name: str | None = None) -> threading.Thread:
+    """A thread that polls the query ``box`` as a node loop would (every 1 ms, never blocking
+    in a callback) and answers each query with ``answer(query)`` until ``stop`` is set."""
+
+    def run():
+        while not stop.is_set():
+            q = box.try_recv()
+            if q is None:
+                stop.wait(0.001)
+                continue
+            answer(q)
+
+    th = threading.Thread(target=run, name=name, daemon=True)
+    th.start()
+    return th
+
+
 def load() -> str:
     """The machine's load now, for the message of a failed real-time assertion: such a test
     states the load it was judged under (1-minute load average over the cores)."""
