@@ -1,5 +1,5 @@
 import fcntl
-import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -65,28 +65,43 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group("running_system"))
 
 
+LOCK_DIR = pytest.StashKey[str]()  # the controller's folder of the two lock files below
+LOCK_DIR_INPUT = "ttc_assist_lock_dir"  # its name in each xdist worker's workerinput
+
+
 def pytest_configure(config):
     config.addinivalue_line(
         "markers",
         "realtime: judges a 1 kHz loop in real time (against a reference loop or a rate); under "
         "xdist it runs alone: no other test of the suite runs on another worker meanwhile",
     )
+    if not hasattr(config, "workerinput"):  # the controller, or a run without xdist
+        config.stash[LOCK_DIR] = tempfile.mkdtemp(prefix="ttc-assist-tests-")
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """xdist, in the controller: tell each worker where the lock files are."""
+    node.workerinput[LOCK_DIR_INPUT] = node.config.stash[LOCK_DIR]
+
+
+def pytest_unconfigure(config):
+    if LOCK_DIR in config.stash:  # the controller, after every worker has ended
+        shutil.rmtree(config.stash[LOCK_DIR], ignore_errors=True)
 
 
 @contextmanager
-def machine_share(alone: bool):
+def machine_share(lock_dir: str | None, alone: bool):
     """Hold the suite's share of the machine for one test: shared by every test, exclusive for a
-    ``realtime`` one, across the xdist workers of one run (two ``flock`` files in the temporary
-    directory, named by xdist's run id).  A realtime test waits for the tests running on the
+    ``realtime`` one, across the xdist workers of one run (two ``flock`` files in ``lock_dir``,
+    the controller's temporary folder).  A realtime test waits for the tests running on the
     other workers to end and none starts until it has ended; a turnstile taken first by every
     test lets a waiting realtime test in before later shared ones (a writer-preferring lock).
-    Without xdist there is one process: nothing to take."""
-    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-    if run is None:
+    Without xdist (``lock_dir`` None) there is one process: nothing to take."""
+    if lock_dir is None:
         yield
         return
-    base = Path(tempfile.gettempdir()) / f"ttc-assist-tests-{run}"
-    base.mkdir(exist_ok=True)
+    base = Path(lock_dir)
     with open(base / "turnstile", "a") as turnstile, open(base / "room", "a") as room:
         fcntl.flock(turnstile, fcntl.LOCK_EX)
         if not alone:
@@ -102,7 +117,8 @@ def pytest_runtest_protocol(item, nextitem):
     """Each test (with the set-up and teardown of the fixtures it opens or closes) inside its
     share of the machine: the load a realtime test's reference loop shares with it is then the
     VM's and the test's own, not that of another test of the suite."""
-    with machine_share(item.get_closest_marker("realtime") is not None):
+    lock_dir = getattr(item.config, "workerinput", {}).get(LOCK_DIR_INPUT)
+    with machine_share(lock_dir, item.get_closest_marker("realtime") is not None):
         return (yield)
 
 
