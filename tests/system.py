@@ -227,8 +227,9 @@ class System:
 # A node's 1 kHz loop keeps at least this fraction of the share of ticks that the reference loop
 # (an empty step, its own process) keeps over the same window.  Not 1: the device does work each
 # tick that the empty loop does not (its step, its Zenoh threads), and a loaded VM makes that work
-# dearer.  Measured device/reference ratios: 0.95-1.05 at load 2-4 beside `yes` hogs, 0.88-1.0
-# beside two simulation processes, 0.89 (0.657 / 0.736) in a CI run at load ~5.
+# dearer.  Measured device/reference ratios, the test alone in the suite: 1.05 beside three `yes`
+# hogs, 0.90-0.99 beside two simulation processes (load 3-7).  Beside the suite's other tests
+# (before the realtime lock), a CI run at load ~5 gave 0.89 (`up`) and 0.79 (fuzz).
 LOOP_SHARE_OF_REFERENCE = 0.85
 
 
