@@ -134,9 +134,9 @@ def _t_th(meta: dict, s: dict) -> float:
 
 def plot_recording(path, out_dir) -> list[Path]:
     """The four paper-style figures of a recording in ``out_dir``; returns the files."""
+    trace = recording_to_trace(path)  # a bad file is refused before matplotlib is imported (~2.5 CPU-s)
     from daemon.report.figures import plot_run
 
-    trace = recording_to_trace(path)
     world = None
     try:
         from robot_sim.world import load_world
