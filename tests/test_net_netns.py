@@ -281,7 +281,8 @@ def test_three_hosts_drive_lose_the_link_stop_and_recover(net, tmp_path):
             host = st["nodes"][node]["host"]
             assert net.addr[h] in host and (not net.uts or host.startswith(net.hostname(h))), (node, host)
         rtt = st["net"]["device"]["rtt_ms"]["robot"]
-        assert rtt["ok"] > 0 and 0.0 < rtt["p50_ms"] < 100.0, rtt
+        # measured across the hosts' link: a coherent row (its wall-clock size is not asserted)
+        assert rtt["ok"] > 0 and 0.0 < rtt["min_ms"] <= rtt["p50_ms"] <= rtt["max_ms"] < math.inf, rtt
         table = op_status().stdout
         assert "device -> robot" in table and f"tcp/{net.addr['op']}" in table and "[eth0]" in table, table
 
