@@ -268,7 +268,7 @@ class ReferenceLoop:
             if self.proc.poll() is None:
                 self.proc.kill()
                 self.proc.wait()
-        return {**r, "kept": r["window_ticks"] / (r["window_ticks"] + r["missed"])}
+        return {**r, "kept": share_kept(r["window_ticks"], r["missed"])}
 
 
 def serve(box, answer, stop: threading.Event, name: str | None = None) -> threading.Thread:
@@ -294,10 +294,15 @@ def load() -> str:
     return f"load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
 
 
+def share_kept(ticks: int, missed: int) -> float:
+    """The share of its deadlines a loop kept: ticks / (ticks + missed deadlines)."""
+    return ticks / (ticks + missed)
+
+
 def ticks_kept(before: dict, after: dict) -> tuple[float, int, int]:
     """(share kept, ticks, missed deadlines) of a loop between two of its status ``loop`` documents."""
     ticks, missed = after["ticks_total"] - before["ticks_total"], after["missed_total"] - before["missed_total"]
-    return ticks / (ticks + missed), ticks, missed
+    return share_kept(ticks, missed), ticks, missed
 
 
 def fake_notify_socket(path) -> tuple[socket.socket, callable]:

@@ -16,6 +16,7 @@ from system import (
     ReferenceLoop,
     load,
     node_pids,
+    share_kept,
     ticks_kept,
     wait_for,
 )
@@ -241,11 +242,9 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
     finally:
         ref.result()  # ends it, also when a window failed
 
-    def kept(ticks, missed):
-        return ticks / (ticks + missed)
-
     (ft, fm, rft, rfm), (qt, qm, rqt, rqm) = totals[True], totals[False]
-    dev_fuzz, dev_quiet, ref_fuzz, ref_quiet = kept(ft, fm), kept(qt, qm), kept(rft, rfm), kept(rqt, rqm)
+    dev_fuzz, dev_quiet = share_kept(ft, fm), share_kept(qt, qm)
+    ref_fuzz, ref_quiet = share_kept(rft, rfm), share_kept(rqt, rqm)
     shares = dict(device_fuzz=dev_fuzz, device_quiet=dev_quiet, ref_fuzz=ref_fuzz, ref_quiet=ref_quiet)
     assert ft > 4000 and qt > 4000, totals
     # what the fuzz windows cost the device beyond what they cost the reference (the fuzzer's own

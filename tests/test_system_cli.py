@@ -15,7 +15,7 @@ import pytest
 
 from daemon.messages import CmdVel
 from daemon.nodes.base import QUERIES_PER_SERVICE, SERVICE_PERIOD_S
-from system import ReferenceLoop, System, dumps, load, wait_for
+from system import ReferenceLoop, System, dumps, load, ticks_kept, wait_for
 
 NODES = ("device", "robot", "assist")
 
@@ -133,8 +133,7 @@ def test_a_status_query_flood_costs_a_bounded_number_of_answers_and_cmd_vel_keep
     robot0, robot1 = (s["nodes"]["robot"]["status"] for s in (s0, s1))
     assert robot1["cmd_timeouts"] == robot0["cmd_timeouts"], "the robot's commands went stale during the flood"
     d0, d1 = s0["nodes"]["device"]["status"]["loop"], s1["nodes"]["device"]["status"]["loop"]
-    ticks, missed = d1["ticks_total"] - d0["ticks_total"], d1["missed_total"] - d0["missed_total"]
-    kept = ticks / (ticks + missed)
+    kept, ticks, missed = ticks_kept(d0, d1)
     assert kept >= 0.5 * ref_kept, (kept, ref_kept, ticks, missed, load())
     for name in NODES:
         q0, q1 = (s["nodes"][name]["status"] for s in (s0, s1))
