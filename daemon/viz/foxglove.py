@@ -85,6 +85,11 @@ class LiveBridge:
         self.converter = Converter(config, stamp_offset_ns=self.offset)
         self.watcher = ParamWatcher(self.bus, config, period_s=1.0)
         self.ctx = foxglove.Context()
+        self._foxglove = foxglove
+        # every channel exists before the server does, so a client that connects at once finds
+        # them all in its first advertisement (made after the start, a client connecting in
+        # between got a first advertisement without the later ones: a CI run saw no /robot/movers)
+        self.channels = {topic: self._make_channel(spec) for topic, spec in channels().items()}
         try:
             self.server = foxglove.start_server(
                 name=f"ttc-assist {self.ns}",
@@ -98,10 +103,6 @@ class LiveBridge:
             self.bus.close()
             raise BridgeError(f"cannot serve Foxglove WebSocket on {host}:{port}: {e}") from None
         self.host, self.port = host, self.server.port
-        self._foxglove = foxglove
-        self.channels = {}
-        for topic, spec in channels().items():
-            self.channels[topic] = self._make_channel(spec)
         self.inbox = self.bus.inbox(f"{self.ns}/**", size=INBOX_SIZE)
         self.sent = 0
 
