@@ -299,9 +299,15 @@ def share_kept(ticks: int, missed: int) -> float:
     return ticks / (ticks + missed)
 
 
+def tick_counts(before: dict, after: dict) -> tuple[int, int]:
+    """(ticks, missed deadlines) of a loop between two of its status ``loop`` documents (or two
+    :meth:`ReferenceLoop.sample` totals, which have the same names)."""
+    return after["ticks_total"] - before["ticks_total"], after["missed_total"] - before["missed_total"]
+
+
 def ticks_kept(before: dict, after: dict) -> tuple[float, int, int]:
     """(share kept, ticks, missed deadlines) of a loop between two of its status ``loop`` documents."""
-    ticks, missed = after["ticks_total"] - before["ticks_total"], after["missed_total"] - before["missed_total"]
+    ticks, missed = tick_counts(before, after)
     return share_kept(ticks, missed), ticks, missed
 
 

@@ -17,6 +17,7 @@ from system import (
     load,
     node_pids,
     share_kept,
+    tick_counts,
     ticks_kept,
     wait_for,
 )
@@ -225,7 +226,7 @@ def test_fuzzing_a_running_device_keeps_its_loop(make_system):
         while time.monotonic() < end:
             blast() if fuzz else time.sleep(0.02)
         d1, r1 = sut.node("device")["loop"], ref.sample()
-        return (*ticks_kept(d0, d1)[1:], *ticks_kept(r0, r1)[1:])
+        return (*tick_counts(d0, d1), *tick_counts(r0, r1))
 
     # the reference runs through every window (ended by result(); 120 s only bounds it)
     ref = ReferenceLoop(120, sut.config.system.loop_spin_us, samples=True)
